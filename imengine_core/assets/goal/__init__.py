@@ -1,0 +1,1 @@
+"""Goal-generation assets: targets, anchors and their relation samplers."""

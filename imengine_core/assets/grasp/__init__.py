@@ -1,0 +1,1 @@
+"""Grasp-synthesis objects with functional-region annotations."""

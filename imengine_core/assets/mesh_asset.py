@@ -1,0 +1,1 @@
+"""User-supplied meshes (OBJ/STL/PLY/GLB) as assets."""

@@ -1,0 +1,1 @@
+"""Prefect tasks: one module per pipeline stage (IO, caching, retries; no math)."""
