@@ -1,0 +1,3 @@
+"""Relation predicates of the goal tasks (registered by name)."""
+
+from __future__ import annotations
