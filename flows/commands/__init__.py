@@ -1,0 +1,1 @@
+"""Command modules of the ``imengine`` CLI; each exposes ``register(app: typer.Typer)``."""
