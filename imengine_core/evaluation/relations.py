@@ -52,7 +52,7 @@ def register_predicate(name: str):
 
 
 def get_predicate(name: str) -> Predicate:
-    from . import goal_predicates  # noqa: F401  (registers the predicates)
+    from . import predicates  # noqa: F401  (registers the predicates)
 
     if name not in _PREDICATES:
         raise ImEngineError(f"no predicate for relation '{name}'; known: {', '.join(sorted(_PREDICATES))}")
