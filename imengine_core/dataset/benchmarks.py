@@ -1,0 +1,107 @@
+"""The shipped benchmark and demo manifests, generated from seeds.
+
+Goal benchmark: the paper's eight goal tasks × 5 seeds = 40 scenes, ids
+``<task>-<seed>``. Seeds vary the asset parameters (drawn within each
+generator's declared ranges) and, through ``Scene.seed``, the start pose.
+Grasp benchmark: five categories × ``n`` instances with varied parameters,
+split train/test. ``imengine manifests write`` regenerates the YAML files under
+``assets/manifests/``; a test checks the shipped files match.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..assets.registry import get_generator
+from .scene_manifest import GRASP_CATEGORIES
+
+
+@dataclass(frozen=True)
+class GoalTask:
+    """A row of the paper's Table 2: target kind, anchor kind, relation."""
+
+    name: str
+    target: str
+    anchor: str
+    relation: str
+
+
+GOAL_TASKS: tuple[GoalTask, ...] = (
+    GoalTask("mug", "mug", "mug_tree", "mug_on_tree"),
+    GoalTask("dish1", "plate", "dish_rack_1", "plate_in_rack"),
+    GoalTask("dish2", "plate", "dish_rack_2", "plate_in_rack"),
+    GoalTask("hanger", "clothes_hanger", "wall_hooks", "hanger_on_hooks"),
+    GoalTask("tube", "test_tube", "tube_rack", "tube_in_rack"),
+    GoalTask("scissor", "scissors", "holder_bar", "scissors_on_bar"),
+    GoalTask("wine1", "wine_bottle", "wine_rack_1", "bottle_on_rack"),
+    GoalTask("wine2", "wine_bottle", "wine_rack_2", "bottle_in_cell"),
+)
+
+
+def _params(kind: str, rng: np.random.Generator) -> dict:
+    return get_generator(kind).params_model.sample(rng).model_dump(mode="json")
+
+
+def goal_scene(task: GoalTask, seed: int) -> dict:
+    """One goal scene; seed 0 uses the generators' default params, others sample them."""
+    from ..edit.prompts import GOAL_TASK_DESCRIPTIONS
+
+    rng = np.random.default_rng([hash_name(task.name), seed])
+    if seed == 0:
+        target, anchor = {}, {}
+    else:
+        target, anchor = _params(task.target, rng), _params(task.anchor, rng)
+    return {
+        "id": f"{task.name}-{seed}",
+        "task": "goal",
+        "description": GOAL_TASK_DESCRIPTIONS[task.name],
+        "target": {"asset": task.target, "params": target},
+        "anchor": {"asset": task.anchor, "params": anchor},
+        "relation": task.relation,
+        "seed": seed,
+    }
+
+
+def grasp_scene(category: str, index: int, split: str) -> dict:
+    from ..edit.prompts import GRASP_DESCRIPTIONS
+
+    rng = np.random.default_rng([hash_name(category), index])
+    params = {} if index == 0 else _params(category, rng)
+    return {
+        "id": f"{category}-{index}",
+        "task": "grasp",
+        "description": GRASP_DESCRIPTIONS[category],
+        "target": {"asset": category, "params": params},
+        "grasp_category": category,
+        "split": split,
+        "seed": index,
+    }
+
+
+def goal_benchmark(seeds: int = 5) -> dict:
+    return {
+        "name": "goal_benchmark",
+        "scenes": [goal_scene(t, s) for t in GOAL_TASKS for s in range(seeds)],
+    }
+
+
+def grasp_benchmark(n_train: int = 8, n_test: int = 4) -> dict:
+    scenes = []
+    for c in GRASP_CATEGORIES:
+        for i in range(n_train + n_test):
+            scenes.append(grasp_scene(c, i, "train" if i < n_train else "test"))
+    return {"name": "grasp_benchmark", "scenes": scenes}
+
+
+def demo() -> dict:
+    """A few goal scenes and one grasp scene: what ``make demo`` builds."""
+    by_name = {t.name: t for t in GOAL_TASKS}
+    goal = [goal_scene(by_name[n], 0) for n in ("mug", "dish1", "tube")]
+    return {"name": "demo", "scenes": [*goal, grasp_scene("spray_bottle", 0, "test")]}
+
+
+def hash_name(name: str) -> int:
+    """A stable (process-independent) integer for seeding from a name."""
+    return int.from_bytes(name.encode()[:8].ljust(8, b"\0"), "little")
