@@ -1,0 +1,80 @@
+"""Goal validation: floating and penetrating poses are rejected for the right reason."""
+
+import numpy as np
+import pytest
+from pydantic import Field
+
+from imengine_core.assets import primitives as P
+from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
+from imengine_core.assets.registry import AssetParams, build_asset, register, registry
+from imengine_core.geometry.se3 import make_T, rot_x
+from imengine_core.physics.goal_validation import GoalValidationSettings, build_goal_validation, solve_goal_validation
+from imengine_core.sim.scene import SceneLayout, SceneObject, compile_scene
+
+
+class _P(AssetParams):
+    size: float = Field(0.05, ge=0.01, le=0.5)
+    height: float = Field(0.05, ge=0.01, le=0.5)
+
+
+if "_physics_block" not in registry():
+    @register("_physics_block", _P)
+    def _block(p: _P) -> AssetDesign:
+        m = P.box([p.size, p.size, p.height], center=(0, 0, p.height / 2))
+        return AssetDesign([VisualPart(m)], [CollisionPart(m, convex=True)], mass=0.2)
+
+
+@pytest.fixture(scope="module")
+def scene(cache_dir):
+    shelf = build_asset("_physics_block", {"size": 0.2, "height": 0.1}, cache_dir)
+    block = build_asset("_physics_block", {"size": 0.05, "height": 0.05}, cache_dir)
+    layout = SceneLayout([
+        SceneObject("anchor", shelf, make_T(), fixed=True),
+        SceneObject("target", block, make_T(t=[0.3, 0.3, 0.0])),
+    ])
+    return compile_scene(layout)
+
+
+SETTINGS = GoalValidationSettings(n_candidates=16, sigma_translation=0.003, sigma_rotation_deg=1.0, seconds=1.0)
+
+
+def test_resting_goal_is_accepted(scene):
+    goal = make_T(t=[0.02, 0.0, 0.1005])  # on top of the shelf
+    res = solve_goal_validation(build_goal_validation(scene, "target", [goal], SETTINGS))
+    assert res.ok and res.accepted > 0
+    assert res.translation_drift < 0.01 and res.rotation_drift < 5
+    assert "anchor" in res.touching
+    assert res.candidates_per_s > 0
+
+
+def test_floating_goal_falls_off(scene):
+    goal = make_T(t=[0.2, 0.0, 0.25])  # beside the shelf, 25 cm up: drops to the table
+    res = solve_goal_validation(build_goal_validation(scene, "target", [goal], SETTINGS))
+    assert not res.ok
+    assert res.rejections["fell_off"] == SETTINGS.n_candidates
+    assert "fell_off" in res.reason
+
+
+def test_penetrating_goal_is_initial_collision(scene):
+    goal = make_T(t=[0.0, 0.0, 0.06])  # half inside the shelf
+    res = solve_goal_validation(build_goal_validation(scene, "target", [goal], SETTINGS))
+    assert not res.ok
+    assert res.rejections["initial_collision"] == SETTINGS.n_candidates
+
+
+def test_tilted_goal_on_edge_is_unstable(scene):
+    goal = make_T(rot_x(np.radians(40)), [0.0, 0.09, 0.13])  # tipped over the shelf edge
+    res = solve_goal_validation(build_goal_validation(scene, "target", [goal],
+                                GoalValidationSettings(n_candidates=4, sigma_translation=1e-4, sigma_rotation_deg=0.1)))
+    assert res.rejections["unstable"] + res.rejections["fell_off"] + res.rejections["initial_collision"] == 4
+    assert not res.ok
+
+
+def test_estimates_are_included_and_alternatives_used(scene):
+    bad = make_T(t=[0.0, 0.0, 0.06])
+    good = make_T(t=[0.0, 0.0, 0.1005])
+    prob = build_goal_validation(scene, "target", [bad, good], SETTINGS)
+    np.testing.assert_allclose(prob.candidates[0], bad)
+    np.testing.assert_allclose(prob.candidates[1], good)
+    res = solve_goal_validation(prob)
+    assert res.ok and prob.source[res.chosen] == 1
