@@ -26,17 +26,18 @@ class GoalTask:
     target: str
     anchor: str
     relation: str
+    description_key: str  # key of the paper's task description in ``edit.prompts``
 
 
 GOAL_TASKS: tuple[GoalTask, ...] = (
-    GoalTask("mug", "mug", "mug_tree", "mug_on_tree"),
-    GoalTask("dish1", "plate", "dish_rack_1", "plate_in_rack"),
-    GoalTask("dish2", "plate", "dish_rack_2", "plate_in_rack"),
-    GoalTask("hanger", "clothes_hanger", "wall_hooks", "hanger_on_hooks"),
-    GoalTask("tube", "test_tube", "tube_rack", "tube_in_rack"),
-    GoalTask("scissor", "scissors", "holder_bar", "scissors_on_bar"),
-    GoalTask("wine1", "wine_bottle", "wine_rack_1", "bottle_on_rack"),
-    GoalTask("wine2", "wine_bottle", "wine_rack_2", "bottle_in_cell"),
+    GoalTask("mug", "mug", "mug_tree", "mug_on_tree", "mug"),
+    GoalTask("dish1", "plate", "dish_rack_1", "plate_in_rack", "dish_1"),
+    GoalTask("dish2", "plate", "dish_rack_2", "plate_in_rack", "dish_2"),
+    GoalTask("hanger", "clothes_hanger", "wall_hooks", "hanger_on_hooks", "hanger"),
+    GoalTask("tube", "test_tube", "tube_rack", "tube_in_rack", "tube"),
+    GoalTask("scissor", "scissors", "holder_bar", "scissors_on_bar", "scissor"),
+    GoalTask("wine1", "wine_bottle", "wine_rack_1", "bottle_on_rack", "wine_1"),
+    GoalTask("wine2", "wine_bottle", "wine_rack_2", "bottle_in_cell", "wine_2"),
 )
 
 
@@ -56,7 +57,7 @@ def goal_scene(task: GoalTask, seed: int) -> dict:
     return {
         "id": f"{task.name}-{seed}",
         "task": "goal",
-        "description": GOAL_TASK_DESCRIPTIONS[task.name],
+        "description": GOAL_TASK_DESCRIPTIONS[task.description_key],
         "target": {"asset": task.target, "params": target},
         "anchor": {"asset": task.anchor, "params": anchor},
         "relation": task.relation,
