@@ -1,0 +1,171 @@
+"""Kinematic escape path from a validated goal (paper: "Trajectory generation").
+
+MPC in object-pose space with predictive sampling: each step proposes a batch
+of short action sequences (small translation + rotation increments), rolls them
+out kinematically with MuJoCo collision queries against everything else in the
+scene (anchor, table, wall), executes the first action of the best
+collision-free sequence, and replans, until the target is clear of the anchor by
+a margin. Reversing the path gives an insertion reference from free space into
+the goal relation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..sim.scene import SimScene
+
+
+@dataclass(frozen=True)
+class EscapeSettings:
+    """Knobs of the escape MPC.
+
+    Attributes:
+        n_samples: action sequences proposed per MPC step.
+        horizon: actions per sequence.
+        step_translation: std of a translation increment [m].
+        step_rotation_deg: std of a rotation increment [deg].
+        clearance: the target is clear when its distance to the anchor exceeds this [m].
+        max_penetration: a pose deeper in contact than this collides [m].
+        max_steps: MPC steps before giving up.
+        w_up: reward per metre of height gained (prefers lifting out of a slot over sliding along the table).
+        seed: sampling seed.
+    """
+
+    n_samples: int = 48
+    horizon: int = 4
+    step_translation: float = 0.006
+    step_rotation_deg: float = 2.0
+    clearance: float = 0.04
+    max_penetration: float = 0.001
+    max_steps: int = 250
+    w_up: float = 0.5
+    seed: int = 0
+
+
+@dataclass
+class EscapePath:
+    """Result of ``plan_escape``.
+
+    Attributes:
+        ok: the target reached clearance without collision.
+        poses: ``(K, 4, 4)`` target poses from the goal outwards (``poses[0]`` is the goal).
+        clearance: final distance to the anchor [m].
+        steps: MPC steps taken.
+    """
+
+    ok: bool
+    poses: np.ndarray
+    clearance: float
+    steps: int
+
+    def insertion(self) -> np.ndarray:
+        """The reversed path: ``(K, 4, 4)`` from free space into the goal."""
+        return self.poses[::-1].copy()
+
+
+class _KinematicChecker:
+    """Sets the free target's pose and asks MuJoCo for contacts and distances (no dynamics)."""
+
+    def __init__(self, scene: SimScene, target: str, anchor: str, max_penetration: float):
+        self.m, self.d = scene.model, mujoco.MjData(scene.model)
+        bid = scene.body_id(target)
+        self.qadr = int(self.m.jnt_qposadr[self.m.body_jntadr[bid]])
+        tid, aid = scene.object_ids[target], scene.object_ids[anchor]
+        col = self.m.geom_contype | self.m.geom_conaffinity
+        self.target_geoms = np.flatnonzero((scene.geom_object_id == tid) & (col > 0))
+        self.anchor_geoms = np.flatnonzero((scene.geom_object_id == aid) & (col > 0))
+        self.is_target = np.zeros(self.m.ngeom, bool)
+        self.is_target[self.target_geoms] = True
+        self.max_pen = max_penetration
+
+    def set_pose(self, T: np.ndarray) -> None:
+        q = self.d.qpos
+        q[self.qadr:self.qadr + 3] = T[:3, 3]
+        xyzw = Rotation.from_matrix(T[:3, :3]).as_quat()
+        q[self.qadr + 3:self.qadr + 7] = [xyzw[3], xyzw[0], xyzw[1], xyzw[2]]
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_collision(self.m, self.d)
+
+    def collides(self, T: np.ndarray) -> bool:
+        self.set_pose(T)
+        con = self.d.contact[: self.d.ncon]
+        if self.d.ncon == 0:
+            return False
+        g1, g2, dist = con.geom1, con.geom2, con.dist
+        mine = self.is_target[g1] != self.is_target[g2]
+        return bool(np.any(dist[mine] < -self.max_pen))
+
+    def anchor_distance(self, T: np.ndarray, cap: float) -> float:
+        self.set_pose(T)
+        best = cap
+        for g in self.target_geoms:
+            for a in self.anchor_geoms:
+                best = min(best, mujoco.mj_geomDistance(self.m, self.d, int(g), int(a), cap, None))
+                if best <= 0:
+                    return best
+        return best
+
+
+def _apply(T: np.ndarray, dt: np.ndarray, drot: np.ndarray) -> np.ndarray:
+    out = T.copy()
+    out[:3, :3] = Rotation.from_rotvec(drot).as_matrix() @ T[:3, :3]
+    out[:3, 3] = T[:3, 3] + dt
+    return out
+
+
+def plan_escape(
+    scene: SimScene, target: str, T_goal: np.ndarray, anchor: str = "anchor",
+    settings: EscapeSettings = EscapeSettings(),
+) -> EscapePath:
+    """Predictive-sampling MPC that moves ``target`` from ``T_goal`` out of contact with ``anchor``."""
+    st = settings
+    rng = np.random.default_rng(st.seed)
+    chk = _KinematicChecker(scene, target, anchor, st.max_penetration)
+    path = [np.asarray(T_goal, float).copy()]
+    T = path[0]
+    nominal = np.zeros((st.horizon, 6))  # warm start: the rest of the last best sequence
+    clear = chk.anchor_distance(T, st.clearance)
+    for step in range(st.max_steps):
+        if clear >= st.clearance:
+            return EscapePath(True, np.stack(path), clear, step)
+        # Step sizes are log-uniform over a decade per sequence, so narrow slots still see
+        # small collision-free moves while open space is crossed quickly.
+        scale = np.exp(rng.uniform(np.log(0.1), 0.0, (st.n_samples, 1, 1)))
+        seqs = np.empty((st.n_samples, st.horizon, 6))
+        seqs[:, :, :3] = rng.normal(0, st.step_translation, (st.n_samples, st.horizon, 3))
+        seqs[:, :, 3:] = rng.normal(0, np.radians(st.step_rotation_deg), (st.n_samples, st.horizon, 3))
+        seqs = seqs * scale + nominal[None]
+        seqs[0] = nominal
+        best, best_score = None, -np.inf
+        for k in range(st.n_samples):
+            # Score the collision-free prefix of each sequence (at least its first action).
+            Tk, n_free = T, 0
+            for h in range(st.horizon):
+                Tn = _apply(Tk, seqs[k, h, :3], seqs[k, h, 3:])
+                if chk.collides(Tn):
+                    break
+                Tk, n_free = Tn, n_free + 1
+            if n_free == 0:
+                continue
+            score = np.linalg.norm(Tk[:3, 3] - T_goal[:3, 3]) + st.w_up * (Tk[2, 3] - T_goal[2, 3])
+            if score > best_score:
+                best, best_score = k, score
+        if best is None:
+            nominal = np.zeros_like(nominal)  # every first action collides: resample around rest
+            continue
+        T = _apply(T, seqs[best, 0, :3], seqs[best, 0, 3:])
+        nominal = np.vstack([seqs[best, 1:], seqs[best, -1:]])
+        path.append(T)
+        clear = chk.anchor_distance(T, st.clearance)
+    return EscapePath(clear >= st.clearance, np.stack(path), clear, st.max_steps)
+
+
+def path_collision_free(scene: SimScene, target: str, poses: np.ndarray, max_penetration: float = 0.001) -> bool:
+    """Whether every pose of a path is free of collision (within ``max_penetration``)."""
+    chk = _KinematicChecker(scene, target, "anchor" if "anchor" in scene.object_ids else target, max_penetration)
+    return not any(chk.collides(T) for T in poses)
