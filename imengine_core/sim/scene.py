@@ -68,13 +68,25 @@ class Table:
 
 @dataclass
 class SceneLayout:
+    """What is in a scene.
+
+    Attributes:
+        objects: the placed assets; their segmentation ids follow this order.
+        table: the table, or ``None`` for objects on an empty background (templates).
+        wall: an optional wall behind the anchor.
+        timestep: physics step [s].
+    """
+
     objects: list[SceneObject]
-    table: Table = field(default_factory=Table)
+    table: Table | None = field(default_factory=Table)
     wall: Wall | None = None
     timestep: float = 0.002
 
     def object_ids(self) -> dict[str, int]:
-        ids = {"background": 0, "table": TABLE_ID}
+        """Segmentation ids by name; ids 1 (table) and 2 (wall) stay reserved when absent."""
+        ids = {"background": 0}
+        if self.table is not None:
+            ids["table"] = TABLE_ID
         if self.wall is not None:
             ids["wall"] = WALL_ID
         for i, o in enumerate(self.objects):
@@ -152,26 +164,48 @@ def build_spec(layout: SceneLayout, offscreen: tuple[int, int] = (1200, 896)) ->
     spec.visual.global_.offwidth = int(offscreen[0])
     spec.visual.global_.offheight = int(offscreen[1])
     spec.visual.quality.shadowsize = 4096
-    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-    spec.visual.headlight.diffuse = [0.45, 0.45, 0.45]
+    spec.visual.quality.offsamples = 4
+    spec.visual.headlight.ambient = [0.30, 0.30, 0.30]
+    spec.visual.headlight.diffuse = [0.30, 0.30, 0.30]
+    spec.visual.headlight.specular = [0.05, 0.05, 0.05]
     spec.visual.map.znear = 0.01
     spec.visual.map.zfar = 20.0
+    # A neutral light-grey studio background instead of black.
+    spec.add_texture(
+        name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.93, 0.93, 0.93], rgb2=[0.78, 0.78, 0.80], width=256, height=1536,
+    )
     wb = spec.worldbody
-    wb.add_light(name="key", pos=[1.2, 0.8, 2.2], dir=[-0.5, -0.3, -1.0], diffuse=[0.6, 0.6, 0.6], castshadow=True)
-    wb.add_light(name="fill", pos=[1.0, -1.0, 1.5], dir=[-0.4, 0.5, -0.8], diffuse=[0.25, 0.25, 0.25], castshadow=False)
+    # Key light from above and in front (the camera side, +x), casting soft shadows;
+    # a weaker fill from the other side so nothing is black.
+    wb.add_light(
+        name="key", pos=[1.5, 0.9, 2.5], dir=[-0.5, -0.3, -1.0], diffuse=[0.55, 0.55, 0.55],
+        specular=[0.15, 0.15, 0.15], castshadow=True,
+    )
+    wb.add_light(
+        name="fill", pos=[1.2, -1.2, 1.8], dir=[-0.4, 0.5, -0.8], diffuse=[0.22, 0.22, 0.22],
+        specular=[0.0, 0.0, 0.0], castshadow=False,
+    )
 
     tb = layout.table
-    _add_texture(spec, "table_tex", _wood_texture())
-    spec.add_material(name="table_mat", textures=_rgb_role("table_tex"), texrepeat=[2, 2], texuniform=True)
-    wb.add_geom(
-        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[tb.size_x / 2, tb.size_y / 2, tb.thickness / 2],
-        pos=[tb.x, tb.y, -tb.thickness / 2], material="table_mat", friction=[1.0, 0.01, 0.001],
-    )
+    if tb is not None:
+        _add_texture(spec, "table_tex", _wood_texture())
+        # texuniform: the texture repeats per metre, so one tile of planks covers
+        # 1 / WOOD_TILES_PER_M [m] regardless of the table's size.
+        spec.add_material(
+            name="table_mat", textures=_rgb_role("table_tex"), texrepeat=[WOOD_TILES_PER_M, WOOD_TILES_PER_M],
+            texuniform=True, specular=0.1, shininess=0.3,
+        )
+        wb.add_geom(
+            name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[tb.size_x / 2, tb.size_y / 2, tb.thickness / 2],
+            pos=[tb.x, tb.y, -tb.thickness / 2], material="table_mat", friction=[1.0, 0.01, 0.001],
+        )
     if layout.wall is not None:
         w = layout.wall
+        wall_y = tb.y if tb is not None else 0.0
         wb.add_geom(
             name="wall", type=mujoco.mjtGeom.mjGEOM_BOX, size=[w.thickness / 2, w.width / 2, w.height / 2],
-            pos=[w.x - w.thickness / 2, tb.y, w.height / 2], rgba=list(w.rgba),
+            pos=[w.x - w.thickness / 2, wall_y, w.height / 2], rgba=list(w.rgba),
         )
     for obj in layout.objects:
         _add_object(spec, obj)
@@ -184,13 +218,31 @@ def _rgb_role(texname: str) -> list[str]:
     return textures
 
 
-def _wood_texture(size: int = 256) -> np.ndarray:
-    """Deterministic light-wood grain: a textured table keeps its edge visible to an editor."""
+WOOD_TILES_PER_M = 2.5  # one texture tile = 0.4 m of table: 4 planks of 0.1 m
+
+
+def _wood_texture(size: int = 1024, planks: int = 4, seed: int = 7) -> np.ndarray:
+    """Deterministic light-wood planks ``(size, size, 3) uint8``: a textured table keeps its edge visible to an editor.
+
+    Planks run along the texture's x axis; each has its own tone, a fine wavy grain
+    (about 3 mm per band at 0.4 m per tile) and a dark seam.
+    """
+    rng = np.random.default_rng(seed)
     y = np.arange(size)[:, None] / size
     x = np.arange(size)[None, :] / size
-    grain = 0.5 + 0.5 * np.sin(2 * np.pi * (14 * y + 1.5 * np.sin(2 * np.pi * 2 * x)))
-    base = np.array([0.62, 0.47, 0.32])
-    img = base[None, None, :] * (0.85 + 0.15 * grain[..., None])
+    plank = np.floor(y * planks).astype(int)
+    phase = rng.uniform(0, 2 * np.pi, planks)[plank]
+    tone = rng.uniform(0.92, 1.06, planks)[plank]
+    warp = 0.6 * np.sin(2 * np.pi * (1.5 * x + phase / 3)) + 0.25 * np.sin(2 * np.pi * (5 * x + phase))
+    grain = 0.5 + 0.5 * np.sin(2 * np.pi * (130 * y + warp + phase))
+    fine = rng.normal(0.0, 1.0, (size, size))
+    fine = np.cumsum(fine, axis=1)  # streaks along the plank
+    fine = (fine - fine.mean(axis=1, keepdims=True)) / (fine.std(axis=1, keepdims=True) + 1e-9)
+    shade = tone * (0.86 + 0.09 * grain + 0.03 * np.clip(fine, -2, 2))
+    seam = np.abs((y * planks) - np.round(y * planks)) * size / planks < 1.5
+    shade = np.where(seam, shade * 0.72, shade)
+    base = np.array([0.70, 0.54, 0.37])
+    img = base[None, None, :] * shade[..., None]
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 

@@ -1,0 +1,246 @@
+"""Headless offscreen rendering of a compiled scene: RGB, metric z-depth, segmentation.
+
+MuJoCo renders through EGL (Mesa's software rasteriser on machines without a GPU);
+``imengine_core`` sets ``MUJOCO_GL=egl`` before ``mujoco`` is imported. A
+``SceneRenderer`` creates one GL context and one ``MjrContext`` for a scene and
+renders any number of cameras with it.
+
+Cameras are given in the OpenCV convention (``geometry/camera.py``): the view is
+converted once, here, into MuJoCo's OpenGL camera (looking down its -z axis with
+y up) by writing the ``mjvGLCamera`` of the scene directly, so any pose (roll
+included) and any principal point can be rendered exactly.
+
+Outputs:
+    rgb: ``(H, W, 3) uint8``.
+    depth: ``(H, W) float32`` z-depth along the optical axis [m]; pixels that show
+        no geometry (the background, and the skybox) read 0.
+    seg: ``(H, W) int32`` segmentation ids (0 background, 1 table, 2 wall, 3..
+        objects, see ``sim/scene.py``), mapped from geom ids through
+        ``SimScene.geom_object_id``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..errors import SimulationError
+from ..geometry.camera import R_MJ_FROM_CV, Camera
+from .scene import SimScene
+
+
+@dataclass
+class RenderedScene:
+    """One rendered view of a scene.
+
+    Attributes:
+        rgb: ``(H, W, 3) uint8`` colour image.
+        depth: ``(H, W) float32`` z-depth [m]; 0 where no geometry was hit.
+        seg: ``(H, W) int32`` segmentation ids.
+        camera: intrinsics and extrinsics (OpenCV axes) of the view.
+        object_ids: segmentation id of every named thing in the scene
+            (``background``, ``table``, ``wall``, ``anchor``, ``target``…).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    seg: np.ndarray
+    camera: Camera
+    object_ids: dict[str, int]
+
+    def mask(self, name: str) -> np.ndarray:
+        """Boolean ``(H, W)`` mask of the pixels showing ``name``."""
+        if name not in self.object_ids:
+            raise SimulationError(f"no object '{name}' in the render; known: {sorted(self.object_ids)}")
+        return self.seg == self.object_ids[name]
+
+
+def _free_camera_like(T_wc: np.ndarray) -> mujoco.MjvCamera:
+    """A free ``MjvCamera`` with the position and viewing direction of ``T_wc``.
+
+    MuJoCo places the headlight from this camera; its roll is fixed afterwards
+    when the OpenGL camera is overwritten.
+    """
+    pos, fwd = T_wc[:3, 3], T_wc[:3, 2]
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.distance = 1.0
+    cam.lookat[:] = pos + fwd
+    cam.azimuth = float(np.degrees(np.arctan2(fwd[1], fwd[0])))
+    cam.elevation = float(np.degrees(np.arcsin(np.clip(fwd[2], -1.0, 1.0))))
+    return cam
+
+
+class SceneRenderer:
+    """Renders a ``SimScene`` from many cameras with one GL context.
+
+    Use as a context manager (or call ``close``) so the GL resources are freed::
+
+        with SceneRenderer(sim) as r:
+            views = [r.render(cam) for cam in cameras]
+
+    Args:
+        scene: the compiled scene; its offscreen buffer (``build_spec(offscreen=)``)
+            bounds the largest image that can be rendered.
+        max_geom: capacity of the abstract scene.
+    """
+
+    def __init__(self, scene: SimScene, max_geom: int = 10000):
+        self.scene = scene
+        model = scene.model
+        self.max_width = int(model.vis.global_.offwidth)
+        self.max_height = int(model.vis.global_.offheight)
+        self._gl = mujoco.GLContext(self.max_width, self.max_height)
+        self._gl.make_current()
+        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        # Reversed z: the depth buffer reads 0 at the far plane, with far more precision.
+        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scn = mujoco.MjvScene(model, maxgeom=max_geom)
+        self._opt = mujoco.MjvOption()  # geom groups 0-2 visible: table, wall, visual meshes
+        self._closed = False
+
+    def __enter__(self) -> "SceneRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Frees the MuJoCo render context and the GL context (idempotent)."""
+        if self._closed:
+            return
+        self._gl.make_current()
+        self._ctx.free()
+        self._gl.free()
+        self._closed = True
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: GL may already be gone
+            pass
+
+    def render(self, camera: Camera, data: mujoco.MjData | None = None) -> RenderedScene:
+        """Renders RGB, z-depth and segmentation from ``camera``.
+
+        Args:
+            camera: view with square pixels (``K[0,0] == K[1,1]``), at most the
+                scene's offscreen buffer in size.
+            data: simulation state to render (default ``scene.data``); call
+                ``mj_forward`` after changing ``qpos``.
+
+        Returns:
+            ``RenderedScene`` with depth 0 on background pixels.
+        """
+        if self._closed:
+            raise SimulationError("render called after the renderer was closed")
+        W, H = int(camera.width), int(camera.height)
+        if W > self.max_width or H > self.max_height or W < 1 or H < 1:
+            raise SimulationError(
+                f"camera size {W}x{H} exceeds the scene's offscreen buffer "
+                f"{self.max_width}x{self.max_height}; build the spec with a larger offscreen=(w, h)"
+            )
+        K = np.asarray(camera.K, dtype=float)
+        if abs(K[0, 0] - K[1, 1]) > 1e-6 * K[0, 0] or abs(K[0, 1]) > 1e-9:
+            # MuJoCo sets the frustum's left/right from the viewport aspect ratio.
+            raise SimulationError(f"camera K must have square pixels and no skew, got fx={K[0, 0]}, fy={K[1, 1]}")
+        data = self.scene.data if data is None else data
+        model = self.scene.model
+        self._gl.make_current()
+
+        T_wc = camera.T_wc
+        mujoco.mjv_updateScene(
+            model, data, self._opt, None, _free_camera_like(T_wc), mujoco.mjtCatBit.mjCAT_ALL, self._scn
+        )
+        near, far = self._set_gl_camera(T_wc, K, W, H)
+        rect = mujoco.MjrRect(0, 0, W, H)
+
+        rgb = np.empty((H, W, 3), dtype=np.uint8)
+        mujoco.mjr_render(rect, self._scn, self._ctx)
+        mujoco.mjr_readPixels(rgb, None, rect, self._ctx)
+
+        flags = self._scn.flags.copy()
+        try:
+            self._scn.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+            self._scn.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+            # Depth is read from this pass: segment rendering turns multisampling off,
+            # so depth is sampled at pixel centres (the multisampled colour pass
+            # resolves depth from one sub-pixel sample, ~0.4 px off centre) and it
+            # agrees pixel for pixel with the segmentation.
+            idrgb = np.empty((H, W, 3), dtype=np.uint8)
+            zbuf = np.empty((H, W), dtype=np.float32)
+            mujoco.mjr_render(rect, self._scn, self._ctx)
+            mujoco.mjr_readPixels(idrgb, zbuf, rect, self._ctx)
+        finally:
+            np.copyto(self._scn.flags, flags)
+
+        seg = self._decode_segmentation(idrgb)
+        depth = _linear_depth(zbuf, near, far)
+        # Background (and the odd edge pixel whose depth sample missed the geometry)
+        # reads the far plane; it carries no measurement, so it becomes 0.
+        depth[(seg == 0) | (depth >= 0.999 * far)] = 0.0
+        # OpenGL rows start at the bottom of the image.
+        return RenderedScene(
+            rgb=np.ascontiguousarray(rgb[::-1]),
+            depth=np.ascontiguousarray(depth[::-1]),
+            seg=np.ascontiguousarray(seg[::-1]),
+            camera=camera,
+            object_ids=dict(self.scene.object_ids),
+        )
+
+    def _set_gl_camera(self, T_wc: np.ndarray, K: np.ndarray, W: int, H: int) -> tuple[float, float]:
+        """Writes the exact view into both eyes of the ``mjvGLCamera``; returns (near, far) [m]."""
+        R_w_mj = T_wc[:3, :3] @ R_MJ_FROM_CV.T  # MuJoCo camera axes in the world
+        pos = T_wc[:3, 3]
+        forward, up = -R_w_mj[:, 2], R_w_mj[:, 1]
+        f, cx, cy = K[0, 0], K[0, 2], K[1, 2]
+        near = float(self._scn.camera[0].frustum_near)
+        far = float(self._scn.camera[0].frustum_far)
+        for gl in self._scn.camera[:2]:
+            gl.pos[:] = pos
+            gl.forward[:] = forward
+            gl.up[:] = up
+            gl.orthographic = 0
+            # Frustum at the near plane in OpenGL camera coordinates (y up): image
+            # row v = 0 is the top edge, column u = W/2 offsets the centre.
+            gl.frustum_top = near * cy / f
+            gl.frustum_bottom = -near * (H - cy) / f
+            gl.frustum_center = near * (W / 2.0 - cx) / f
+            gl.frustum_width = 0.0  # 0: MuJoCo derives left/right from the viewport aspect
+        return near, far
+
+    def _decode_segmentation(self, idrgb: np.ndarray) -> np.ndarray:
+        """Maps MuJoCo's segment colours (scene geom index + 1) to segmentation ids."""
+        code = idrgb[..., 0].astype(np.int64) | (idrgb[..., 1].astype(np.int64) << 8) | (
+            idrgb[..., 2].astype(np.int64) << 16
+        )
+        n = self._scn.ngeom
+        lut = np.zeros(n + 1, dtype=np.int32)  # code 0: nothing drawn
+        geom_ids = self.scene.geom_object_id
+        for g in self._scn.geoms[:n]:
+            if g.segid >= 0 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM and 0 <= g.objid < len(geom_ids):
+                lut[g.segid + 1] = geom_ids[g.objid]
+        if code.max(initial=0) > n:
+            raise SimulationError("segmentation decoding failed: colour codes beyond the scene's geoms")
+        return lut[code]
+
+
+def _linear_depth(zbuf: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Reversed-z depth buffer (1 at ``near``, 0 at ``far``) to z-depth [m], ``float32``."""
+    # glFrustum maps z_eye to NDC z = (A z_eye + B) / -z_eye; MuJoCo's reversed-z
+    # window depth is d = -0.5 * z_ndc + 0.5, so z = B' / (d + A') with
+    # A' = -0.5 A - 0.5 and B' = -0.5 B.
+    zf, zn = np.float32(far), np.float32(near)
+    a = -(zf + zn) / (zf - zn)
+    b = -(np.float32(2) * zf * zn) / (zf - zn)
+    a2, b2 = -0.5 * float(a) - 0.5, -0.5 * float(b)
+    return (b2 / (zbuf.astype(np.float64) + a2)).astype(np.float32)
+
+
+def render_scene(scene: SimScene, camera: Camera) -> RenderedScene:
+    """Renders one view with a renderer that is opened and closed here."""
+    with SceneRenderer(scene) as r:
+        return r.render(camera)
