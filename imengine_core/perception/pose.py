@@ -1,0 +1,547 @@
+"""Goal-pose estimation from the edited image (FoundPose-style template matching + ICP).
+
+Pipeline (paper, appendix "Goal-pose estimation"):
+
+1. Templates: the target mesh under the 48 rotations of the stratified Hopf grid,
+   rendered with the goal image's focal length at the target's observed distance
+   (a layout holding only the target; the table is moved beyond the far plane),
+   each with its known ``T_co``.
+2. Correspondences between each template and the goal crop from a provider:
+   ``sift`` (OpenCV SIFT + Lowe ratio test), ``fpfh`` (Open3D FPFH on template and
+   goal clouds + feature RANSAC; chosen automatically when SIFT finds too few
+   matches, e.g. plain-coloured targets) or ``dinov3`` (dense ViT features).
+3. Lifting: template pixels through the template depth into the object frame
+   ``A_i = T_co⁻¹ a_c``, goal pixels through the aligned depth into the world
+   ``B_i = T_wc b_c``; only depth-consistent pairs are kept (off depth edges, and
+   inside a Kabsch-RANSAC consensus).
+4. Kabsch per template; templates scored by correspondence recall and RMS residual.
+5. The goal cloud (the mask through the aligned depth) is cleaned with DBSCAN;
+   two-stage ICP (Open3D ``registration_icp``): the matched template points, then
+   5000 points sampled on the mesh. The top hypotheses are kept, not only the best.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+import open3d as o3d
+
+from ..assets.asset import Asset
+from ..errors import ImEngineError
+from ..geometry.camera import Camera, backproject
+from ..geometry.hopf import hopf_grid
+from ..geometry.kabsch import kabsch
+from ..geometry.se3 import inv_T, make_T, transform_points
+from ..sim.render import SceneRenderer
+from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
+
+_reg = o3d.pipelines.registration
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """Settings of the goal-pose estimator.
+
+    Attributes:
+        n_sphere: Hopf grid base points; ``n_sphere * n_inplane`` templates.
+        n_inplane: Hopf grid in-plane angles.
+        provider: ``auto`` (SIFT, FPFH when SIFT finds fewer than ``min_matches``), ``sift``, ``fpfh``, ``dinov3``.
+        min_matches: SIFT matches in the best template below which ``auto`` switches to FPFH.
+        ratio: Lowe ratio-test threshold.
+        inlier_threshold: 3D residual [m] of a Kabsch-RANSAC inlier.
+        edge_threshold: a pixel whose depth differs from its 3x3 median by more [m] is not lifted.
+        ransac_iters: Kabsch-RANSAC hypotheses per template.
+        top_k: hypotheses refined by ICP and returned.
+        icp_distance: ICP correspondence distance [m] (stage 1; stage 2 uses half).
+        n_mesh_points: mesh points of the second ICP stage.
+        dbscan_eps: DBSCAN neighbourhood [m] for the goal cloud.
+        dbscan_min_points: DBSCAN core-point count.
+        template_margin: template image side over the projected object diameter.
+        voxel: voxel size [m] of the FPFH clouds.
+        dino_path: local folder of a DINOv2/DINOv3 model (``provider='dinov3'``).
+    """
+
+    n_sphere: int = 6
+    n_inplane: int = 8
+    provider: str = "auto"
+    min_matches: int = 12
+    ratio: float = 0.8
+    inlier_threshold: float = 0.008
+    edge_threshold: float = 0.01
+    ransac_iters: int = 200
+    top_k: int = 3
+    icp_distance: float = 0.01
+    n_mesh_points: int = 5000
+    dbscan_eps: float = 0.008
+    dbscan_min_points: int = 8
+    template_margin: float = 1.15
+    voxel: float = 0.004
+    dino_path: str | None = None
+
+
+@dataclass
+class Template:
+    """One rendered template.
+
+    Attributes:
+        R_co: ``(3, 3)`` object-to-camera rotation of the template.
+        T_co: ``(4, 4)`` object-to-template-camera transform.
+        rgb: ``(S, S, 3) uint8``.
+        depth: ``(S, S) float32`` z-depth [m], 0 off the object.
+        mask: ``(S, S)`` bool.
+        K: ``(3, 3)`` template intrinsics (goal focal length, centred principal point).
+    """
+
+    R_co: np.ndarray
+    T_co: np.ndarray
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+
+
+@dataclass(frozen=True)
+class PoseHypothesis:
+    """A candidate goal pose.
+
+    Attributes:
+        T_wo: ``(4, 4)`` object-to-world pose.
+        score: ranking score (ICP fitness × template recall, higher is better).
+        rmse: final ICP inlier RMS [m].
+        fitness: final ICP fitness (fraction of mesh points with a goal point within range).
+        provider: correspondence provider of the initial pose.
+        template: index of the template it started from.
+        n_inliers: Kabsch-RANSAC inliers of that template.
+        kabsch_rmse: residual [m] of the template's Procrustes pose.
+    """
+
+    T_wo: np.ndarray
+    score: float
+    rmse: float
+    fitness: float
+    provider: str
+    template: int
+    n_inliers: int
+    kabsch_rmse: float
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["T_wo"] = np.asarray(self.T_wo).tolist()
+        return d
+
+
+# ----------------------------------------------------------------------------- templates
+
+
+def render_templates(asset: Asset, focal: float, distance: float, rotations: np.ndarray,
+                     R_wc: np.ndarray | None = None, margin: float = 1.15) -> list[Template]:
+    """Renders the target alone under each rotation ``R_co`` at ``distance`` on the optical axis.
+
+    Args:
+        asset: the target asset.
+        focal: focal length [px] of the goal image (templates share its scale).
+        distance: z of the object origin in the template camera [m].
+        rotations: ``(M, 3, 3)`` object-to-camera rotations.
+        R_wc: camera orientation in the world (lighting as in the goal view); it must look
+            downwards. Default: the paper's 45° pitch view along -x.
+        margin: image side over the projected bounding-sphere diameter.
+    """
+    centre = asset.mesh.bounding_sphere.primitive.center
+    radius = float(asset.mesh.bounding_sphere.primitive.radius)
+    S = int(np.clip(np.ceil(margin * 2 * radius * focal / max(distance - radius, 1e-3)), 32, 1024))
+    K = np.array([[focal, 0, S / 2], [0, focal, S / 2], [0, 0, 1.0]])
+    if R_wc is None:
+        from ..sim.view import view_axes
+
+        R_wc = np.stack(view_axes(180.0, 45.0), axis=1)
+    # The layout type always holds a table (top at z = 0). The template camera sits
+    # 3 m below it, looking downwards as the goal view does, so the table is behind it
+    # and out of view (far-away tables would stretch MuJoCo's extent-relative clip planes).
+    T_wc = make_T(R_wc, [0.0, 0.0, -3.0])
+    if R_wc[2, 2] > -0.2:
+        raise ImEngineError("templates: the goal view must look downwards (R_wc forward z < -0.2)")
+    cam = Camera(K=K, T_cw=inv_T(T_wc), width=S, height=S)
+    layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))])
+    spec = build_spec(layout, offscreen=(S, S))
+    spec.visual.quality.shadowsize = 512  # small images need no 4k shadow map
+    sim = compile_scene(layout, spec)
+    import mujoco
+
+    out = []
+    with SceneRenderer(sim) as r:
+        for R_co in rotations:
+            # Object origin placed so the bounding-sphere centre sits on the optical axis.
+            t_co = np.array([0.0, 0.0, distance]) - R_co @ centre
+            T_co = make_T(R_co, t_co)
+            sim.set_object_pose("target", T_wc @ T_co)
+            mujoco.mj_forward(sim.model, sim.data)
+            v = r.render(cam)
+            m = v.seg == sim.object_ids["target"]
+            out.append(Template(R_co, T_co, v.rgb, np.where(m, v.depth, 0.0).astype(np.float32), m, K))
+    return out
+
+
+# ----------------------------------------------------------------------------- correspondences
+
+
+@dataclass
+class GoalView:
+    """The goal observation a provider matches against (a crop of the edited image).
+
+    Attributes:
+        rgb: ``(h, w, 3) uint8`` crop.
+        depth: ``(h, w)`` aligned depth [m] of the crop.
+        mask: ``(h, w)`` target mask of the crop.
+        K: ``(3, 3)`` crop intrinsics.
+        T_wc: ``(4, 4)`` camera-to-world.
+        cloud_w: ``(N, 3)`` goal cloud in the world [m] (DBSCAN-cleaned).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+    T_wc: np.ndarray
+    cloud_w: np.ndarray
+
+
+class CorrespondenceProvider(Protocol):
+    """Gives pixel correspondences ``(uv_template (N, 2), uv_goal (N, 2))`` [px] per template,
+    or 3D pairs directly (``pairs3d``) for geometric providers."""
+
+    name: str
+
+    def prepare(self, goal: GoalView) -> None: ...
+
+    def match(self, template: Template, goal: GoalView) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+class SiftProvider:
+    """OpenCV SIFT on template and goal crop (inside masks), Lowe ratio test."""
+
+    name = "sift"
+
+    def __init__(self, ratio: float = 0.8):
+        self.ratio = ratio
+        self.sift = cv2.SIFT_create()
+        self.matcher = cv2.BFMatcher(cv2.NORM_L2)
+        self.n_goal = 0
+
+    def _detect(self, rgb, mask):
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        kp, des = self.sift.detectAndCompute(gray, mask.astype(np.uint8) * 255)
+        uv = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2)
+        return uv, des
+
+    def prepare(self, goal: GoalView) -> None:
+        self.goal_uv, self.goal_des = self._detect(goal.rgb, goal.mask)
+        self.n_goal = len(self.goal_uv)
+
+    def match(self, template: Template, goal: GoalView) -> tuple[np.ndarray, np.ndarray]:
+        uv_t, des_t = self._detect(template.rgb, template.mask)
+        if des_t is None or self.goal_des is None or len(uv_t) < 2 or self.n_goal < 2:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        knn = self.matcher.knnMatch(des_t, self.goal_des, k=2)
+        good = [m[0] for m in knn if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
+        it = np.array([m.queryIdx for m in good], dtype=int)
+        ig = np.array([m.trainIdx for m in good], dtype=int)
+        return uv_t[it].reshape(-1, 2), self.goal_uv[ig].reshape(-1, 2)
+
+
+class DinoProvider:
+    """Dense ViT patch features (DINOv2/DINOv3 via ``transformers``), mutual nearest neighbours in masks."""
+
+    name = "dinov3"
+
+    def __init__(self, model_path: str | Path, device: str = "cpu", side: int = 224):
+        from transformers import AutoModel
+
+        path = Path(model_path)
+        if not path.is_dir():
+            raise ImEngineError(f"dinov3 provider: model_path '{path}' is not a folder")
+        self.model = AutoModel.from_pretrained(path, local_files_only=True).to(device).eval()
+        cfg = self.model.config
+        self.patch = int(cfg.patch_size)
+        self.n_reg = int(getattr(cfg, "num_register_tokens", 0) or 0)
+        self.side = side - side % self.patch
+        self.device = device
+        self.n_goal = 0
+
+    def features(self, rgb: np.ndarray) -> tuple[np.ndarray, int, float, float]:
+        """Unit-norm patch features ``(g*g, C)``, the grid side ``g`` and the pixel scales."""
+        import torch
+
+        h, w = rgb.shape[:2]
+        x = cv2.resize(rgb, (self.side, self.side), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+        x = (x - np.array([0.485, 0.456, 0.406], np.float32)) / np.array([0.229, 0.224, 0.225], np.float32)
+        t = torch.from_numpy(x.transpose(2, 0, 1)[None]).to(self.device)
+        with torch.no_grad():
+            hs = self.model(pixel_values=t).last_hidden_state[0]
+        g = self.side // self.patch
+        f = hs[-g * g:].float().cpu().numpy()
+        f /= np.linalg.norm(f, axis=1, keepdims=True) + 1e-9
+        return f, g, w / self.side, h / self.side
+
+    def _masked(self, rgb, mask):
+        f, g, sx, sy = self.features(rgb)
+        ii, jj = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
+        uv = np.stack([(jj.ravel() + 0.5) * self.patch * sx, (ii.ravel() + 0.5) * self.patch * sy], axis=1)
+        inside = mask[np.clip(uv[:, 1].astype(int), 0, mask.shape[0] - 1), np.clip(uv[:, 0].astype(int), 0, mask.shape[1] - 1)]
+        return f[inside], uv[inside]
+
+    def prepare(self, goal: GoalView) -> None:
+        self.goal_f, self.goal_uv = self._masked(goal.rgb, goal.mask)
+        self.n_goal = len(self.goal_uv)
+
+    def match(self, template: Template, goal: GoalView) -> tuple[np.ndarray, np.ndarray]:
+        f_t, uv_t = self._masked(template.rgb, template.mask)
+        if len(f_t) == 0 or self.n_goal == 0:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        sim = f_t @ self.goal_f.T
+        a = sim.argmax(axis=1)
+        b = sim.argmax(axis=0)
+        mutual = b[a] == np.arange(len(f_t))
+        return uv_t[mutual], self.goal_uv[a[mutual]]
+
+
+def _o3d_cloud(p: np.ndarray) -> o3d.geometry.PointCloud:
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(p, dtype=np.float64)))
+
+
+def _fpfh(pc: o3d.geometry.PointCloud, voxel: float):
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 3, max_nn=30))
+    return _reg.compute_fpfh_feature(pc, o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 6, max_nn=100))
+
+
+def fpfh_pairs(template: Template, goal: GoalView, voxel: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """3D pairs ``(A_obj (N, 3), B_world (N, 3))`` from FPFH + feature RANSAC (Open3D)."""
+    a = transform_points(inv_T(template.T_co), backproject(template.depth, template.K, template.mask))
+    if len(a) < 10 or len(goal.cloud_w) < 10:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    src = _o3d_cloud(a).voxel_down_sample(voxel)
+    dst = _o3d_cloud(goal.cloud_w).voxel_down_sample(voxel)
+    fs, fd = _fpfh(src, voxel), _fpfh(dst, voxel)
+    o3d.utility.random.seed(seed)
+    res = _reg.registration_ransac_based_on_feature_matching(
+        src, dst, fs, fd, True, 2.0 * voxel, _reg.TransformationEstimationPointToPoint(False), 3,
+        [_reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), _reg.CorrespondenceCheckerBasedOnDistance(2.0 * voxel)],
+        _reg.RANSACConvergenceCriteria(3000, 0.999),
+    )
+    c = np.asarray(res.correspondence_set, dtype=int).reshape(-1, 2)
+    return np.asarray(src.points)[c[:, 0]], np.asarray(dst.points)[c[:, 1]]
+
+
+# ----------------------------------------------------------------------------- registration
+
+
+def _edge_free(depth: np.ndarray, mask: np.ndarray, thr: float) -> np.ndarray:
+    med = cv2.medianBlur(depth.astype(np.float32), 3)
+    return mask & (depth > 0) & (np.abs(depth - med) < thr)
+
+
+def _lift(uv: np.ndarray, depth: np.ndarray, ok: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera points ``(N, 3)`` of pixels ``uv`` and a validity flag ``(N,)``."""
+    c = np.clip(np.floor(uv[:, 0]).astype(int), 0, depth.shape[1] - 1)
+    r = np.clip(np.floor(uv[:, 1]).astype(int), 0, depth.shape[0] - 1)
+    z = depth[r, c].astype(float)
+    valid = ok[r, c]
+    p = np.stack([(uv[:, 0] - K[0, 2]) * z / K[0, 0], (uv[:, 1] - K[1, 2]) * z / K[1, 1], z], axis=1)
+    return p, valid
+
+
+def ransac_kabsch(A: np.ndarray, B: np.ndarray, thr: float, iters: int, rng: np.random.Generator):
+    """Kabsch inside a 3-point RANSAC; returns ``(RigidFit | None, inlier mask)``.
+
+    The minimal-sample hypotheses are solved together (batched SVD, same
+    reflection guard as ``geometry.kabsch``); the consensus set is refit with ``kabsch``.
+    """
+    n = len(A)
+    if n < 3:
+        return None, np.zeros(n, bool)
+    idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(iters)])
+    a, b = A[idx], B[idx]  # (I, 3, 3)
+    a0, b0 = a - a.mean(1, keepdims=True), b - b.mean(1, keepdims=True)
+    H = a0.transpose(0, 2, 1) @ b0
+    U, _, Vt = np.linalg.svd(H)
+    V = Vt.transpose(0, 2, 1)
+    d = np.sign(np.linalg.det(V @ U.transpose(0, 2, 1)))
+    D = np.zeros((iters, 3, 3))
+    D[:, 0, 0] = D[:, 1, 1] = 1.0
+    D[:, 2, 2] = np.where(d == 0, 1.0, d)
+    R = V @ D @ U.transpose(0, 2, 1)
+    t = b.mean(1) - np.einsum("kij,kj->ki", R, a.mean(1))
+    res = np.linalg.norm(np.einsum("kij,nj->kni", R, A) + t[:, None] - B[None], axis=2)
+    counts = (res < thr).sum(1)
+    best = res[int(np.argmax(counts))] < thr
+    if best.sum() < 3:
+        return None, best
+    for _ in range(2):
+        f = kabsch(A[best], B[best])
+        inl = np.linalg.norm(transform_points(f.T, A) - B, axis=1) < thr
+        if inl.sum() < 3:
+            break
+        best = inl
+    return kabsch(A[best], B[best]), best
+
+
+def goal_cloud(depth: np.ndarray, mask: np.ndarray, camera: Camera, eps: float, min_points: int,
+               edge_threshold: float) -> np.ndarray:
+    """World points ``(N, 3)`` of the mask through the aligned depth, largest DBSCAN cluster kept."""
+    ok = _edge_free(depth, mask, edge_threshold)
+    p = transform_points(camera.T_wc, backproject(depth, camera.K, ok))
+    if len(p) < min_points:
+        raise ImEngineError("pose: the target mask has too few pixels with depth")
+    labels = np.asarray(_o3d_cloud(p).cluster_dbscan(eps=eps, min_points=min_points))
+    if (labels >= 0).any():
+        p = p[labels == np.bincount(labels[labels >= 0]).argmax()]
+    return p
+
+
+def icp(source: np.ndarray, target: np.ndarray, T_init: np.ndarray, dist: float, iters: int = 50):
+    """Point-to-point ICP (Open3D); returns the ``RegistrationResult``."""
+    return _reg.registration_icp(
+        _o3d_cloud(source), _o3d_cloud(target), dist, T_init,
+        _reg.TransformationEstimationPointToPoint(), _reg.ICPConvergenceCriteria(max_iteration=iters),
+    )
+
+
+def visible_points(points_o: np.ndarray, T_wo: np.ndarray, camera_pos_w: np.ndarray) -> np.ndarray:
+    """Object-frame points ``(N, 3)`` facing the camera under ``T_wo`` (Open3D hidden-point removal)."""
+    pw = transform_points(T_wo, points_o)
+    diam = float(np.linalg.norm(pw.max(0) - pw.min(0)))
+    dist = float(np.linalg.norm(pw.mean(0) - camera_pos_w))
+    _, idx = _o3d_cloud(pw).hidden_point_removal(camera_pos_w.astype(float), 100.0 * max(diam, dist))
+    return points_o[np.asarray(idx, dtype=int)]
+
+
+@dataclass
+class PoseResult:
+    """Output of ``estimate_pose``: hypotheses best-first plus diagnostics."""
+
+    hypotheses: list[PoseHypothesis]
+    provider: str
+    timings: dict[str, float] = field(default_factory=dict)
+    n_goal_points: int = 0
+
+    @property
+    def best(self) -> PoseHypothesis:
+        return self.hypotheses[0]
+
+
+def estimate_pose(
+    image: np.ndarray,
+    mask: np.ndarray,
+    depth: np.ndarray,
+    camera: Camera,
+    asset: Asset,
+    config: PoseConfig = PoseConfig(),
+    seed: int = 0,
+) -> PoseResult:
+    """World pose of the target from the edited image, its mask and the aligned depth.
+
+    Args:
+        image: ``(H, W, 3) uint8`` edited image.
+        mask: ``(H, W)`` bool target mask in the edited image.
+        depth: ``(H, W)`` aligned metric depth [m].
+        camera: the goal view (the render's ``K``, ``T_cw``).
+        asset: the target asset (mesh in its object frame).
+        config: estimator settings.
+        seed: random seed of the RANSAC stages.
+
+    Returns:
+        ``PoseResult`` whose ``hypotheses`` (at most ``top_k``) are sorted by score.
+    """
+    t0 = time.perf_counter()
+    tim: dict[str, float] = {}
+    rng = np.random.default_rng(seed)
+    mask = np.asarray(mask, bool)
+    if mask.shape != depth.shape or mask.shape != image.shape[:2]:
+        raise ImEngineError(f"pose: image {image.shape}, mask {mask.shape} and depth {depth.shape} must match")
+    if mask.sum() < 30:
+        raise ImEngineError(f"pose: target mask has only {int(mask.sum())} pixels")
+    cloud = goal_cloud(depth, mask, camera, config.dbscan_eps, config.dbscan_min_points, config.edge_threshold)
+    ys, xs = np.nonzero(mask)
+    pad = 4
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, mask.shape[1])
+    Kc = camera.K.copy()
+    Kc[0, 2] -= x0
+    Kc[1, 2] -= y0
+    gv = GoalView(np.ascontiguousarray(image[y0:y1, x0:x1]), depth[y0:y1, x0:x1], mask[y0:y1, x0:x1], Kc,
+                  camera.T_wc, cloud)
+    ok_goal = _edge_free(gv.depth, gv.mask, config.edge_threshold)
+    tim["goal_cloud"] = time.perf_counter() - t0
+
+    t = time.perf_counter()
+    radius = float(asset.mesh.bounding_sphere.primitive.radius)
+    c_c = transform_points(camera.T_cw, cloud)
+    distance = float(np.median(c_c[:, 2])) + 0.5 * radius
+    templates = render_templates(asset, float(camera.K[0, 0]), distance, hopf_grid(config.n_sphere, config.n_inplane),
+                                 R_wc=camera.T_wc[:3, :3], margin=config.template_margin)
+    tim["templates"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    provider_name = config.provider
+    cands = []
+    if provider_name in ("auto", "sift", "dinov3"):
+        prov = SiftProvider(config.ratio) if provider_name != "dinov3" else DinoProvider(config.dino_path or "")
+        prov.prepare(gv)
+        n_goal = max(prov.n_goal, 1)
+        for m, tpl in enumerate(templates):
+            uv_t, uv_g = prov.match(tpl, gv)
+            ok_t = _edge_free(tpl.depth, tpl.mask, config.edge_threshold)
+            a_c, va = _lift(uv_t, tpl.depth, ok_t, tpl.K)
+            b_c, vb = _lift(uv_g, gv.depth, ok_goal, gv.K)
+            v = va & vb
+            A = transform_points(inv_T(tpl.T_co), a_c[v])
+            B = transform_points(camera.T_wc, b_c[v])
+            cands.append((m, A, B, n_goal))
+        best_n = max((len(c[1]) for c in cands), default=0)
+        if provider_name == "auto":
+            provider_name = "sift"
+            if best_n < config.min_matches:
+                provider_name, cands = "fpfh", []
+    if provider_name == "fpfh":
+        n_goal = max(len(_o3d_cloud(cloud).voxel_down_sample(config.voxel).points), 1)
+        for m, tpl in enumerate(templates):
+            A, B = fpfh_pairs(tpl, gv, config.voxel, seed + m)
+            cands.append((m, A, B, n_goal))
+    if provider_name not in ("sift", "fpfh", "dinov3"):
+        raise ImEngineError(f"pose: unknown correspondence provider '{config.provider}'")
+
+    scored = []
+    for m, A, B, n_goal in cands:
+        fit, inl = ransac_kabsch(A, B, config.inlier_threshold, config.ransac_iters, rng)
+        if fit is None:
+            continue
+        recall = inl.sum() / n_goal
+        score = recall * np.exp(-fit.rmse / config.inlier_threshold)
+        scored.append((score, m, fit, A[inl], int(inl.sum())))
+    tim["matching"] = time.perf_counter() - t
+    if not scored:
+        raise ImEngineError(f"pose: no template gave a consistent registration (provider {provider_name})")
+    scored.sort(key=lambda s: -s[0])
+
+    t = time.perf_counter()
+    mesh_pts = asset.sample_surface(config.n_mesh_points, seed=seed)
+    cam_pos = camera.T_wc[:3, 3]
+    hyps = []
+    for score, m, fit, A_in, n_in in scored[: config.top_k]:
+        r1 = icp(A_in, cloud, fit.T, config.icp_distance)
+        T = r1.transformation
+        # Deviation from the paper: of the 5000 mesh points only those visible from the
+        # camera at the stage-1 pose take part, since the goal cloud holds one side only.
+        vis = visible_points(mesh_pts, T, cam_pos)
+        r2 = icp(vis, cloud, T, 0.5 * config.icp_distance)
+        T = r2.transformation
+        hyps.append(PoseHypothesis(np.asarray(T).copy(), float(r2.fitness * (0.5 + 0.5 * min(score / scored[0][0], 1.0))),
+                                   float(r2.inlier_rmse), float(r2.fitness), provider_name, m, n_in, fit.rmse))
+    hyps.sort(key=lambda h: -h.score)
+    tim["icp"] = time.perf_counter() - t
+    tim["total"] = time.perf_counter() - t0
+    return PoseResult(hyps, provider_name, tim, len(cloud))
