@@ -94,3 +94,30 @@ def fit_to_resolution(image: np.ndarray, width: int, height: int, policy: str = 
     out = cv2.resize(img, (width, height), interpolation=interp)
     info["resized"] = True
     return out, info
+
+
+def make_editor(config=None, *, layout=None, relation: str | None = None, record_dir=None) -> Editor:
+    """The editor backend ``config.backend`` names.
+
+    Args:
+        config: an ``EditorConfig`` (default: the benchmark defaults, ``simulated``).
+        layout: the scene's ``SceneLayout`` (simulated backend only).
+        relation: the scene's goal relation (simulated backend only).
+        record_dir: folder of the sealed evaluation record (simulated backend only).
+
+    Raises:
+        EditError: the simulated backend lacks its scene arguments.
+    """
+    from .config import EditorConfig
+
+    config = config or EditorConfig()
+    if config.backend == "gemini":
+        from .gemini import GeminiEditor
+
+        return GeminiEditor(config.gemini)
+    missing = [n for n, v in (("layout", layout), ("relation", relation), ("record_dir", record_dir)) if v is None]
+    if missing:
+        raise EditError(f"the simulated editor needs {', '.join(missing)}")
+    from .simulated import SimulatedGoalEditor
+
+    return SimulatedGoalEditor(layout, relation, record_dir, config)

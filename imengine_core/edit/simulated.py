@@ -152,14 +152,23 @@ class SimulatedGoalEditor:
         return T, scale
 
     def _alter_anchor(self, rng: np.random.Generator) -> np.ndarray:
-        """``T_alter``: a world-frame move of the anchor (horizontal shift, yaw about its centre)."""
+        """``T_alter``: a world-frame move of the anchor about its centre.
+
+        A table-standing anchor slides horizontally and turns about world z; a
+        wall-mounted one (the relation needs a wall at x < 0) slides within the
+        wall plane (y, z) and turns about world x, so it never enters the wall.
+        """
         f = self.config.faults
         shift = rng.uniform(*f.anchor_shift_m)
         phi = rng.uniform(0.0, 2 * np.pi)
-        yaw = np.radians(rng.uniform(*f.anchor_rotation_deg)) * rng.choice([-1.0, 1.0])
+        angle = np.radians(rng.uniform(*f.anchor_rotation_deg)) * rng.choice([-1.0, 1.0])
+        if self.relation.needs_wall:
+            axis, direction = np.array([1.0, 0.0, 0.0]), np.array([0.0, np.cos(phi), np.sin(phi)])
+        else:
+            axis, direction = np.array([0.0, 0.0, 1.0]), np.array([np.cos(phi), np.sin(phi), 0.0])
         center_w = transform_points(self._anchor.T_wo, _center_o(self._anchor.asset)[None])[0]
-        T = rotate_about(np.eye(4), rot_axis_angle(np.array([0.0, 0.0, 1.0]), float(yaw)), center_w)
-        T[:3, 3] += shift * np.array([np.cos(phi), np.sin(phi), 0.0])
+        T = rotate_about(np.eye(4), rot_axis_angle(axis, float(angle)), center_w)
+        T[:3, 3] += shift * direction
         return T
 
     def _layout(self, target_asset: Asset, T_wo: np.ndarray, T_wa: np.ndarray) -> SceneLayout:

@@ -199,3 +199,20 @@ def test_fault_infeasible_goal(scene, tmp_path, kind):
     else:
         assert not touching(sim, "target", tol=0.0)
         assert rec.T_wo_depicted[2, 3] > rec.T_wo_goal[2, 3] + 0.02
+
+
+def test_make_editor_and_record_errors(scene, tmp_path):
+    from imengine_core.edit.protocol import EditError, Editor, make_editor
+    from imengine_core.evaluation.record import RecordError, decode_mask, encode_mask
+
+    layout, _ = scene
+    ed = make_editor(EditorConfig(), layout=layout, relation=RELATION, record_dir=tmp_path)
+    assert isinstance(ed, SimulatedGoalEditor) and isinstance(ed, Editor)
+    with pytest.raises(EditError, match="record_dir"):
+        make_editor(EditorConfig(), layout=layout, relation=RELATION)
+    with pytest.raises(EditError, match="target"):
+        SimulatedGoalEditor(SceneLayout(objects=layout.objects[:1]), RELATION, tmp_path)
+    with pytest.raises(RecordError, match="no evaluation record"):
+        read_record(tmp_path / "nowhere")
+    m = np.random.default_rng(0).random((37, 53)) > 0.5
+    assert np.array_equal(decode_mask(encode_mask(m)), m)
