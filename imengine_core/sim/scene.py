@@ -233,11 +233,14 @@ def _wood_texture(size: int = 1024, planks: int = 4, seed: int = 7) -> np.ndarra
     plank = np.floor(y * planks).astype(int)
     phase = rng.uniform(0, 2 * np.pi, planks)[plank]
     tone = rng.uniform(0.92, 1.06, planks)[plank]
-    warp = 0.6 * np.sin(2 * np.pi * (1.5 * x + phase / 3)) + 0.25 * np.sin(2 * np.pi * (5 * x + phase))
+    # Integer frequencies along x and a periodic (FFT-filtered) streak noise: the tile
+    # repeats without a visible seam.
+    warp = 0.6 * np.sin(2 * np.pi * (1 * x + phase / 3)) + 0.25 * np.sin(2 * np.pi * (5 * x + phase))
     grain = 0.5 + 0.5 * np.sin(2 * np.pi * (130 * y + warp + phase))
-    fine = rng.normal(0.0, 1.0, (size, size))
-    fine = np.cumsum(fine, axis=1)  # streaks along the plank
-    fine = (fine - fine.mean(axis=1, keepdims=True)) / (fine.std(axis=1, keepdims=True) + 1e-9)
+    fy, fx = np.fft.fftfreq(size)[:, None] * size, np.fft.fftfreq(size)[None, :] * size
+    streaks = np.exp(-(fx / 3.0) ** 2 - (fy / 200.0) ** 2)  # long along x, thin across
+    fine = np.real(np.fft.ifft2(np.fft.fft2(rng.normal(0.0, 1.0, (size, size))) * streaks))
+    fine /= fine.std() + 1e-12
     shade = tone * (0.86 + 0.09 * grain + 0.03 * np.clip(fine, -2, 2))
     seam = np.abs((y * planks) - np.round(y * planks)) * size / planks < 1.5
     shade = np.where(seam, shade * 0.72, shade)
