@@ -67,7 +67,8 @@ class FaultConfig(_Strict):
     Attributes:
         anchor_altered: move and turn the anchor in the edited image.
         anchor_shift_m: range of the anchor's horizontal displacement [m].
-        anchor_rotation_deg: range of the anchor's yaw change [deg] (random sign).
+        anchor_rotation_deg: range of the anchor's rotation about its centre [deg] (random sign; about
+            world z, or world x for wall-mounted anchors).
         image_shift: translate the whole edited image.
         image_shift_px: range of the shift length [px] (random direction).
         infeasible_goal: depict a goal that penetrates the anchor or floats.
