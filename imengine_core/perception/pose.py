@@ -69,7 +69,7 @@ class PoseConfig:
     n_sphere: int = 6
     n_inplane: int = 8
     provider: str = "auto"
-    min_matches: int = 12
+    min_matches: int = 6
     ratio: float = 0.8
     inlier_threshold: float = 0.008
     edge_threshold: float = 0.01

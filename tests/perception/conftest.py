@@ -97,9 +97,9 @@ class GoalScene:
     T_wo_start: np.ndarray
 
 
-def layout_for(target, anchor, T_wo) -> SceneLayout:
+def layout_for(target, anchor, T_wo, T_wa=T_WA) -> SceneLayout:
     return SceneLayout(objects=[
-        SceneObject("anchor", anchor, T_WA, fixed=True),
+        SceneObject("anchor", anchor, T_wa, fixed=True),
         SceneObject("target", target, T_wo, fixed=False),
     ])
 

@@ -1,0 +1,70 @@
+import time
+
+import numpy as np
+import pytest
+
+from imengine_core.edit.photometric import corrupt
+from imengine_core.geometry.hopf import hopf_grid
+from imengine_core.geometry.se3 import pose_error
+from imengine_core.perception.alignment import align_depth, visible_anchor_mask
+from imengine_core.perception.depth import SimulatedDepth
+from imengine_core.perception.pose import PoseConfig, estimate_pose, render_templates
+from imengine_core.perception.segmentation import AppearanceModel, mask_iou, segment_target_classic
+
+
+@pytest.fixture(scope="module")
+def edited(goal_scene):
+    img, _ = corrupt(goal_scene.goal.rgb, np.random.default_rng(1))
+    return img
+
+
+@pytest.fixture(scope="module")
+def templates(goal_scene):
+    g = goal_scene
+    return render_templates(g.target, float(g.camera.K[0, 0]), 0.45, hopf_grid(), R_wc=g.camera.T_wc[:3, :3])
+
+
+def test_templates_have_known_pose(templates, goal_scene):
+    assert len(templates) == 48
+    t = templates[5]
+    assert t.mask.sum() > 1000
+    # The template depth is the mesh seen under T_co: its points lie on the mesh.
+    from imengine_core.geometry.camera import backproject
+    from imengine_core.geometry.se3 import inv_T, transform_points
+
+    p_o = transform_points(inv_T(t.T_co), backproject(t.depth, t.K, t.mask))
+    import open3d as o3d
+
+    mesh = goal_scene.target.mesh
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(p_o.astype(np.float32))).numpy()
+    assert np.percentile(d, 90) < 0.001
+
+
+def test_classic_segmentation_iou(goal_scene, edited, templates):
+    g = goal_scene
+    bg = ~g.s0.mask("target")
+    app = AppearanceModel([t.rgb for t in templates[::4]], [t.mask for t in templates[::4]], g.s0.rgb, bg)
+    mask = segment_target_classic(edited, g.s0.rgb, g.s0.mask("target"), app)
+    iou = mask_iou(mask, g.goal.mask("target"))
+    assert iou >= 0.9, iou
+
+
+def test_pose_from_simulated_aligned_depth(goal_scene, edited):
+    g = goal_scene
+    fg = g.goal.mask("target")
+    dm = SimulatedDepth().estimate(edited, {"depth": g.goal.depth}, np.random.default_rng(0))
+    al = align_depth(dm, g.s0.depth, visible_anchor_mask(g.s0.mask("anchor"), fg))
+    assert al.accepted
+    t0 = time.perf_counter()
+    res = estimate_pose(edited, fg, al.apply(dm), g.camera, g.target, PoseConfig())
+    elapsed = time.perf_counter() - t0
+    print(f"pose: {elapsed:.2f} s {res.timings}")
+    assert res.provider == "sift"
+    assert 1 <= len(res.hypotheses) <= 3
+    assert all(a.score >= b.score for a, b in zip(res.hypotheses, res.hypotheses[1:]))
+    dt, dr = pose_error(res.best.T_wo, g.T_wo_goal)
+    print(f"pose error: {dt * 1000:.2f} mm, {dr:.2f} deg")
+    assert dt < 0.003 and dr < 2.0, (dt, dr)
+    assert elapsed < 10.0
