@@ -59,7 +59,7 @@ def leaning_pose(target: Asset, anchor: Asset, k: int, theta: float, y: float, s
     R = R0 @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])  # the plate is round: spin about its axis
     V = hull.vertices @ R.T
     t = np.array([0.0, y, floor + 2e-4 - V[:, 2].min()])
-    front, back = rail_regions(anchor, k + 1), rail_regions(anchor, k)
+    front = rail_regions(anchor, k + 1)
     x_lo, x_hi = A.points[f"rail{k}"][0], A.points[f"rail{k + 1}"][0]
     # Slide the plate toward +x from behind its slot until it first meets the front rail
     # (coarse steps), then bisect that step down to the contact.
