@@ -75,13 +75,13 @@ def surface_region(
     """
     pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
     pts = np.vstack([np.asarray(pts), np.asarray(mesh.vertices)])
-    keep = ~_inside_any(occluders, pts)
+    keep = ~points_inside(occluders, pts)
     if keep.sum() < 4:
         raise AssetError("part is entirely buried in its neighbours; no exposed surface for its region")
     return region_from_points(pts[keep], pad=pad)
 
 
-def _inside_any(meshes: list[trimesh.Trimesh], pts: np.ndarray) -> np.ndarray:
+def points_inside(meshes: list[trimesh.Trimesh], pts: np.ndarray) -> np.ndarray:
     """``(N,)`` bool: which points lie inside any of the watertight ``meshes`` (Open3D ray casting)."""
     inside = np.zeros(len(pts), dtype=bool)
     if not meshes:

@@ -39,7 +39,7 @@ class PaperCupParams(AssetParams):
     wall: float = Field(0.0008, ge=0.0006, le=0.0012)
     rim_radius: float = Field(0.0016, ge=0.0012, le=0.0020)
     base_recess: float = Field(0.005, ge=0.003, le=0.008)
-    paper_areal_density: float = Field(0.36, ge=0.32, le=0.42)  # cupstock + PE coating
+    paper_areal_density: float = Field(0.42, ge=0.36, le=0.48)  # cupstock + PE coating
     palette: int = Field(0, ge=0, le=len(_PALETTES) - 1)
     stripes: int = Field(8, ge=4, le=12)
 

@@ -33,8 +33,8 @@ _PALETTES = (
 class SprayBottleParams(AssetParams):
     """Bottle dimensions [m], fill fraction and pump mass [kg]."""
 
-    body_radius: float = Field(0.034, ge=0.030, le=0.038)
-    body_height: float = Field(0.15, ge=0.13, le=0.17)
+    body_radius: float = Field(0.033, ge=0.030, le=0.036)
+    body_height: float = Field(0.15, ge=0.13, le=0.165)
     shoulder_height: float = Field(0.022, ge=0.015, le=0.030)
     neck_radius: float = Field(0.013, ge=0.011, le=0.015)
     collar_height: float = Field(0.015, ge=0.012, le=0.018)
@@ -43,7 +43,7 @@ class SprayBottleParams(AssetParams):
     head_height: float = Field(0.017, ge=0.014, le=0.020)
     nozzle_length: float = Field(0.009, ge=0.006, le=0.012)
     wall: float = Field(0.0006, ge=0.0004, le=0.0008)
-    fill: float = Field(0.85, ge=0.75, le=0.95)
+    fill: float = Field(0.8, ge=0.7, le=0.9)
     pump_mass: float = Field(0.02, ge=0.015, le=0.03)
     palette: int = Field(0, ge=0, le=len(_PALETTES) - 1)
     label_bands: int = Field(3, ge=1, le=6)
