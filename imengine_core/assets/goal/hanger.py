@@ -14,7 +14,7 @@ from ...geometry.se3 import rot_x
 from ..asset import Annotations, AssetDesign, CollisionPart, VisualPart
 from ..primitives import arc_points, polyline_capsules
 from ..registry import AssetParams, register
-from .mug import com_of
+from ..rest import pieces_com
 
 
 class HangerParams(AssetParams):
@@ -39,7 +39,7 @@ def make_hanger(p: HangerParams) -> AssetDesign:
     c = top + [p.hook_radius, 0.0, 0.0]
     hook = np.vstack([neck, arc_points(c, p.hook_radius, np.pi, -np.pi / 4, 12)])
     pieces = polyline_capsules(body, r) + polyline_capsules(hook, r)
-    com = com_of(pieces)
+    com = pieces_com(pieces)
     ann = Annotations(
         points={"hook_center": c, "hook_top": c + [0.0, 0.0, p.hook_radius], "hook_tip": hook[-1], "neck": neck,
                 "com": com},

@@ -21,6 +21,7 @@ from ..primitives import (
     with_cylindrical_uv,
 )
 from ..registry import AssetParams, register
+from ..rest import pieces_com
 
 
 class MugParams(AssetParams):
@@ -33,13 +34,6 @@ class MugParams(AssetParams):
     handle_bottom: float = Field(0.30, ge=0.25, le=0.35, description="lower handle attachment, fraction of height")
     mass: float = Field(0.32, ge=0.25, le=0.40, description="mass [kg]")
     stripes: int = Field(6, ge=4, le=10, description="number of colour stripes on the cup")
-
-
-def com_of(pieces: list[trimesh.Trimesh]) -> np.ndarray:
-    """Centre of mass ``(3,)`` [m] of convex pieces of uniform density (as the simulator assigns mass)."""
-    vols = np.array([p.volume for p in pieces])
-    cents = np.array([p.center_mass for p in pieces])
-    return (vols[:, None] * cents).sum(axis=0) / vols.sum()
 
 
 def handle_arc(p: MugParams) -> tuple[np.ndarray, float, float, float]:
@@ -88,7 +82,7 @@ def make_mug(p: MugParams) -> AssetDesign:
         Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
         pieces.append(box((w, seg_w, H), center=Rz @ np.array([R - w / 2, 0, H / 2]), R=Rz))
     pieces += handle
-    com = com_of(pieces)
+    com = pieces_com(pieces)
 
     ann = Annotations(
         points={

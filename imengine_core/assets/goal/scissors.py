@@ -16,7 +16,7 @@ from pydantic import Field
 from .. import primitives as P
 from ..asset import Annotations, AssetDesign, CollisionPart, VisualPart
 from ..registry import AssetParams, register
-from .test_tube import pieces_com
+from ..rest import pieces_com
 
 LOOP_SIDES = 16
 

@@ -14,7 +14,7 @@ from pydantic import Field
 from .. import primitives as P
 from ..asset import Annotations, AssetDesign, CollisionPart, VisualPart
 from ..registry import AssetParams, register
-from .test_tube import pieces_com, stable_rest_rotation
+from ..rest import pieces_com, stable_rest_rotation
 
 SECTIONS = 32
 
