@@ -1,0 +1,142 @@
+"""Goal perception: from an edited goal image back to the target's world pose.
+
+The steps of the paper's "Perception" section, in order: segment the moved
+target (pixels only), estimate monocular depth of the edited image, align it to
+the renderer's depth on the visible anchor (rejecting the scene when the
+anchor changed), and estimate the 6-DoF pose with templates, correspondences,
+Kabsch and ICP. Ground truth never enters: inputs are the edited image (and,
+for simulated depth only, its backend sidecar), the original render, and the
+target asset.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..assets.asset import Asset
+from ..errors import ImEngineError
+from ..geometry.hopf import hopf_grid
+from ..sim.render import RenderedScene
+from .alignment import AlignmentResult, align_depth, visible_anchor_mask
+from .depth import DepthEstimator
+from .pose import PoseConfig, PoseResult, estimate_pose, goal_cloud, render_templates
+from .segmentation import AppearanceModel, SegmentationConfig, segment_target_classic
+
+
+class PerceptionRejected(ImEngineError):
+    """Perception refuses the scene (``reason``: ``anchor_changed``, ``anchor_not_visible``, ``no_target``…)."""
+
+    def __init__(self, reason: str, message: str):
+        self.reason = reason
+        super().__init__(f"{reason}: {message}")
+
+
+@dataclass(frozen=True)
+class GoalPerceptionConfig:
+    """Settings of goal perception.
+
+    Attributes:
+        alignment: ``ransac`` (default), ``huber`` or ``lstsq``.
+        pose: pose-estimator settings.
+        segmentation: classic segmentation thresholds.
+        appearance_templates: templates (of the 48) used for the colour model.
+    """
+
+    alignment: str = "ransac"
+    pose: PoseConfig = field(default_factory=PoseConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    appearance_templates: int = 12
+
+
+@dataclass
+class GoalPerception:
+    """What perception recovered.
+
+    Attributes:
+        mask: ``(H, W)`` bool target mask in the edited image.
+        depth_mono: ``(H, W)`` monocular depth [affine-ambiguous].
+        depth_aligned: ``(H, W)`` metric depth [m].
+        alignment: the anchor alignment fit and verdict.
+        pose: the pose hypotheses (best first).
+        cloud_w: ``(N, 3)`` DBSCAN-cleaned goal cloud in the world [m].
+        timings: seconds per step.
+    """
+
+    mask: np.ndarray
+    depth_mono: np.ndarray
+    depth_aligned: np.ndarray
+    alignment: AlignmentResult
+    pose: PoseResult
+    cloud_w: np.ndarray
+    timings: dict[str, float]
+
+    @property
+    def T_wo(self) -> np.ndarray:
+        return self.pose.best.T_wo
+
+
+def perceive_goal(
+    edited_image: np.ndarray,
+    sidecar: dict | None,
+    s0: RenderedScene,
+    target: Asset,
+    depth: DepthEstimator,
+    config: GoalPerceptionConfig = GoalPerceptionConfig(),
+    seed: int = 0,
+    target_name: str = "target",
+    anchor_name: str = "anchor",
+) -> GoalPerception:
+    """Recovers the target's world pose from the edited goal image.
+
+    Args:
+        edited_image: ``(H, W, 3) uint8`` edited image (the render's resolution).
+        sidecar: the editor's backend-private data; only a simulated depth backend reads it.
+        s0: the original render (RGB, depth, segmentation, camera).
+        target: the target asset (mesh in its object frame).
+        depth: the monocular depth backend.
+        config: settings.
+        seed: randomness of the depth model and of RANSAC.
+
+    Raises:
+        PerceptionRejected: the anchor changed, is not visible, or no target was found.
+    """
+    tim: dict[str, float] = {}
+    rng = np.random.default_rng(seed)
+    cam = s0.camera
+    t = time.perf_counter()
+    # Appearance model of the target from a spread of its rendered templates.
+    dist = float(np.median(s0.depth[s0.mask(target_name)])) if s0.mask(target_name).any() else 0.6
+    rotations = hopf_grid(config.pose.n_sphere, config.pose.n_inplane)
+    step = max(1, len(rotations) // config.appearance_templates)
+    tpls = render_templates(target, float(cam.K[0, 0]), dist, rotations[::step], R_wc=cam.T_wc[:3, :3])
+    appearance = AppearanceModel([x.rgb for x in tpls], [x.mask for x in tpls], s0.rgb, ~s0.mask(target_name))
+    mask = segment_target_classic(edited_image, s0.rgb, s0.mask(target_name), appearance, config.segmentation)
+    tim["segmentation"] = time.perf_counter() - t
+    if mask.sum() < 30:
+        raise PerceptionRejected("no_target", f"the moved target was not found in the edited image ({int(mask.sum())} px)")
+
+    t = time.perf_counter()
+    d_mono = depth.estimate(edited_image, sidecar, rng)
+    tim["depth"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    omega = visible_anchor_mask(s0.mask(anchor_name), mask)
+    al = align_depth(d_mono, s0.depth, omega, method=config.alignment, seed=seed)
+    tim["alignment"] = time.perf_counter() - t
+    if not al.accepted:
+        raise PerceptionRejected(
+            al.reason or "anchor_changed",
+            f"anchor depth alignment rejected (inlier ratio {al.inlier_ratio:.2f}, residual {al.residual_rms * 1000:.1f} mm)",
+        )
+    d_aligned = al.apply(d_mono)
+
+    t = time.perf_counter()
+    pose = estimate_pose(edited_image, mask, d_aligned, cam, target, config.pose, seed=seed)
+    tim["pose"] = time.perf_counter() - t
+    pc = config.pose
+    cloud = goal_cloud(d_aligned, mask, cam, pc.dbscan_eps, pc.dbscan_min_points, pc.edge_threshold)
+    tim["total"] = sum(tim.values())
+    return GoalPerception(mask, d_mono, d_aligned, al, pose, cloud, tim)
