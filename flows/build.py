@@ -1,0 +1,233 @@
+"""``build_dataset``: run every scene of a manifest through the pipeline into ``OUT``.
+
+Each scene runs as one ``process_scene`` task that calls the stage tasks in order
+(each cached on its inputs and source, results persisted in ``OUT/.prefect-results``);
+scenes run concurrently on the task runner (threads by default, or a Dask cluster).
+A failing stage ends its scene, not the build: the scene's row in
+``OUT/manifest.parquet`` says ``failed``, which stage and why.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+from . import settings  # noqa: F401  (Prefect environment defaults before Prefect starts)
+
+from prefect import flow, task
+from prefect.artifacts import create_markdown_artifact, create_table_artifact
+from prefect.cache_policies import NO_CACHE
+from prefect.futures import as_completed
+from prefect.task_runners import ThreadPoolTaskRunner
+from prefect.transactions import CommitMode, transaction
+
+from imengine_core.dataset.atomic import atomic_write_json
+from imengine_core.dataset.run_manifest import read_run_manifest, upsert_rows
+from imengine_core.dataset.scene_manifest import Manifest, Scene, load_manifest
+from imengine_core.errors import ImEngineError
+from tasks.common import (
+    StageResult,
+    code_version,
+    get_pipeline,
+    remove_stale_temp_files,
+    save_result_storage,
+    scene_dir,
+    stage_config,
+)
+
+Runner = Literal["thread", "dask"]
+BUILD_FILE = "build.json"
+REASON_MAX_CHARS = 500
+
+
+def scene_hash(scene: Scene) -> str:
+    """Hash of a scene's manifest entry [16 hex digits]."""
+    blob = json.dumps(scene.model_dump(mode="json"), sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def make_task_runner(runner: Runner = "thread", workers: int = 2):
+    """The task runner: a thread pool of ``workers``, or a Dask ``LocalCluster`` of ``workers`` processes."""
+    if workers < 1:
+        raise ImEngineError(f"workers must be >= 1, got {workers}")
+    if runner == "thread":
+        return ThreadPoolTaskRunner(max_workers=workers)
+    if runner == "dask":
+        try:
+            from prefect_dask import DaskTaskRunner
+        except ImportError:
+            raise ImEngineError("runner 'dask' needs prefect-dask: pip install prefect-dask==0.3.7") from None
+        return DaskTaskRunner(
+            cluster_class="distributed.LocalCluster",
+            cluster_kwargs={"n_workers": workers, "threads_per_worker": 1, "dashboard_address": None},
+        )
+    raise ImEngineError(f"unknown runner '{runner}'; choose thread or dask")
+
+
+def _reason(exc: BaseException | None, message: str | None) -> str:
+    text = f"{type(exc).__name__}: {exc}" if exc is not None else (message or "failed")
+    return text.strip().replace("\n", " ")[:REASON_MAX_CHARS]
+
+
+@task(name="process-scene", cache_policy=NO_CACHE, persist_result=False)
+def process_scene(scene: dict, out: str, pipeline: str, config: dict, version: str, storage: str) -> dict:
+    """Runs the stages of one scene in order; a failure is returned as data, not raised.
+
+    Returns:
+        The scene's run-manifest row, plus ``computed`` and ``cached`` (stage names).
+    """
+    sid, kind = scene["id"], scene["task"]
+    folder = scene_dir(out, sid)
+    folder.mkdir(parents=True, exist_ok=True)
+    remove_stale_temp_files(folder)
+    row: dict[str, Any] = {"id": sid, "task": kind, "scene_dir": str(folder), "code_version": version}
+    upstream: dict[str, StageResult] = {}
+    computed, cached = [], []
+    for stage in get_pipeline(pipeline)[kind]:
+        call = stage.task.with_options(result_storage=storage)
+        kwargs = dict(scene=scene, scene_dir=str(folder), upstream=upstream, code_version=version,
+                      **stage_config(stage, config))
+        # Stages run nested in this task, whose transaction would hold their cache records
+        # until the whole scene ends; committing each stage at once keeps finished
+        # stages cached even when a later one fails or the run is killed.
+        with transaction(commit_mode=CommitMode.EAGER):
+            state = call(**kwargs, return_state=True)
+        if state.is_completed() and state.name == "Cached" and state.result().missing(folder):
+            # The cache remembers files that are gone: compute them again.
+            with transaction(commit_mode=CommitMode.EAGER):
+                state = call.with_options(refresh_cache=True)(**kwargs, return_state=True)
+        if not state.is_completed():
+            exc = None
+            try:
+                state.result()
+            except BaseException as e:  # noqa: BLE001 — any stage error becomes the scene's reason
+                exc = e
+            row.update(status="failed", failed_stage=stage.name, reason=_reason(exc, state.message))
+            break
+        res: StageResult = state.result()
+        (cached if state.name == "Cached" else computed).append(stage.name)
+        upstream = {**upstream, stage.name: res}
+        row[f"{stage.name}_seconds"] = res.seconds
+        row.update({f"{stage.name}_{k}": v for k, v in res.metrics.items()})
+    else:
+        row.update(status="succeeded", failed_stage="", reason="")
+    row["artifacts"] = {name: r.artifacts for name, r in upstream.items()}
+    return {**row, "computed": computed, "cached": cached}
+
+
+def _pending_rows(scenes: list[Scene], out: str) -> list[dict]:
+    """Rows to mark ``pending``: scenes not yet recorded as succeeded for this exact entry."""
+    df = read_run_manifest(out)
+    recorded = {r["id"]: r for r in df.to_dict("records")}
+    done = {
+        s.id for s in scenes
+        if s.id in recorded and recorded[s.id]["status"] == "succeeded"
+        and recorded[s.id]["scene_hash"] == scene_hash(s)
+    }
+    return [
+        {"id": s.id, "task": s.task, "status": "pending", "failed_stage": "", "reason": "",
+         "scene_hash": scene_hash(s), "spec": s.model_dump_json(), "scene_dir": str(scene_dir(out, s.id))}
+        for s in scenes if s.id not in done
+    ]
+
+
+def _by_id(scenes: list[Scene]) -> dict[str, Scene]:
+    return {s.id: s for s in scenes}
+
+
+def _jsonable(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return None if v is None or v != v else v  # pandas NA / NaN -> None
+
+
+def publish_artifacts(out: str, ids: list[str], title: str) -> dict[str, int]:
+    """Markdown summary and a table of the run manifest, shown by the Prefect UI; returns the counts."""
+    df = read_run_manifest(out)
+    counts = {s: int((df["status"] == s).sum()) for s in ("succeeded", "failed", "pending")}
+    this = df[df["id"].isin(ids)]
+    lines = [f"# {title}", "", f"Output: `{out}`", "",
+             "| status | scenes |", "| --- | --- |", *[f"| {k} | {v} |" for k, v in counts.items()]]
+    failed = this[this["status"] == "failed"]
+    if len(failed):
+        lines += ["", "## Failed scenes", "", "| id | stage | reason |", "| --- | --- | --- |"]
+        lines += [f"| {r.id} | {r.failed_stage} | {str(r.reason).replace('|', '/')} |" for r in failed.itertuples()]
+    create_markdown_artifact(key="build-summary", markdown="\n".join(lines), description=title)
+    cols = [c for c in df.columns if c not in ("spec", "artifacts")]
+    table = [{k: _jsonable(v) for k, v in rec.items()} for rec in df[cols].to_dict("records")]
+    create_table_artifact(key="run-manifest", table=table, description=f"{out}/manifest.parquet")
+    return counts
+
+
+def process_scenes(scenes: list[Scene], out: str, pipeline: str, config: dict) -> dict:
+    """Submits every scene, records each outcome as it lands; returns a summary (inside a flow)."""
+    version = code_version()
+    storage = save_result_storage(out)
+    upsert_rows(out, _pending_rows(scenes, out))
+    hashes = {s.id: scene_hash(s) for s in scenes}
+    futures = [process_scene.submit(s.model_dump(mode="json"), out, pipeline, config, version, storage) for s in scenes]
+    computed: dict[str, list[str]] = {}
+    cached: dict[str, list[str]] = {}
+    for fut in as_completed(futures):
+        row = fut.result()
+        computed[row["id"]], cached[row["id"]] = row.pop("computed"), row.pop("cached")
+        sc = _by_id(scenes)[row["id"]]
+        upsert_rows(out, [{**row, "scene_hash": hashes[sc.id], "spec": sc.model_dump_json()}])
+    ids = [s.id for s in scenes]
+    counts = publish_artifacts(out, ids, f"IM-ENGINE build of {len(ids)} scenes")
+    df = read_run_manifest(out)
+    this = df[df["id"].isin(ids)]
+    return {
+        "out": out,
+        "succeeded": sorted(this.loc[this["status"] == "succeeded", "id"]),
+        "failed": sorted(this.loc[this["status"] == "failed", "id"]),
+        "computed": computed,
+        "cached": cached,
+        "totals": counts,
+    }
+
+
+@flow(name="build-dataset", task_runner=ThreadPoolTaskRunner(max_workers=2), log_prints=True)
+def build_dataset(
+    manifest: str,
+    out: str,
+    pipeline: str = "default",
+    editor: str = "simulated",
+    editor_config: str | None = None,
+    depth_config: str | None = None,
+    ids: list[str] | None = None,
+) -> dict:
+    """Builds ``out`` from every scene of ``manifest`` (or the scenes ``ids``).
+
+    Args:
+        manifest: path of the scene manifest (YAML).
+        out: output folder.
+        pipeline: registered pipeline name.
+        editor: editor backend (``simulated`` | ``gemini``).
+        editor_config: editor config file (YAML), if any.
+        depth_config: depth backend config file (YAML), if any.
+        ids: restrict the build to these scene ids.
+
+    Returns:
+        Summary: ``succeeded`` and ``failed`` ids, per-scene ``computed`` and ``cached``
+        stage names, and manifest ``totals``.
+    """
+    m: Manifest = load_manifest(manifest)
+    if ids:
+        for i in ids:
+            m.scene(i)  # raises ManifestError naming the unknown id
+        m = m.subset(ids)
+    config = {"editor": editor, "editor_config": editor_config, "depth_config": depth_config}
+    out = str(Path(out).resolve())
+    atomic_write_json(Path(out) / BUILD_FILE, {
+        "manifest": str(Path(manifest).resolve()), "pipeline": pipeline, "config": config,
+    })
+    return process_scenes(list(m.scenes), out, pipeline, config)
+
+
+def run_build(manifest: str, out: str, runner: Runner = "thread", workers: int = 2, **kwargs) -> dict:
+    """Runs ``build_dataset`` on the chosen task runner (the CLI's entry point)."""
+    return build_dataset.with_options(task_runner=make_task_runner(runner, workers))(manifest=manifest, out=out, **kwargs)

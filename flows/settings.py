@@ -1,0 +1,51 @@
+"""Prefect settings for IM-ENGINE runs, applied through the environment before the first flow.
+
+Prefect's embedded API (no ``PREFECT_API_URL``) starts a temporary server in a
+subprocess that inherits this process's environment, so these defaults reach it
+too. Every one is a default: a value the user exported wins.
+
+Why each is here:
+
+- ``PREFECT_SERVER_ANALYTICS_ENABLED=false``: no telemetry attempts from a machine
+  without network (each one waits for a timeout).
+- The SQLite stall. On the embedded server's SQLite database the API handler of
+  ``POST /flow_runs/`` reads, then writes, in a deferred transaction. When a
+  background service (the task-run recorder, turning the previous flow's task
+  events into rows; the event persister) commits in between, SQLite refuses the
+  upgrade at once with ``SQLITE_BUSY_SNAPSHOT`` (``busy_timeout`` does not apply to
+  it), the server answers 503, and Prefect's client backs off ``2**n`` seconds
+  (2 s, then 4 s): the 2–6 s stall at the start of many flows. The event persister
+  writes the bulk of those competing transactions and is not needed to run flows or
+  to see flow and task runs in the UI (only the event feed), so it is off on the
+  embedded server; a real server (``imengine ui``, or any ``PREFECT_API_URL``) keeps
+  Prefect's defaults.
+- ``PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS=90``: the first flow of a
+  process migrates a fresh database; on a loaded 2-core machine that can pass the
+  default 20 s.
+"""
+
+from __future__ import annotations
+
+import os
+
+EMBEDDED_SERVER_DEFAULTS = {
+    "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+    "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "90",
+    "PREFECT_SERVER_SERVICES_EVENT_PERSISTER_ENABLED": "false",
+    "PREFECT_SERVER_LOG_RETRYABLE_ERRORS": "false",
+}
+ANY_SERVER_DEFAULTS = {
+    "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+}
+
+
+def configure_prefect_env(environ: dict | None = None) -> dict[str, str]:
+    """Sets the defaults above in ``environ`` (``os.environ``) where unset; returns what it set."""
+    env = os.environ if environ is None else environ
+    defaults = ANY_SERVER_DEFAULTS if env.get("PREFECT_API_URL") else EMBEDDED_SERVER_DEFAULTS
+    applied = {k: v for k, v in defaults.items() if k not in env}
+    env.update(applied)
+    return applied
+
+
+configure_prefect_env()

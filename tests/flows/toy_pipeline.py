@@ -1,0 +1,43 @@
+"""A two-stage pipeline for orchestration tests: fast, deterministic, and able to fail on demand.
+
+``toy_render`` writes ``s0.txt`` from the scene seed; ``toy_edit`` writes ``edited.txt``
+from it. A scene fails in ``toy_edit`` while the file ``<scene_dir>/../../poison-<id>``
+exists (the "cause" a test removes), and each stage sleeps ``TOY_SLEEP`` seconds
+when that environment variable is set (so a test can kill a build mid-run).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from imengine_core.dataset.atomic import atomic_write_text
+from imengine_core.errors import ImEngineError
+from tasks.common import Stage, StageResult, register_pipeline, stage_task
+
+
+def _nap() -> None:
+    time.sleep(float(os.environ.get("TOY_SLEEP", "0")))
+
+
+@stage_task("toy_render")
+def toy_render(scene: dict, scene_dir: str, upstream: dict, code_version: str) -> StageResult:
+    _nap()
+    atomic_write_text(Path(scene_dir) / "s0.txt", f"{scene['id']} seed={scene['seed']}\n")
+    return StageResult("toy_render", {"rgb": "s0.txt"}, {"seed": float(scene["seed"])}, 0.001)
+
+
+@stage_task("toy_edit", remote=True, retries=1)
+def toy_edit(scene: dict, scene_dir: str, upstream: dict, code_version: str, editor: str) -> StageResult:
+    _nap()
+    root = Path(scene_dir).parents[1]
+    if (root / f"poison-{scene['id']}").exists():
+        raise ImEngineError(f"the editor refused scene {scene['id']}")
+    src = Path(scene_dir) / upstream["toy_render"].artifacts["rgb"]
+    atomic_write_text(Path(scene_dir) / "edited.txt", src.read_text() + f"edited by {editor}\n")
+    return StageResult("toy_edit", {"edited": "edited.txt"}, {"score": 0.5}, 0.002)
+
+
+STAGES = [Stage("toy_render", toy_render), Stage("toy_edit", toy_edit, config_keys=("editor",))]
+register_pipeline("toy", goal=STAGES, grasp=STAGES)
