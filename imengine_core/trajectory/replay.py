@@ -1,0 +1,186 @@
+"""Replay of a timed joint trajectory in MuJoCo with the arm position-actuated.
+
+The arm's position actuators track the Ruckig trajectory (linearly interpolated to
+the physics step); the gripper closes on the object at the grasp waypoint and opens
+at the release waypoint. Success: after the release, the retreat and a short settle,
+the object rests within ``pos_tol`` / ``rot_tol_deg`` of the goal.
+
+Deliberate simplification (``attach="weld"``, the default): while the gripper is
+closed a weld between the last link and the object, created at the relative pose of
+the moment it activates, holds the object, so the result does not hinge on tuning
+finger friction on capsule/box stand-in geometry. ``attach="friction"`` replays with
+the fingers' friction alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..geometry.se3 import inv_T, make_T, quat_wxyz_from_R
+from .arm import ArmScene, pose_errors, set_arm
+from .timing import TimedTrajectory
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """Replay knobs.
+
+    Attributes:
+        settle: simulated time after the trajectory ends [s].
+        pos_tol: success position tolerance [m].
+        rot_tol_deg: success rotation tolerance [deg].
+        attach: ``"weld"`` or ``"friction"`` (see the module docstring).
+        weld_delay: time after reaching the grasp waypoint before the weld engages [s].
+    """
+
+    settle: float = 0.5
+    pos_tol: float = 0.01
+    rot_tol_deg: float = 5.0
+    attach: str = "weld"
+    weld_delay: float = 0.3
+
+
+@dataclass
+class ReplayResult:
+    """What the replay did, sampled at the trajectory's times.
+
+    Attributes:
+        ok: the object ended at the goal within tolerance.
+        reason: why not, else ``""``.
+        t: ``(T,)`` [s].
+        q: ``(T, 7)`` measured arm joint positions [rad].
+        qd: ``(T, 7)`` measured arm joint velocities [rad/s].
+        action: ``(T, 8)`` commanded arm joint positions and gripper control.
+        ee_pose: ``(T, 7)`` TCP position [m] + quaternion (w, x, y, z).
+        object_pose: ``(T, 7)`` object position [m] + quaternion (w, x, y, z).
+        gripper: ``(T,)`` measured jaw opening [m] (fallback model) or control value.
+        final_pos_err: object's final distance to the goal [m].
+        final_rot_err_deg: object's final rotation error [deg].
+        wall_seconds: replay wall-clock time [s].
+    """
+
+    ok: bool
+    reason: str
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    action: np.ndarray
+    ee_pose: np.ndarray
+    object_pose: np.ndarray
+    gripper: np.ndarray
+    final_pos_err: float
+    final_rot_err_deg: float
+    wall_seconds: float
+
+
+def _pose7(T: np.ndarray) -> np.ndarray:
+    return np.concatenate([T[:3, 3], quat_wxyz_from_R(T[:3, :3])])
+
+
+def _set_weld(arm: ArmScene, d: mujoco.MjData, target_body: int) -> None:
+    """Activates the grasp weld at the current relative pose of link7 and the object."""
+    m = arm.model
+    b1 = m.eq_obj1id[arm.weld]
+    T1 = make_T(d.xmat[b1].reshape(3, 3), d.xpos[b1])
+    T2 = make_T(d.xmat[target_body].reshape(3, 3), d.xpos[target_body])
+    T_12 = inv_T(T2) @ T1  # MuJoCo's weld relpose: body1's pose in body2's frame
+    m.eq_data[arm.weld, 0:3] = 0.0
+    m.eq_data[arm.weld, 3:6] = T_12[:3, 3]
+    m.eq_data[arm.weld, 6:10] = quat_wxyz_from_R(T_12[:3, :3])
+    m.eq_data[arm.weld, 10] = 1.0
+    d.eq_active[arm.weld] = 1
+
+
+def replay(
+    arm: ArmScene, traj: TimedTrajectory, gripper: np.ndarray, grasp_index: int, release_index: int,
+    T_goal: np.ndarray, T_wo_start: np.ndarray, target: str = "target",
+    settings: ReplaySettings = ReplaySettings(), on_sample=None,
+) -> ReplayResult:
+    """Executes ``traj`` in a fresh ``MjData`` of ``arm`` and checks the object ends at ``T_goal``.
+
+    Args:
+        arm: the scene with the robot (``build_arm_scene``).
+        traj: the timed joint trajectory (``time_parameterize`` of the plan's waypoints).
+        gripper: ``(N,)`` gripper control per waypoint (``ArmPlan.gripper``).
+        grasp_index: waypoint at which the gripper closes.
+        release_index: waypoint at which it opens.
+        T_goal: ``(4, 4)`` the object's goal pose.
+        T_wo_start: ``(4, 4)`` the object's start pose.
+        target: the object's name.
+        settings: replay knobs.
+        on_sample: optional ``f(k, data)`` called at every trajectory sample (e.g. to render frames).
+
+    Returns:
+        A ``ReplayResult`` with the recorded arrays.
+    """
+    st = settings
+    if st.attach not in ("weld", "friction"):
+        raise ValueError(f"attach must be 'weld' or 'friction', got {st.attach!r}")
+    if st.attach == "weld" and arm.weld < 0:
+        raise ValueError("attach='weld' needs an ArmScene built with weld_target")
+    t_wall = time.perf_counter()
+    m = arm.model
+    d = mujoco.MjData(m)
+    sc = arm.scene
+    bid = sc.body_id(target)
+    jadr = m.body_jntadr[bid]
+    qadr, vadr = m.jnt_qposadr[jadr], m.jnt_dofadr[jadr]
+    d.qpos[qadr:qadr + 3] = T_wo_start[:3, 3]
+    d.qpos[qadr + 3:qadr + 7] = quat_wxyz_from_R(T_wo_start[:3, :3])
+    if arm.weld >= 0:
+        d.eq_active[arm.weld] = 0
+    set_arm(arm, d, traj.q[0], float(gripper[traj.waypoint_index[0]]))
+    fingers = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, arm.name(j))
+               for j in ("left_finger_joint", "right_finger_joint")]
+    finger_qadr = [m.jnt_qposadr[j] for j in fingers if j >= 0]
+
+    h = m.opt.timestep
+    T = len(traj.t)
+    rec_q, rec_qd = np.zeros((T, 7)), np.zeros((T, 7))
+    rec_a, rec_ee, rec_obj, rec_g = np.zeros((T, 8)), np.zeros((T, 7)), np.zeros((T, 7)), np.zeros(T)
+    t_grasp = traj.waypoint_times[grasp_index] + st.weld_delay
+    t_release = traj.waypoint_times[release_index]
+    welded = False
+    for k in range(T):
+        # Step the physics up to sample k, commanding the interpolated trajectory.
+        while d.time < traj.t[k] - 1e-9:
+            tn = d.time + h
+            j = min(np.searchsorted(traj.t, tn), T - 1)
+            j0 = max(j - 1, 0)
+            span = traj.t[j] - traj.t[j0]
+            s = 1.0 if span <= 0 else np.clip((tn - traj.t[j0]) / span, 0, 1)
+            d.ctrl[arm.act] = (1 - s) * traj.q[j0] + s * traj.q[j]
+            d.ctrl[arm.gripper_act] = gripper[traj.waypoint_index[j]]
+            if st.attach == "weld":
+                want = t_grasp <= tn < t_release
+                if want and not welded:
+                    _set_weld(arm, d, bid)
+                    welded = True
+                elif not want and welded:
+                    d.eq_active[arm.weld] = 0
+                    welded = False
+            mujoco.mj_step(m, d)
+        rec_q[k] = d.qpos[arm.qadr]
+        rec_qd[k] = d.qvel[arm.dofadr]
+        rec_a[k, :7] = d.ctrl[arm.act]
+        rec_a[k, 7] = d.ctrl[arm.gripper_act]
+        rec_ee[k] = _pose7(arm.tcp_pose(d))
+        rec_obj[k] = np.concatenate([d.qpos[qadr:qadr + 3], d.qpos[qadr + 3:qadr + 7]])
+        rec_g[k] = sum(d.qpos[a] for a in finger_qadr) if finger_qadr else d.ctrl[arm.gripper_act]
+        if on_sample is not None:
+            on_sample(k, d)
+    if welded:
+        d.eq_active[arm.weld] = 0
+    t_end = d.time + st.settle
+    while d.time < t_end:
+        mujoco.mj_step(m, d)
+    T_final = make_T(d.xmat[bid].reshape(3, 3), d.xpos[bid])
+    dp, dr = pose_errors(T_final, T_goal)
+    ok = dp <= st.pos_tol and dr <= st.rot_tol_deg
+    reason = "" if ok else f"object ended {dp * 1e3:.1f} mm / {dr:.1f} deg from the goal"
+    return ReplayResult(ok, reason, traj.t.copy(), rec_q, rec_qd, rec_a, rec_ee, rec_obj, rec_g, dp, dr,
+                        time.perf_counter() - t_wall)
