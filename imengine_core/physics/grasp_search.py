@@ -1,0 +1,412 @@
+"""Physics validation of a dexterous grasp: parallel stochastic search in MuJoCo.
+
+Follows the paper's Appendix A "Physics validation" (there: Genesis on a GPU; here:
+MuJoCo rollouts on a thread pool, one ``MjData`` per thread).
+
+A candidate is ``x = [p_w (3), θ_w (3), q_pre (nq), Δq (nq)]`` (``nq = 22`` for the
+gymnasium-robotics ShadowHand, so ``x`` has 50 entries as in the paper): wrist
+position [m] and extrinsic xyz Euler angles [rad] of the wrist (palm) frame, the
+pre-grasp joints (clipped to limits) and a closing delta (clipped to each joint's
+closing direction; zero on joints with no closing direction and on tendon-coupled
+joints, which follow their driving joint). ``q_post = q_pre + Δq``.
+
+Rollout of one candidate:
+1. Teleport the hand (mocap wrist, joint positions and servo targets = ``q_pre``).
+   If any hand geom penetrates the object or the table by more than
+   ``penetration_tol``, ``C = 0`` and the hand is teleported away: the object is left
+   resting, so its lift is 0 (the physics of a resting object is not stepped).
+2. Close: servo targets ramp from ``q_pre`` to ``q_post`` over ``close_s``, then hold.
+3. Lift: the wrist follows ``n_waypoints`` waypoints up to ``lift_height`` (0.2 m).
+4. ``L = C ∧ z_lift ≥ lift_min`` (0.15 m); ``K``: thumb, index and middle fingertips
+   touch the object (contact distance ≤ ``contact_dist``) at the end of the lift.
+
+Reward (exactly the appendix):
+``R = 0.30 C + 0.20 L + λ_per (0.10 r_2D + 0.02 r_ori + 0.02 r_pos + 0.10 r_dof + 0.10 r_3D) + w_c r_c``
+with ``λ_per = 0.5``, ``w_c = 0.20``;
+- ``r_2D``: fingertip reprojection error ``e`` [px] against given 2D keypoints,
+  ``sqrt(clip((200 − e) / (200 − 30), 0, 1))``, fingertip weights ``[3,3,1,1,1]``.
+  It needs a camera and 2D fingertips; when they are not given the term is dropped
+  together with its weight (``R`` then has no 0.10·λ_per share for it).
+- ``r_ori = exp(−2 α)``, ``α`` [rad] the wrist rotation error to the retarget;
+  ``r_pos = exp(−20 e_p)``, ``e_p`` [m] the wrist position error;
+  ``r_dof = exp(−6 e_q)``, ``e_q`` [rad] the mean absolute ``q_pre`` error to the retarget;
+- ``r_3D``: mean fingertip score ``clip((0.04 − e) / 0.03, 0, 1)`` for 3D fingertip errors
+  ``e`` [m] to the human fingertips (1–4 cm clamp), measured after closing;
+- ``r_c = Σ a_f r_f / Σ a_f``, ``r_f = max(0, 1 − d_f / 0.03)`` if fingertip ``f`` touches,
+  else −0.1; ``d_f`` [m] from the fingertip's contact to its predicted contact point
+  (the human fingertip when no contact points are predicted), in the object frame.
+
+Update: env 0 evaluates the mean, the others Gaussian perturbations of it; the next
+mean is the reward-weighted mean of the ``n_elite`` best (weights ``R`` clipped at
+1e-6: the contact term can make ``R`` slightly negative, which the paper's formula
+does not cover); the noise is multiplied by ``anneal`` each iteration. Only
+candidates with ``C ∧ L ∧ K`` are banked; the final grasp is the banked one with
+the highest reward. Candidates that lift but fail ``K`` are counted.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..assets.asset import Asset
+from ..geometry.camera import Camera
+from ..geometry.se3 import inv_T, make_T, rotation_angle
+from ..sim.scene import SceneLayout, SceneObject, Table, build_spec
+from ..trajectory.retarget import TIP_IDX, RetargetResult
+from ..trajectory.shadow_hand import ShadowHand, set_wrist
+
+HAND_PREFIX = "hand/"
+OBJECT_NAME = "object"
+TIP_WEIGHTS = np.array([3.0, 3.0, 1.0, 1.0, 1.0])
+KEY_FINGERS = (0, 1, 2)  # thumb, index, middle
+PALM = 5  # finger id of palm / wrist / forearm contacts
+
+
+@dataclass(frozen=True)
+class GraspSearchConfig:
+    """Search and rollout settings (times [s], lengths [m], angles [rad])."""
+
+    n_envs: int = 24
+    n_iters: int = 6
+    n_elite: int = 6
+    sigma_pos: float = 0.01
+    sigma_rot: float = 0.08
+    sigma_q: float = 0.08
+    sigma_dq: float = 0.1
+    anneal: float = 0.8
+    dq0: float = 0.35
+    close_s: float = 0.4
+    hold_s: float = 0.15
+    lift_height: float = 0.2
+    n_waypoints: int = 10
+    waypoint_s: float = 0.06
+    lift_min: float = 0.15
+    contact_dist: float = 0.004
+    penetration_tol: float = 0.002
+    lambda_per: float = 0.5
+    w_c: float = 0.20
+    tip_weights: tuple = (3.0, 3.0, 1.0, 1.0, 1.0)
+    n_threads: int = 2
+    chunk: int = 10
+
+
+@dataclass(frozen=True)
+class GraspTarget:
+    """What the search should stay close to (all world frame).
+
+    Attributes:
+        retarget: the retargeted wrist pose and joints.
+        human_tips_w: ``(5, 3)`` human fingertips [m], thumb..little.
+        contacts_w: optional ``(5, 3)`` predicted fingertip contact points [m].
+        camera: optional camera for ``r_2D``.
+        tips_2d: optional ``(5, 2)`` 2D fingertip keypoints [px] for ``r_2D``.
+    """
+
+    retarget: RetargetResult
+    human_tips_w: np.ndarray
+    contacts_w: np.ndarray | None = None
+    camera: Camera | None = None
+    tips_2d: np.ndarray | None = None
+
+
+@dataclass
+class Rollout:
+    """One evaluated candidate.
+
+    Attributes:
+        x: the (clipped) candidate vector.
+        T_wr: wrist pose of the candidate; q_pre, q_post: joints [rad].
+        C, L, K: collision-free, lifted, key-fingertip contact.
+        z_lift: object rise [m] at the end of the lift.
+        reward: ``R(x)``; terms: its parts.
+        tip_touch: ``(5,)`` fingertip touches object; tip_dist: ``(5,)`` ``d_f`` [m] (inf if not).
+        contact_points_o: ``(N, 3)`` hand-object contact points in the object frame [m]
+            at the end of the lift; contact_finger: ``(N,)`` finger 0..4 or 5 (palm).
+        tip_points_o: ``(5, 3)`` fingertip positions in the object frame at the end [m].
+    """
+
+    x: np.ndarray
+    T_wr: np.ndarray
+    q_pre: np.ndarray
+    q_post: np.ndarray
+    C: bool
+    L: bool
+    K: bool
+    z_lift: float
+    reward: float
+    terms: dict
+    tip_touch: np.ndarray
+    tip_dist: np.ndarray
+    contact_points_o: np.ndarray
+    contact_finger: np.ndarray
+    tip_points_o: np.ndarray
+
+    @property
+    def banked(self) -> bool:
+        return bool(self.C and self.L and self.K)
+
+
+@dataclass
+class GraspSearchResult:
+    """Outcome of a search: best banked grasp (or None) and counts."""
+
+    best: Rollout | None
+    banked: list[Rollout]
+    n_candidates: int
+    n_collision: int
+    n_lift: int
+    n_lift_without_contacts: int
+    candidates_per_s: float
+    mean_rewards: list[float] = field(default_factory=list)
+
+
+class GraspSimulator:
+    """The object on the table with the floating ShadowHand; rollouts on a thread pool."""
+
+    def __init__(self, hand: ShadowHand, asset: Asset, T_wo: np.ndarray | None = None, timestep: float = 0.002):
+        """Builds the scene.
+
+        Args:
+            hand: the loaded hand.
+            asset: the object to grasp.
+            T_wo: object pose; default: its rest rotation, standing on the table at the origin.
+            timestep: physics step [s].
+        """
+        self.hand = hand
+        self.T_wo0 = make_T(asset.rest_rotation, np.zeros(3)) if T_wo is None else np.asarray(T_wo, float)
+        layout = SceneLayout(objects=[SceneObject(OBJECT_NAME, asset, self.T_wo0)], table=Table(), timestep=timestep)
+        spec = build_spec(layout, offscreen=(64, 48))
+        frame = spec.worldbody.add_frame()
+        spec.attach(hand.spec.copy(), prefix=HAND_PREFIX, frame=frame)
+        self.model = spec.compile()
+        m = self.model
+        p = HAND_PREFIX + hand.prefix
+        self.mocap_id = int(m.body_mocapid[m.body(HAND_PREFIX + hand.root_body).id])
+        self.obj_body = m.body(OBJECT_NAME).id
+        jids = [m.joint(HAND_PREFIX + n).id for n in hand.finger_joints]
+        self.q_adr = m.jnt_qposadr[jids]
+        self.v_adr = m.jnt_dofadr[jids]
+        # actuator -> index in q (or -1 for the locked wrist hinges)
+        self.act_q = np.array([
+            hand.finger_joints.index(m.joint(m.actuator_trnid[a, 0]).name[len(HAND_PREFIX):])
+            if m.joint(m.actuator_trnid[a, 0]).name[len(HAND_PREFIX):] in hand.finger_joints else -1
+            for a in range(m.nu)])
+        body_names = [m.body(m.geom_bodyid[g]).name for g in range(m.ngeom)]
+        self.geom_hand = np.array([n.startswith(HAND_PREFIX) for n in body_names])
+        self.geom_object = np.array([n == OBJECT_NAME for n in body_names])
+        fmap = {"th": 0, "ff": 1, "mf": 2, "rf": 3, "lf": 4}
+        self.geom_finger = np.array([
+            fmap.get(n[len(p):len(p) + 2], PALM) if n.startswith(p) else -1 for n in body_names])
+        tip_bodies = [m.body(HAND_PREFIX + b).id for b in hand.tip_bodies]
+        self.geom_tip = np.array([tip_bodies.index(m.geom_bodyid[g]) if m.geom_bodyid[g] in tip_bodies else -1
+                                  for g in range(m.ngeom)])
+        self.tip_site = np.array([m.site(f"{p}kp{i:02d}").id for i in TIP_IDX])
+        self._local = threading.local()
+
+    def _data(self) -> mujoco.MjData:
+        d = getattr(self._local, "data", None)
+        if d is None:
+            d = self._local.data = mujoco.MjData(self.model)
+        return d
+
+    # ---- candidate vector -------------------------------------------------------------
+    def clip(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Clips ``x`` and returns ``(x, T_wr, q_pre, q_post)``."""
+        h, nq = self.hand, self.hand.nq
+        x = np.asarray(x, dtype=float).copy()
+        q_pre = h.couple(x[6:6 + nq])
+        dq = x[6 + nq:]
+        dq = np.where(h.closing_dir == 0, 0.0, h.closing_dir * np.maximum(h.closing_dir * dq, 0.0))
+        dq[h.coupled] = 0.0
+        x[6:6 + nq], x[6 + nq:] = q_pre, dq
+        q_post = h.couple(q_pre + dq)
+        T_wr = make_T(Rotation.from_euler("xyz", x[3:6]).as_matrix(), x[:3])
+        return x, T_wr, q_pre, q_post
+
+    def vector(self, T_wr: np.ndarray, q_pre: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Packs a wrist pose, pre-grasp joints and closing delta into ``x``."""
+        eul = Rotation.from_matrix(T_wr[:3, :3]).as_euler("xyz")
+        return np.concatenate([T_wr[:3, 3], eul, q_pre, dq])
+
+    # ---- one rollout --------------------------------------------------------------------
+    def _set_ctrl(self, d: mujoco.MjData, q: np.ndarray) -> None:
+        d.ctrl[:] = np.where(self.act_q >= 0, q[np.maximum(self.act_q, 0)], 0.0)
+
+    def _penetration(self, d: mujoco.MjData) -> float:
+        worst = 0.0
+        for c in d.contact[:d.ncon]:
+            h1, h2 = self.geom_hand[c.geom1], self.geom_hand[c.geom2]
+            if h1 != h2:
+                worst = max(worst, -c.dist)
+        return worst
+
+    def _contacts(self, d: mujoco.MjData, tol: float):
+        pts, fing, tip_pts = [], [], {}
+        for c in d.contact[:d.ncon]:
+            g1, g2 = c.geom1, c.geom2
+            if self.geom_object[g1] and self.geom_hand[g2]:
+                g1, g2 = g2, g1
+            if not (self.geom_hand[g1] and self.geom_object[g2]) or c.dist > tol:
+                continue
+            pts.append(c.pos.copy())
+            fing.append(self.geom_finger[g1])
+            if self.geom_tip[g1] >= 0:
+                tip_pts.setdefault(int(self.geom_tip[g1]), []).append(c.pos.copy())
+        return np.array(pts).reshape(-1, 3), np.array(fing, dtype=int), tip_pts
+
+    def _run(self, d: mujoco.MjData, seconds: float, ctrl_fn=None, mocap_fn=None) -> None:
+        n = max(1, int(round(seconds / self.model.opt.timestep)))
+        done = 0
+        while done < n:
+            k = min(self.hand_chunk, n - done)
+            s = (done + k) / n
+            if ctrl_fn is not None:
+                self._set_ctrl(d, ctrl_fn(s))
+            if mocap_fn is not None:
+                set_wrist(self.model, d, self.mocap_id, mocap_fn(s))
+            mujoco.mj_step(self.model, d, nstep=k)
+            done += k
+
+    hand_chunk = 10
+
+    def rollout(self, x: np.ndarray, target: GraspTarget, cfg: GraspSearchConfig) -> Rollout:
+        """Simulates one candidate and scores it (see the module docstring)."""
+        m, d, h = self.model, self._data(), self.hand
+        self.hand_chunk = cfg.chunk
+        x, T_wr, q_pre, q_post = self.clip(x)
+        mujoco.mj_resetData(m, d)
+        T_root = h.T_w_root(T_wr)
+        set_wrist(m, d, self.mocap_id, T_root)
+        d.qpos[self.q_adr] = q_pre
+        self._set_ctrl(d, q_pre)
+        mujoco.mj_forward(m, d)
+        C = self._penetration(d) <= cfg.penetration_tol
+        tips_w = d.site_xpos[self.tip_site].copy()
+        z0 = float(d.xpos[self.obj_body][2])
+        z_lift, L, K = 0.0, False, False
+        tip_touch = np.zeros(5, bool)
+        tip_dist = np.full(5, np.inf)
+        pts, fing = np.zeros((0, 3)), np.zeros(0, int)
+        T_wo = self.T_wo0.copy()
+        if C:
+            self._run(d, cfg.close_s, ctrl_fn=lambda s: q_pre + s * (q_post - q_pre))
+            self._run(d, cfg.hold_s, ctrl_fn=lambda s: q_post)
+            tips_w = d.site_xpos[self.tip_site].copy()
+            for k in range(cfg.n_waypoints):
+                a = T_root.copy()
+                b = T_root.copy()
+                a[2, 3] += cfg.lift_height * k / cfg.n_waypoints
+                b[2, 3] += cfg.lift_height * (k + 1) / cfg.n_waypoints
+                self._run(d, cfg.waypoint_s, mocap_fn=lambda s, a=a, b=b: a + s * (b - a))
+            self._run(d, cfg.hold_s)
+            mujoco.mj_forward(m, d)
+            z_lift = float(d.xpos[self.obj_body][2]) - z0
+            L = z_lift >= cfg.lift_min
+            T_wo = make_T(d.xmat[self.obj_body].reshape(3, 3), d.xpos[self.obj_body])
+            pts_w, fing, tip_pts = self._contacts(d, cfg.contact_dist)
+            T_ow = inv_T(T_wo)
+            pts = pts_w @ T_ow[:3, :3].T + T_ow[:3, 3]
+            pred_w = target.contacts_w if target.contacts_w is not None else target.human_tips_w
+            pred_o = (pred_w - self.T_wo0[:3, 3]) @ self.T_wo0[:3, :3]  # object frame at the start
+            for f, plist in tip_pts.items():
+                p_o = np.asarray(plist) @ T_ow[:3, :3].T + T_ow[:3, 3]
+                tip_touch[f] = True
+                tip_dist[f] = float(np.min(np.linalg.norm(p_o - pred_o[f], axis=1)))
+            K = bool(all(tip_touch[list(KEY_FINGERS)]))
+        final_tips_w = d.site_xpos[self.tip_site].copy()
+        T_ow = inv_T(T_wo)
+        tip_points_o = final_tips_w @ T_ow[:3, :3].T + T_ow[:3, 3]
+        reward, terms = self.reward(C, L, T_wr, q_pre, tips_w, tip_touch, tip_dist, target, cfg)
+        return Rollout(x=x, T_wr=T_wr, q_pre=q_pre, q_post=q_post, C=bool(C), L=bool(L), K=K, z_lift=z_lift,
+                       reward=reward, terms=terms, tip_touch=tip_touch, tip_dist=tip_dist, contact_points_o=pts,
+                       contact_finger=fing, tip_points_o=tip_points_o)
+
+    @staticmethod
+    def reward(C, L, T_wr, q_pre, tips_w, tip_touch, tip_dist, target: GraspTarget, cfg: GraspSearchConfig):
+        """``R(x)`` and its terms (see the module docstring)."""
+        a = np.asarray(cfg.tip_weights, dtype=float)
+        ret = target.retarget
+        terms = {
+            "C": float(C), "L": float(L),
+            "r_ori": float(np.exp(-2.0 * rotation_angle(ret.T_wr[:3, :3].T @ T_wr[:3, :3]))),
+            "r_pos": float(np.exp(-20.0 * np.linalg.norm(T_wr[:3, 3] - ret.T_wr[:3, 3]))),
+            "r_dof": float(np.exp(-6.0 * np.mean(np.abs(q_pre - ret.q)))),
+            "r_3D": float(np.mean(np.clip((0.04 - np.linalg.norm(tips_w - target.human_tips_w, axis=1)) / 0.03,
+                                          0.0, 1.0))),
+        }
+        r_f = np.where(tip_touch, np.maximum(0.0, 1.0 - np.where(np.isfinite(tip_dist), tip_dist, 0.0) / 0.03), -0.1)
+        terms["r_c"] = float(np.sum(a * r_f) / a.sum())
+        per = 0.02 * terms["r_ori"] + 0.02 * terms["r_pos"] + 0.10 * terms["r_dof"] + 0.10 * terms["r_3D"]
+        if target.camera is not None and target.tips_2d is not None:
+            uv, _ = target.camera.project(tips_w)
+            e = np.linalg.norm(uv - np.asarray(target.tips_2d), axis=1)
+            s = np.sqrt(np.clip((200.0 - e) / (200.0 - 30.0), 0.0, 1.0))
+            terms["r_2D"] = float(np.sum(a * s) / a.sum())
+            per += 0.10 * terms["r_2D"]
+        R = 0.30 * terms["C"] + 0.20 * terms["L"] + cfg.lambda_per * per + cfg.w_c * terms["r_c"]
+        return float(R), terms
+
+    def rollouts(self, X: np.ndarray, target: GraspTarget, cfg: GraspSearchConfig) -> list[Rollout]:
+        """Evaluates candidates ``X (N, dim)`` on ``cfg.n_threads`` threads."""
+        if cfg.n_threads <= 1:
+            return [self.rollout(x, target, cfg) for x in X]
+        with ThreadPoolExecutor(cfg.n_threads) as pool:
+            return list(pool.map(lambda x: self.rollout(x, target, cfg), X))
+
+
+def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig) -> np.ndarray:
+    """Search mean from the retarget: wrist pose, ``q_pre = q*``, ``Δq = dq0`` along closing."""
+    ret = target.retarget
+    dq = cfg.dq0 * sim.hand.closing_dir
+    dq[sim.hand.coupled] = 0.0
+    return sim.vector(ret.T_wr, ret.q, dq)
+
+
+def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig = GraspSearchConfig(),
+                 rng: np.random.Generator | None = None, x0: np.ndarray | None = None) -> GraspSearchResult:
+    """Runs the stochastic search and returns the best banked grasp.
+
+    Args:
+        sim: the scene with object and hand.
+        target: retarget and perception targets.
+        cfg: settings.
+        rng: random generator (default seed 0).
+        x0: optional initial mean (default ``initial_mean``).
+
+    Returns:
+        ``GraspSearchResult``.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    nq = sim.hand.nq
+    mean = sim.clip(initial_mean(sim, target, cfg) if x0 is None else x0)[0]
+    sig0 = np.concatenate([np.full(3, cfg.sigma_pos), np.full(3, cfg.sigma_rot), np.full(nq, cfg.sigma_q),
+                           np.full(nq, cfg.sigma_dq)])
+    banked, n_col, n_lift, n_lift_nok, n = [], 0, 0, 0, 0
+    mean_rewards = []
+    t0 = time.perf_counter()
+    for it in range(cfg.n_iters):
+        sig = sig0 * cfg.anneal ** it
+        X = mean + rng.normal(size=(cfg.n_envs, mean.size)) * sig
+        X[0] = mean
+        outs = sim.rollouts(X, target, cfg)
+        n += len(outs)
+        n_col += sum(not o.C for o in outs)
+        n_lift += sum(o.L for o in outs)
+        n_lift_nok += sum(o.L and not o.K for o in outs)
+        banked += [o for o in outs if o.banked]
+        R = np.array([o.reward for o in outs])
+        mean_rewards.append(float(R.mean()))
+        elite = np.argsort(-R)[:cfg.n_elite]
+        w = np.maximum(R[elite], 1e-6)
+        mean = sim.clip((w[:, None] * np.array([outs[i].x for i in elite])).sum(0) / w.sum())[0]
+    dt = time.perf_counter() - t0
+    best = max(banked, key=lambda o: o.reward) if banked else None
+    return GraspSearchResult(best=best, banked=banked, n_candidates=n, n_collision=n_col, n_lift=n_lift,
+                             n_lift_without_contacts=n_lift_nok, candidates_per_s=n / dt, mean_rewards=mean_rewards)
