@@ -73,7 +73,9 @@ def _reason(exc: BaseException | None, message: str | None) -> str:
 
 
 @task(name="process-scene", cache_policy=NO_CACHE, persist_result=False)
-def process_scene(scene: dict, out: str, pipeline: str, config: dict, version: str, storage: str) -> dict:
+def process_scene(
+    scene: dict, out: str, pipeline: str, config: dict, version: str, storage: str, refresh: bool = False
+) -> dict:
     """Runs the stages of one scene in order; a failure is returned as data, not raised.
 
     Returns:
@@ -87,9 +89,8 @@ def process_scene(scene: dict, out: str, pipeline: str, config: dict, version: s
     upstream: dict[str, StageResult] = {}
     computed, cached = [], []
     for stage in get_pipeline(pipeline)[kind]:
-        call = stage.task.with_options(result_storage=storage)
-        kwargs = dict(scene=scene, scene_dir=str(folder), upstream=upstream, code_version=version,
-                      **stage_config(stage, config))
+        call = stage.task.with_options(result_storage=storage, refresh_cache=refresh or None)
+        kwargs = dict(scene=scene, scene_dir=str(folder), upstream=upstream, **stage_config(stage, config))
         # Stages run nested in this task, whose transaction would hold their cache records
         # until the whole scene ends; committing each stage at once keeps finished
         # stages cached even when a later one fails or the run is killed.
@@ -162,13 +163,14 @@ def publish_artifacts(out: str, ids: list[str], title: str) -> dict[str, int]:
     return counts
 
 
-def process_scenes(scenes: list[Scene], out: str, pipeline: str, config: dict) -> dict:
+def process_scenes(scenes: list[Scene], out: str, pipeline: str, config: dict, refresh: bool = False) -> dict:
     """Submits every scene, records each outcome as it lands; returns a summary (inside a flow)."""
     version = code_version()
     storage = save_result_storage(out)
     upsert_rows(out, _pending_rows(scenes, out))
     hashes = {s.id: scene_hash(s) for s in scenes}
-    futures = [process_scene.submit(s.model_dump(mode="json"), out, pipeline, config, version, storage) for s in scenes]
+    futures = [process_scene.submit(s.model_dump(mode="json"), out, pipeline, config, version, storage, refresh)
+               for s in scenes]
     computed: dict[str, list[str]] = {}
     cached: dict[str, list[str]] = {}
     for fut in as_completed(futures):
@@ -199,6 +201,7 @@ def build_dataset(
     editor_config: str | None = None,
     depth_config: str | None = None,
     ids: list[str] | None = None,
+    refresh: bool = False,
 ) -> dict:
     """Builds ``out`` from every scene of ``manifest`` (or the scenes ``ids``).
 
@@ -210,6 +213,7 @@ def build_dataset(
         editor_config: editor config file (YAML), if any.
         depth_config: depth backend config file (YAML), if any.
         ids: restrict the build to these scene ids.
+        refresh: recompute every stage instead of reading the cache.
 
     Returns:
         Summary: ``succeeded`` and ``failed`` ids, per-scene ``computed`` and ``cached``
@@ -225,7 +229,7 @@ def build_dataset(
     atomic_write_json(Path(out) / BUILD_FILE, {
         "manifest": str(Path(manifest).resolve()), "pipeline": pipeline, "config": config,
     })
-    return process_scenes(list(m.scenes), out, pipeline, config)
+    return process_scenes(list(m.scenes), out, pipeline, config, refresh)
 
 
 def run_build(manifest: str, out: str, runner: Runner = "thread", workers: int = 2, **kwargs) -> dict:

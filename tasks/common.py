@@ -1,16 +1,18 @@
 """Settings shared by the stage tasks: caching, result storage, retries, pipelines.
 
-A stage is a Prefect task ``stage(scene, scene_dir, upstream, code_version, **config)
--> StageResult``: it reads its inputs from and writes its outputs to the scene folder
-``OUT/scenes/<id>/`` and returns the relative paths it wrote, its metrics and its
-compute time. Its cache key is its inputs plus its own source (``INPUTS +
-TASK_SOURCE``); ``code_version`` is one of the inputs, so a change of the core library
-invalidates the cache too (the task source alone would not see it).
+A stage is a Prefect task ``stage(scene, scene_dir, upstream, **config) -> StageResult``:
+it reads its inputs from and writes its outputs to the scene folder ``OUT/scenes/<id>/``
+and returns the relative paths it wrote, its metrics and its compute time. Its cache
+key is its inputs plus its own source (``INPUTS + TASK_SOURCE``). A change inside
+``imengine_core`` does not change that key (the core is edited far more often than a
+dataset is rebuilt); the run manifest records ``code_version`` per scene, and
+``imengine build --refresh`` recomputes every stage.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -207,8 +209,15 @@ def register_pipeline(name: str, goal: list[Stage], grasp: list[Stage]) -> None:
 
 
 def get_pipeline(name: str) -> dict[str, tuple[Stage, ...]]:
+    """The pipeline ``name``: ``default``, or one registered under the name of the module that
+    registers it (so a worker process that has not imported it yet imports it here)."""
     if name == "default" and name not in _PIPELINES:
         from . import pipeline  # noqa: F401  (registers the default pipeline)
+    if name not in _PIPELINES and name.replace(".", "").replace("_", "").isalnum():
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
     if name not in _PIPELINES:
         raise ImEngineError(f"unknown pipeline '{name}'; known pipelines: {', '.join(sorted(_PIPELINES)) or 'none'}")
     return _PIPELINES[name]

@@ -16,14 +16,13 @@ from .common import StageResult, Timer, stage_task
 
 
 @stage_task("render")
-def render(scene: dict, scene_dir: str, upstream: dict, code_version: str) -> StageResult:
+def render(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     """Lays out, compiles and renders the scene; writes the four view files.
 
     Args:
         scene: the scene's manifest entry (validated).
         scene_dir: the scene folder ``OUT/scenes/<id>``.
         upstream: results of earlier stages (none for this one).
-        code_version: version of the core library (part of the cache key).
     """
     with Timer() as t:
         layout = scene_layout(Scene.model_validate(scene))

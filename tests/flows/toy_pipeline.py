@@ -2,7 +2,8 @@
 
 ``toy_render`` writes ``s0.txt`` from the scene seed; ``toy_edit`` writes ``edited.txt``
 from it. A scene fails in ``toy_edit`` while the file ``<scene_dir>/../../poison-<id>``
-exists (the "cause" a test removes), and each stage sleeps ``TOY_SLEEP`` seconds
+exists (the "cause" a test removes); ``toy_render`` raises a transient
+``ConnectionError`` once while ``flaky-<id>`` exists; and each stage sleeps ``TOY_SLEEP`` seconds
 when that environment variable is set (so a test can kill a build mid-run).
 """
 
@@ -22,14 +23,18 @@ def _nap() -> None:
 
 
 @stage_task("toy_render")
-def toy_render(scene: dict, scene_dir: str, upstream: dict, code_version: str) -> StageResult:
+def toy_render(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     _nap()
+    flaky = Path(scene_dir).parents[1] / f"flaky-{scene['id']}"
+    if flaky.exists():
+        flaky.unlink()
+        raise ConnectionError("connection reset (the first attempt fails)")
     atomic_write_text(Path(scene_dir) / "s0.txt", f"{scene['id']} seed={scene['seed']}\n")
     return StageResult("toy_render", {"rgb": "s0.txt"}, {"seed": float(scene["seed"])}, 0.001)
 
 
 @stage_task("toy_edit", remote=True, retries=1)
-def toy_edit(scene: dict, scene_dir: str, upstream: dict, code_version: str, editor: str) -> StageResult:
+def toy_edit(scene: dict, scene_dir: str, upstream: dict, editor: str) -> StageResult:
     _nap()
     root = Path(scene_dir).parents[1]
     if (root / f"poison-{scene['id']}").exists():
@@ -40,4 +45,5 @@ def toy_edit(scene: dict, scene_dir: str, upstream: dict, code_version: str, edi
 
 
 STAGES = [Stage("toy_render", toy_render), Stage("toy_edit", toy_edit, config_keys=("editor",))]
-register_pipeline("toy", goal=STAGES, grasp=STAGES)
+PIPELINE = __name__
+register_pipeline(PIPELINE, goal=STAGES, grasp=STAGES)
