@@ -1,0 +1,204 @@
+"""Robot episodes in Zarr, in diffusion_policy's ReplayBuffer layout, keyed by scene id.
+
+Layout under the dataset root (a Zarr 3 directory store)::
+
+    episodes/data/<key>          time-first arrays, all episodes concatenated
+    episodes/meta/episode_ends   (E,) int64, cumulative end index of each episode
+    episodes/meta/scene_id       (E,) str, the scene each episode belongs to
+
+Data keys: ``timestamp (T,)`` [s], ``joint_pos (T, 7)`` [rad], ``joint_vel (T, 7)``
+[rad/s], ``action (T, 8)`` (commanded joints + gripper), ``ee_pose (T, 7)`` and
+``object_pose (T, 7)`` (position [m] + quaternion w, x, y, z), ``gripper (T,)``, and
+optionally ``camera_third`` / ``camera_wrist (T, 224, 224, 3) uint8``. Arrays are
+chunked along time and Blosc/zstd compressed.
+
+Writes rebuild the whole ``episodes`` group in a temporary sibling folder and swap it
+in with renames, so a killed writer leaves the old group or the new one. A scene id
+appears at most once: writing it again replaces its episode. The rebuild reads all
+episodes into memory, which suits datasets of thousands of short episodes; a larger
+store would append chunks in place instead.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zarr
+
+from ..errors import ImEngineError
+
+GROUP = "episodes"
+DATA_KEYS = ("timestamp", "joint_pos", "joint_vel", "action", "ee_pose", "object_pose", "gripper")
+FRAME_KEYS = ("camera_third", "camera_wrist")
+FRAME_SIZE = 224
+TIME_CHUNK = 1024
+FRAME_CHUNK = 32
+
+
+class EpisodeError(ImEngineError, ValueError):
+    """A malformed episode or a store that breaks the layout's invariants."""
+
+
+@dataclass
+class Episode:
+    """One episode: ``scene_id`` and its time-first arrays (``DATA_KEYS`` plus optional ``FRAME_KEYS``)."""
+
+    scene_id: str
+    data: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def length(self) -> int:
+        return len(self.data["timestamp"])
+
+    def validate(self) -> None:
+        """Raises ``EpisodeError`` naming the field that is missing or of the wrong length/shape."""
+        if not self.scene_id:
+            raise EpisodeError("episode scene_id must be a non-empty string")
+        for k in DATA_KEYS:
+            if k not in self.data:
+                raise EpisodeError(f"episode '{self.scene_id}': missing data '{k}'")
+        unknown = set(self.data) - set(DATA_KEYS) - set(FRAME_KEYS)
+        if unknown:
+            raise EpisodeError(f"episode '{self.scene_id}': unknown data {sorted(unknown)}")
+        T = self.length
+        if T == 0:
+            raise EpisodeError(f"episode '{self.scene_id}': empty")
+        for k, a in self.data.items():
+            if len(a) != T:
+                raise EpisodeError(f"episode '{self.scene_id}': '{k}' has {len(a)} steps, timestamp has {T}")
+        for k in FRAME_KEYS:
+            if k in self.data and (self.data[k].shape[1:] != (FRAME_SIZE, FRAME_SIZE, 3) or self.data[k].dtype != np.uint8):
+                raise EpisodeError(f"episode '{self.scene_id}': '{k}' must be (T, 224, 224, 3) uint8, "
+                                   f"got {self.data[k].shape} {self.data[k].dtype}")
+
+
+def episode_from_replay(scene_id: str, replay, frames: dict[str, np.ndarray] | None = None) -> Episode:
+    """An ``Episode`` from a ``trajectory.replay.ReplayResult`` (and optional camera frames)."""
+    data = {
+        "timestamp": replay.t, "joint_pos": replay.q, "joint_vel": replay.qd, "action": replay.action,
+        "ee_pose": replay.ee_pose, "object_pose": replay.object_pose, "gripper": replay.gripper,
+    }
+    data.update(frames or {})
+    ep = Episode(scene_id, {k: np.asarray(v) for k, v in data.items()})
+    ep.validate()
+    return ep
+
+
+@dataclass
+class EpisodeStore:
+    """All episodes as read: concatenated ``data``, cumulative ``episode_ends``, ``scene_ids``."""
+
+    data: dict[str, np.ndarray]
+    episode_ends: np.ndarray
+    scene_ids: list[str]
+
+    def episode(self, scene_id: str) -> Episode:
+        if scene_id not in self.scene_ids:
+            raise EpisodeError(f"no episode for scene '{scene_id}'")
+        i = self.scene_ids.index(scene_id)
+        a = 0 if i == 0 else int(self.episode_ends[i - 1])
+        b = int(self.episode_ends[i])
+        return Episode(scene_id, {k: v[a:b] for k, v in self.data.items()})
+
+    def episodes(self) -> list[Episode]:
+        return [self.episode(s) for s in self.scene_ids]
+
+
+def check_invariants(data: dict[str, np.ndarray], episode_ends: np.ndarray, scene_ids: list[str]) -> None:
+    """Raises ``EpisodeError`` unless every array has ``episode_ends[-1]`` steps, ends increase and ids are unique."""
+    ends = np.asarray(episode_ends)
+    if len(ends) != len(scene_ids):
+        raise EpisodeError(f"episodes/meta: {len(ends)} episode_ends but {len(scene_ids)} scene_id entries")
+    if len(ends) and (ends[0] <= 0 or np.any(np.diff(ends) <= 0)):
+        raise EpisodeError(f"episodes/meta/episode_ends must be strictly increasing and positive, got {ends}")
+    if len(set(scene_ids)) != len(scene_ids):
+        dup = sorted({s for s in scene_ids if scene_ids.count(s) > 1})
+        raise EpisodeError(f"episodes/meta/scene_id has duplicates: {dup}")
+    total = int(ends[-1]) if len(ends) else 0
+    for k, a in data.items():
+        if len(a) != total:
+            raise EpisodeError(f"episodes/data/{k} has {len(a)} steps but episode_ends[-1] is {total}")
+    if total:
+        for k in DATA_KEYS:
+            if k not in data:
+                raise EpisodeError(f"episodes/data/{k} is missing")
+
+
+def read_episodes(root: str | os.PathLike) -> EpisodeStore:
+    """Reads and checks ``root/episodes``; an absent group reads as empty."""
+    path = Path(root) / GROUP
+    if not (path / "zarr.json").is_file():
+        return EpisodeStore({}, np.zeros(0, np.int64), [])
+    g = zarr.open_group(str(path), mode="r")
+    try:
+        ends = np.asarray(g["meta/episode_ends"][:], np.int64)
+        ids = [str(s) for s in g["meta/scene_id"][:]]
+        dg = g["data"]
+        data = {k: np.asarray(dg[k][:]) for k in dg.array_keys()}
+    except KeyError as e:
+        raise EpisodeError(f"{path}: missing {e}") from e
+    check_invariants(data, ends, ids)
+    return EpisodeStore(data, ends, ids)
+
+
+def _chunks(key: str, a: np.ndarray) -> tuple[int, ...]:
+    t = FRAME_CHUNK if key in FRAME_KEYS else TIME_CHUNK
+    return (max(1, min(t, len(a))), *a.shape[1:])
+
+
+def _write_group(path: Path, episodes: list[Episode]) -> None:
+    comp = [zarr.codecs.BloscCodec(cname="zstd", clevel=5, shuffle=zarr.codecs.BloscShuffle.shuffle)]
+    g = zarr.open_group(str(path), mode="w")
+    dg, mg = g.create_group("data"), g.create_group("meta")
+    keys = sorted(set().union(*[e.data.keys() for e in episodes])) if episodes else list(DATA_KEYS)
+    for k in keys:
+        missing = [e.scene_id for e in episodes if k not in e.data]
+        if missing:
+            raise EpisodeError(f"episodes/data/{k}: present for some episodes but not for {missing}")
+        a = np.concatenate([e.data[k] for e in episodes]) if episodes else np.zeros((0,))
+        dg.create_array(k, data=a, chunks=_chunks(k, a), compressors=comp)
+    ends = np.cumsum([e.length for e in episodes]).astype(np.int64)
+    mg.create_array("episode_ends", data=ends, chunks=(max(1, len(ends)),), compressors=comp)
+    sid = mg.create_array("scene_id", shape=(len(episodes),), dtype=str, chunks=(max(1, len(episodes)),),
+                          compressors=[zarr.codecs.ZstdCodec(level=3)])
+    if episodes:
+        sid[:] = np.array([e.scene_id for e in episodes], dtype=object)
+
+
+def write_episodes(root: str | os.PathLike, new: list[Episode]) -> EpisodeStore:
+    """Adds ``new`` episodes to ``root/episodes``, replacing any with the same scene id; returns the store.
+
+    The group is rebuilt in ``root/.episodes-<uuid>`` and renamed into place.
+    """
+    for e in new:
+        e.validate()
+    ids = [e.scene_id for e in new]
+    if len(set(ids)) != len(ids):
+        raise EpisodeError(f"scene ids written twice in one call: {ids}")
+    root = Path(root)
+    zarr.open_group(str(root), mode="a")  # the dataset root group (other writers add goals/, grasps/)
+    old = read_episodes(root)
+    keep = [e for e in old.episodes() if e.scene_id not in set(ids)]
+    episodes = keep + list(new)
+    tmp = root / f".{GROUP}-{uuid.uuid4().hex}"
+    try:
+        _write_group(tmp, episodes)
+        final = root / GROUP
+        trash = root / f".{GROUP}-old-{uuid.uuid4().hex}"
+        if final.exists():
+            os.replace(final, trash)
+        os.replace(tmp, final)
+        shutil.rmtree(trash, ignore_errors=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return read_episodes(root)
+
+
+def write_episode(root: str | os.PathLike, episode: Episode) -> EpisodeStore:
+    """``write_episodes`` for one episode."""
+    return write_episodes(root, [episode])

@@ -1,0 +1,195 @@
+"""Relative parallel-jaw grasp ``T_og`` on a goal target, from its mesh.
+
+Antipodal sampling: points on the target's visual surface (with face normals) are
+paired with the exit point of a ray cast from each point into the mesh along the
+inward normal; a pair is a grasp when both normals lie within the friction cone of
+the closing line and the width fits the gripper's stroke. For each pair, approach
+directions around the closing axis are scored at both the start and the goal pose:
+the gripper proxy (two open finger pads, palm and wrist as boxes sampled as points)
+must stay clear of the table, the anchor's convex pieces and the target's own pieces
+(apart from the pads' contact patches), approaches from above are preferred, and so
+are grasps near the object's centre. The best candidates go to IK, which decides
+reachability.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from ..assets.asset import Asset
+from ..errors import ImEngineError
+from ..geometry.se3 import make_T, transform_points
+
+
+@dataclass(frozen=True)
+class GripperProxy:
+    """Box model of a parallel-jaw gripper in the TCP frame (z approach, y closing) [m].
+
+    Attributes:
+        stroke: maximum jaw opening.
+        pad_half: half extents (x, y, z) of a finger pad; pads are centred on the TCP plane z = 0.
+        palm_half: half extents of the palm box.
+        palm_z: palm centre along z (negative: behind the TCP).
+        wrist_radius: radius of the wrist column behind the palm.
+        wrist_length: length of the wrist column.
+    """
+
+    stroke: float = 0.085
+    pad_half: tuple = (0.011, 0.009, 0.025)
+    palm_half: tuple = (0.025, 0.06, 0.03)
+    palm_z: float = -0.097
+    wrist_radius: float = 0.04
+    wrist_length: float = 0.12
+
+    def points(self, opening: float, n: int = 6) -> np.ndarray:
+        """``(P, 3)`` points filling the proxy with the jaws ``opening`` [m] apart (TCP frame)."""
+        g = np.linspace(-1, 1, n)
+        cube = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+        ph = np.array(self.pad_half)
+        pads = [cube * ph + [0, s * (opening / 2 + ph[1]), 0] for s in (-1, 1)]
+        palm = cube * self.palm_half + [0, 0, self.palm_z]
+        wrist = cube * [self.wrist_radius, self.wrist_radius, self.wrist_length / 2]
+        wrist = wrist + [0, 0, self.palm_z - self.palm_half[2] - self.wrist_length / 2]
+        return np.concatenate(pads + [palm, wrist])
+
+
+@dataclass
+class GraspCandidate:
+    """A relative grasp: ``T_og`` (TCP in the object frame), jaw ``width`` [m], ``score`` (higher is better)."""
+
+    T_og: np.ndarray
+    width: float
+    score: float
+
+
+def _halfspaces(hulls: list[trimesh.Trimesh]) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(np.asarray(h.face_normals), np.einsum("ij,ij->i", h.face_normals, h.triangles[:, 0])) for h in hulls]
+
+
+def _inside_any(pts: np.ndarray, hs: list[tuple[np.ndarray, np.ndarray]], margin: float) -> np.ndarray:
+    """Points deeper than ``margin`` inside any convex piece (piece frame points)."""
+    out = np.zeros(len(pts), bool)
+    for n, off in hs:
+        out |= np.all(pts @ n.T - off < -margin, axis=1)
+    return out
+
+
+def antipodal_pairs(
+    target: Asset, n_points: int, stroke: float, friction: float = 0.4, seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Antipodal contact pairs on the target.
+
+    Args:
+        target: the asset (its visual mesh is ray cast).
+        n_points: surface samples.
+        stroke: maximum jaw opening [m].
+        friction: friction coefficient defining the cone half-angle ``atan(friction)``.
+        seed: sampling seed.
+
+    Returns:
+        ``centres (M, 3)``: midpoints of the contact pairs, and ``d (M, 3)``: second contact
+        minus first (the closing direction times the width), both in the object frame [m].
+    """
+    mesh = target.mesh
+    pts, fid = trimesh.sample.sample_surface(mesh, n_points, seed=seed)
+    nrm = mesh.face_normals[fid]
+    origins = pts - nrm * 1e-4
+    loc, ray_idx, tri = mesh.ray.intersects_location(origins, -nrm, multiple_hits=False)
+    if len(loc) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    p1, n1 = pts[ray_idx], nrm[ray_idx]
+    n2 = mesh.face_normals[tri]
+    d = loc - p1
+    w = np.linalg.norm(d, axis=1)
+    cos_cone = np.cos(np.arctan(friction))
+    u = d / np.maximum(w[:, None], 1e-12)
+    ok = (w > 0.004) & (w < stroke - 0.01)
+    ok &= (np.einsum("ij,ij->i", -n1, u) > cos_cone) & (np.einsum("ij,ij->i", n2, u) > cos_cone)
+    return (p1[ok] + loc[ok]) / 2, d[ok]
+
+
+def sample_grasps(
+    target: Asset, T_wo_start: np.ndarray, T_wo_goal: np.ndarray, anchor: Asset | None, T_wa: np.ndarray | None,
+    gripper: GripperProxy = GripperProxy(), n_points: int = 400, n_approach: int = 12, clearance: float = 0.004,
+    table_z: float = 0.0, seed: int = 0, max_candidates: int = 20,
+) -> list[GraspCandidate]:
+    """Scored collision-free grasps, best first.
+
+    Args:
+        target: the grasped asset.
+        T_wo_start: ``(4, 4)`` target start pose in the world.
+        T_wo_goal: ``(4, 4)`` validated goal pose.
+        anchor: the anchor asset (``None``: no anchor).
+        T_wa: ``(4, 4)`` anchor pose.
+        gripper: gripper proxy geometry.
+        n_points: surface samples for antipodal pairs.
+        n_approach: approach directions tried around each closing axis.
+        clearance: the proxy must keep this far from the table and other pieces [m].
+        table_z: height of the table top [m].
+        seed: sampling seed.
+        max_candidates: how many to return.
+
+    Returns:
+        Candidates sorted by score (empty when none is feasible).
+    """
+    centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed)
+    if len(centres) == 0:
+        return []
+    widths = np.linalg.norm(d, axis=1)
+    y = d / widths[:, None]
+    tgt_hs = _halfspaces(target.collision)
+    anc_hs = _halfspaces(anchor.collision) if anchor is not None else []
+    T_ao_goal = np.linalg.inv(T_wa) @ T_wo_goal if anchor is not None else None
+    com = target.mesh.bounds.mean(axis=0)
+    size = float(np.linalg.norm(np.ptp(target.mesh.bounds, axis=0)))
+    # Keep the pair list small: nearest-to-centre pairs first, deduplicated on a 5 mm grid.
+    order = np.argsort(np.linalg.norm(centres - com, axis=1))
+    _, keep = np.unique(np.round(centres[order] / 0.005), axis=0, return_index=True)
+    idx = order[np.sort(keep)][:60]
+    out: list[GraspCandidate] = []
+    down = np.array([0.0, 0.0, -1.0])
+    for i in idx:
+        yi = y[i]
+        a = np.cross(yi, [1.0, 0, 0]) if abs(yi[0]) < 0.9 else np.cross(yi, [0, 1.0, 0])
+        a /= np.linalg.norm(a)
+        b = np.cross(yi, a)
+        opening = min(gripper.stroke, widths[i] + 0.02)
+        pts = gripper.points(opening)
+        # Pad points inside the target are the contact patches, not collisions.
+        pad_n = 2 * 6 ** 3
+        for th in np.linspace(0, 2 * np.pi, n_approach, endpoint=False):
+            z = np.cos(th) * a + np.sin(th) * b
+            R = np.stack([np.cross(yi, z), yi, z], axis=1)
+            T_og = make_T(R, centres[i])
+            p_o = transform_points(T_og, pts)
+            if _inside_any(p_o[pad_n:], tgt_hs, clearance).any():
+                continue
+            bad = False
+            score = 0.0
+            for T_wo in (T_wo_start, T_wo_goal):
+                p_w = transform_points(T_wo, p_o)
+                if np.any(p_w[:, 2] < table_z + clearance):
+                    bad = True
+                    break
+                score += float((T_wo[:3, :3] @ z) @ down)
+            if bad:
+                continue
+            if anc_hs:
+                p_a = transform_points(T_ao_goal, p_o)
+                if _inside_any(p_a, anc_hs, -clearance).any():
+                    continue
+            score -= 2.0 * float(np.linalg.norm(centres[i] - com)) / max(size, 1e-6)
+            out.append(GraspCandidate(T_og, float(widths[i]), score))
+    out.sort(key=lambda c: -c.score)
+    return out[:max_candidates]
+
+
+def best_grasp(*args, **kwargs) -> GraspCandidate:
+    """The top ``sample_grasps`` candidate; raises ``ImEngineError`` when there is none."""
+    c = sample_grasps(*args, **kwargs)
+    if not c:
+        raise ImEngineError("no collision-free antipodal grasp fits the gripper on this target")
+    return c[0]

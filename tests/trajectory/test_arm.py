@@ -1,0 +1,123 @@
+"""mink IK on the fallback xArm7: reachable targets within 1 mm / 1 deg, unreachable ones reported."""
+
+import time
+
+import numpy as np
+import pytest
+
+from imengine_core.assets import primitives as P
+from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
+from imengine_core.assets.registry import AssetParams, build_asset, register, registry
+from imengine_core.geometry.se3 import make_T, rot_z
+from imengine_core.sim.scene import SceneLayout, SceneObject
+from imengine_core.trajectory.arm import (
+    PHASES, IKSolver, build_arm_scene, plan_pick_and_place, pose_errors, set_arm,
+)
+from imengine_core.trajectory.grasp_pose import sample_grasps
+from imengine_core.trajectory.robots import fallback_xarm7
+
+
+class _Empty(AssetParams):
+    pass
+
+
+if "_arm_test_box" not in registry():
+    @register("_arm_test_box", _Empty)
+    def _box(p) -> AssetDesign:
+        m = P.box([0.04, 0.04, 0.06], center=(0, 0, 0.03))
+        return AssetDesign([VisualPart(m)], [CollisionPart(m, convex=True)], mass=0.1)
+
+    @register("_arm_test_shelf", _Empty)
+    def _shelf(p) -> AssetDesign:
+        top = P.box([0.16, 0.16, 0.02], center=(0, 0, 0.11))
+        post = P.box([0.04, 0.04, 0.10], center=(0, 0, 0.05))
+        return AssetDesign([VisualPart(top), VisualPart(post)],
+                           [CollisionPart(top, convex=True), CollisionPart(post, convex=True)], mass=2.0)
+
+
+T_START = make_T(t=[0.12, 0.12, 0.0])
+T_WA = make_T(t=[-0.02, -0.08, 0.0])
+T_GOAL = make_T(rot_z(0.3), [-0.02, -0.08, 0.12])  # the box standing on the shelf, turned 17 deg
+
+
+def make_layout(cache_dir):
+    box = build_asset("_arm_test_box", {}, cache_dir)
+    shelf = build_asset("_arm_test_shelf", {}, cache_dir)
+    return SceneLayout([SceneObject("anchor", shelf, T_WA, fixed=True), SceneObject("target", box, T_START)])
+
+
+def vertical_insertion(T_goal, height=0.08, n=9):
+    """Object poses from ``height`` above the goal straight down into it."""
+    return np.stack([make_T(t=[0, 0, z]) @ T_goal for z in np.linspace(height, 0.0, n)])
+
+
+@pytest.fixture(scope="module")
+def arm(cache_dir):
+    return build_arm_scene(make_layout(cache_dir), fallback_xarm7())
+
+
+def test_base_is_beside_the_scene_at_plus_y(arm):
+    assert arm.T_wb[1, 3] > 0.3 and abs(arm.T_wb[2, 3]) < 1e-9
+
+
+def test_ik_reaches_targets_within_1mm_1deg(arm):
+    ik = IKSolver(arm)
+    rng = np.random.default_rng(0)
+    d = arm.scene.data
+    set_arm(arm, d, arm.robot.home)
+    times = []
+    for _ in range(5):
+        T = make_T(rot_z(rng.uniform(-1, 1)) @ np.diag([1.0, -1.0, -1.0]),
+                   [rng.uniform(-0.1, 0.15), rng.uniform(-0.1, 0.15), rng.uniform(0.15, 0.3)])
+        t0 = time.perf_counter()
+        res = ik.solve(T, arm.robot.home)
+        times.append(time.perf_counter() - t0)
+        assert res.ok, res.reason
+        set_arm(arm, d, res.q)
+        dp, dr = pose_errors(arm.tcp_pose(d), T)  # checked by forward kinematics, not the solver's word
+        assert dp <= 1e-3 and dr <= 1.0
+        lo, hi = arm.model.jnt_range[[arm.model.jnt_qposadr.tolist().index(a) for a in arm.qadr]].T
+        assert np.all(res.q >= lo - 1e-6) and np.all(res.q <= hi + 1e-6)
+    print(f"IK from home: {np.mean(times) * 1e3:.1f} ms per target")
+
+
+def test_unreachable_target_is_an_ik_failure(arm):
+    ik = IKSolver(arm)
+    far = make_T(np.diag([1.0, -1.0, -1.0]), arm.T_wb[:3, 3] + [0.0, -1.3, 0.3])  # 1.3 m away; reach 0.7 m
+    res = ik.solve(far, arm.robot.home)
+    assert not res.ok and res.pos_err > 0.3 and "not reached" in res.reason
+
+
+def test_collision_limit_keeps_the_gripper_out_of_the_shelf(arm):
+    # Asking the TCP to go 3 cm into the shelf top: IK stops short instead of penetrating.
+    ik = IKSolver(arm)
+    T = make_T(np.diag([1.0, -1.0, -1.0]), T_WA[:3, 3] + [0.0, 0.0, 0.09])
+    res = ik.solve(T, arm.robot.home)
+    assert not res.ok
+
+
+def test_pick_and_place_plan(arm):
+    cands = sample_grasps(arm.scene.layout.objects[1].asset, T_START, T_GOAL, arm.scene.layout.objects[0].asset, T_WA)
+    assert cands, "no grasp candidates on a 4 cm box"
+    g = cands[0]
+    assert 0.035 < g.width < 0.045
+    plan = plan_pick_and_place(arm, T_START, vertical_insertion(T_GOAL), g.T_og, g.width)
+    assert plan.ok, plan.reason
+    assert plan.pos_err.max() <= 1e-3 and plan.rot_err_deg.max() <= 1.0
+    names = [PHASES[p] for p in plan.phase]
+    assert names[0] == "home" and names[-1] == "retreat"
+    assert plan.grasp_index < plan.release_index
+    # Closed exactly between grasp and release.
+    closed = plan.gripper == arm.robot.gripper_closed
+    assert closed[plan.grasp_index:plan.release_index].all() and not closed[:plan.grasp_index].any()
+    assert not closed[plan.release_index:].any()
+    # Chain-seeded: consecutive waypoints are close in joint space (no flips).
+    assert np.abs(np.diff(plan.q[2:], axis=0)).max() < 0.3
+    print(f"IK {1e3 * plan.ik_seconds[1:].mean():.2f} ms per waypoint over {len(plan.q) - 1} waypoints")
+
+
+def test_unreachable_goal_reports_the_failing_phase(arm):
+    far_goal = make_T(t=[0.0, -0.9, 0.12])
+    T_og = make_T(np.diag([1.0, -1.0, -1.0]), [0, 0, 0.03])
+    plan = plan_pick_and_place(arm, T_START, vertical_insertion(far_goal), T_og, 0.04)
+    assert not plan.ok and "IK failed" in plan.reason and ("carry" in plan.reason or "insert" in plan.reason)
