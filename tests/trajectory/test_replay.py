@@ -1,0 +1,61 @@
+"""Replay in MuJoCo: the xArm7 carries a box onto a test shelf and it ends at the goal."""
+
+import numpy as np
+import pytest
+
+from imengine_core.trajectory.arm import PHASES, build_arm_scene, plan_pick_and_place
+from imengine_core.trajectory.grasp_pose import best_grasp
+from imengine_core.trajectory.replay import ReplaySettings, replay
+from imengine_core.trajectory.robots import fallback_xarm7
+from imengine_core.trajectory.timing import time_parameterize
+from tests.trajectory.test_arm import T_GOAL, T_START, T_WA, make_layout, vertical_insertion
+
+
+@pytest.fixture(scope="module")
+def planned(cache_dir):
+    robot = fallback_xarm7()
+    arm = build_arm_scene(make_layout(cache_dir), robot)
+    objs = arm.scene.layout.objects
+    g = best_grasp(objs[1].asset, T_START, T_GOAL, objs[0].asset, T_WA)
+    plan = plan_pick_and_place(arm, T_START, vertical_insertion(T_GOAL), g.T_og, g.width)
+    assert plan.ok, plan.reason
+    hold = np.isin(plan.phase, [PHASES.index("close"), PHASES.index("release")])
+    traj = time_parameterize(plan.q, robot.velocity_limit * 0.5, robot.acceleration_limit * 0.5, robot.jerk_limit,
+                             dt=0.02, dwell=np.where(hold, 0.6, 0.0))
+    return arm, plan, traj
+
+
+@pytest.mark.parametrize("attach", ["weld", "friction"])
+def test_replay_puts_the_box_on_the_shelf(planned, attach):
+    arm, plan, traj = planned
+    res = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_GOAL, T_START,
+                 settings=ReplaySettings(attach=attach))
+    assert res.ok, res.reason
+    assert res.final_pos_err <= 0.01 and res.final_rot_err_deg <= 5.0
+    # It really was carried: lifted above the shelf top while held, and left the start.
+    assert res.object_pose[:, 2].max() > T_GOAL[2, 3] + 0.05
+    assert np.linalg.norm(res.object_pose[-1, :3] - T_START[:3, 3]) > 0.2
+    # The arm tracked its commands.
+    assert np.abs(res.q - res.action[:, :7]).max() < 0.1
+    assert len(res.t) == len(traj.t) and res.ee_pose.shape == (len(traj.t), 7)
+    print(f"{attach}: replay {res.wall_seconds:.2f} s wall for {traj.duration:.1f} s simulated, "
+          f"final error {res.final_pos_err * 1e3:.1f} mm / {res.final_rot_err_deg:.2f} deg")
+
+
+def test_a_plan_that_never_closes_the_gripper_fails(planned):
+    arm, plan, traj = planned
+    open_all = np.full_like(plan.gripper, arm.robot.gripper_open)
+    res = replay(arm, traj, open_all, plan.grasp_index, plan.release_index, T_GOAL, T_START,
+                 settings=ReplaySettings(attach="friction"))
+    assert not res.ok and "from the goal" in res.reason
+
+
+def test_replay_becomes_an_episode(planned, tmp_path):
+    from imengine_core.dataset.episodes import episode_from_replay, read_episodes, write_episode
+
+    arm, plan, traj = planned
+    res = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_GOAL, T_START)
+    write_episode(tmp_path / "dataset.zarr", episode_from_replay("arm_test", res))
+    st = read_episodes(tmp_path / "dataset.zarr")
+    assert st.episode_ends.tolist() == [len(traj.t)]
+    np.testing.assert_allclose(st.episode("arm_test").data["object_pose"], res.object_pose)
