@@ -242,7 +242,7 @@ class IKSolver:
             try:
                 v = mink.solve_ik(self.config, [self.task, self.posture], st.dt, st.solver, damping=st.damping,
                                   limits=self.limits)
-            except Exception as e:  # infeasible QP (e.g. started inside the collision margin)
+            except mink.NoSolutionFound as e:  # infeasible QP (e.g. started inside the collision margin)
                 return IKResult(False, self.config.q[arm.qadr].copy(), dp, dr, it, f"QP failed: {e}")
             v[self.frozen] = 0.0
             if np.linalg.norm(v) * st.dt < 1e-7:

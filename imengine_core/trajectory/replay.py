@@ -128,7 +128,7 @@ def replay(
     sc = arm.scene
     bid = sc.body_id(target)
     jadr = m.body_jntadr[bid]
-    qadr, vadr = m.jnt_qposadr[jadr], m.jnt_dofadr[jadr]
+    qadr = m.jnt_qposadr[jadr]
     d.qpos[qadr:qadr + 3] = T_wo_start[:3, 3]
     d.qpos[qadr + 3:qadr + 7] = quat_wxyz_from_R(T_wo_start[:3, :3])
     if arm.weld >= 0:

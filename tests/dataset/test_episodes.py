@@ -5,7 +5,12 @@ import pytest
 import zarr
 
 from imengine_core.dataset.episodes import (
-    DATA_KEYS, Episode, EpisodeError, read_episodes, write_episode, write_episodes,
+    DATA_KEYS,
+    Episode,
+    EpisodeError,
+    read_episodes,
+    write_episode,
+    write_episodes,
 )
 
 

@@ -11,7 +11,12 @@ from imengine_core.assets.registry import AssetParams, build_asset, register, re
 from imengine_core.geometry.se3 import make_T, rot_z
 from imengine_core.sim.scene import SceneLayout, SceneObject
 from imengine_core.trajectory.arm import (
-    PHASES, IKSolver, build_arm_scene, plan_pick_and_place, pose_errors, set_arm,
+    PHASES,
+    IKSolver,
+    build_arm_scene,
+    plan_pick_and_place,
+    pose_errors,
+    set_arm,
 )
 from imengine_core.trajectory.grasp_pose import sample_grasps
 from imengine_core.trajectory.robots import fallback_xarm7

@@ -8,7 +8,13 @@ from imengine_core.trajectory.grasp_pose import best_grasp
 from imengine_core.trajectory.replay import ReplaySettings, replay
 from imengine_core.trajectory.robots import fallback_xarm7
 from imengine_core.trajectory.timing import time_parameterize
-from tests.trajectory.test_arm import T_GOAL, T_START, T_WA, make_layout, vertical_insertion
+from tests.trajectory.test_arm import (
+    T_GOAL,
+    T_START,
+    T_WA,
+    make_layout,
+    vertical_insertion,
+)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +57,11 @@ def test_a_plan_that_never_closes_the_gripper_fails(planned):
 
 
 def test_replay_becomes_an_episode(planned, tmp_path):
-    from imengine_core.dataset.episodes import episode_from_replay, read_episodes, write_episode
+    from imengine_core.dataset.episodes import (
+        episode_from_replay,
+        read_episodes,
+        write_episode,
+    )
 
     arm, plan, traj = planned
     res = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_GOAL, T_START)

@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from imengine_core.errors import AssetError
-from imengine_core.trajectory.robots import FALLBACK_XML, check_robot, find_menagerie_xarm7, load_xarm7
+from imengine_core.trajectory.robots import (
+    FALLBACK_XML,
+    check_robot,
+    find_menagerie_xarm7,
+    load_xarm7,
+)
 
 
 @pytest.fixture

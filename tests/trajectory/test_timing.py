@@ -18,7 +18,7 @@ def traj():
 
 
 def test_limits_are_respected(traj):
-    W, vmax, amax, jmax, dwell, tr = traj
+    _, vmax, amax, _, _, tr = traj
     assert np.all(np.abs(tr.qd) <= vmax * (1 + 1e-6))
     assert np.all(np.abs(tr.qdd) <= amax * (1 + 1e-6))
     # Finite differences agree with Ruckig's reported velocities (nothing is hidden between samples).
@@ -29,7 +29,7 @@ def test_limits_are_respected(traj):
 
 
 def test_waypoints_are_hit_and_dwells_hold(traj):
-    W, vmax, amax, jmax, dwell, tr = traj
+    W, vmax, _, _, _, tr = traj
     for i, tw in enumerate(tr.waypoint_times):
         k = int(np.argmin(np.abs(tr.t - tw)))
         assert abs(tr.t[k] - tw) <= 0.005
@@ -41,7 +41,7 @@ def test_waypoints_are_hit_and_dwells_hold(traj):
 
 
 def test_phase_synchronised_segments_stay_on_the_joint_space_line(traj):
-    W, vmax, amax, jmax, dwell, tr = traj
+    W, _, _, _, _, tr = traj
     seg = (tr.waypoint_index == 1) & (tr.t <= tr.waypoint_times[1])
     d = W[1] - W[0]
     s = (tr.q[seg] - W[0]) @ d / (d @ d)
