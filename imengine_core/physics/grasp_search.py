@@ -47,6 +47,7 @@ the highest reward. Candidates that lift but fail ``K`` are counted.
 from __future__ import annotations
 
 import threading
+import warnings
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -184,8 +185,11 @@ class GraspSimulator:
         layout = SceneLayout(objects=[SceneObject(OBJECT_NAME, asset, self.T_wo0)], table=Table(), timestep=timestep)
         spec = build_spec(layout, offscreen=(64, 48))
         frame = spec.worldbody.add_frame()
-        spec.attach(hand.spec.copy(), prefix=HAND_PREFIX, frame=frame)
-        self.model = spec.compile()
+        with warnings.catch_warnings():
+            # The gym MJCF sets solver sizes (njmax, nuser_*…) the scene keeps at its own values.
+            warnings.simplefilter("ignore", UserWarning)
+            spec.attach(hand.spec.copy(), prefix=HAND_PREFIX, frame=frame)
+            self.model = spec.compile()
         m = self.model
         p = HAND_PREFIX + hand.prefix
         self.mocap_id = int(m.body_mocapid[m.body(HAND_PREFIX + hand.root_body).id])

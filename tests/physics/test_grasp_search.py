@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+
+import imengine_core  # noqa: F401
+import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
+from imengine_core.assets.registry import build_asset
+from imengine_core.geometry.se3 import make_T
+from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, GraspTarget, grasp_search,
+                                                initial_mean)
+from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
+from imengine_core.trajectory.shadow_hand import load_shadow_hand
+
+
+def side_grasp(hand, c_w, r, gap=0.025, th4=0.8):
+    """Palm facing -x at ``gap`` from a cylinder of radius ``r`` around ``c_w``, fingers along +y, open."""
+    y, z = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    R = np.stack([np.cross(y, z), y, z], 1)
+    T = make_T(R, c_w - R @ np.array([0.011, -(0.011 + r + gap), 0.05]))
+    q = np.zeros(hand.nq)
+    q[hand.finger_joints.index("robot0:THJ4")] = th4
+    return T, hand.couple(q)
+
+
+@pytest.fixture(scope="module")
+def setup(cache_dir):
+    hand = load_shadow_hand()
+    asset = build_asset("spray_bottle", None, cache_dir)
+    return hand, GraspSimulator(hand, asset)
+
+
+def target_for(hand, T, q):
+    J = hand.keypoints_w(T, q)
+    return GraspTarget(retarget(hand, HandKeypoints(J)), J[TIP_IDX])
+
+
+def test_candidate_vector_dimension_and_clipping(setup):
+    hand, sim = setup
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033)
+    x = initial_mean(sim, target_for(hand, T, q), GraspSearchConfig())
+    assert x.shape == (6 + 2 * hand.nq,) == (50,)
+    bad = x.copy()
+    bad[6 + hand.nq:] = -1.0  # opening everywhere: clipped to the closing direction
+    xc, _, q_pre, q_post = sim.clip(bad)
+    assert np.all(xc[6 + hand.nq:] * hand.closing_dir >= 0)
+    assert np.all(xc[6 + hand.nq:][hand.closing_dir == 0] == 0)
+
+
+def test_colliding_candidates_are_never_banked(setup):
+    hand, sim = setup
+    # The palm inside the bottle: every candidate around it penetrates.
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033, gap=-0.05)
+    tgt = target_for(hand, T, q)
+    cfg = GraspSearchConfig(n_envs=4, n_iters=2, sigma_pos=0.002, sigma_rot=0.01)
+    res = grasp_search(sim, tgt, cfg)
+    assert res.n_collision == res.n_candidates == 8
+    assert res.banked == [] and res.best is None
+    o = sim.rollout(initial_mean(sim, tgt, cfg), tgt, cfg)
+    assert not o.C and not o.L and o.z_lift == 0.0 and not o.banked
+
+
+def test_reward_terms_follow_the_appendix(setup):
+    hand, sim = setup
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033)
+    tgt = target_for(hand, T, q)
+    cfg = GraspSearchConfig()
+    R, terms = sim.reward(True, False, tgt.retarget.T_wr, tgt.retarget.q, tgt.human_tips_w, np.zeros(5, bool),
+                          np.full(5, np.inf), tgt, cfg)
+    assert terms["r_pos"] == pytest.approx(1.0) and terms["r_ori"] == pytest.approx(1.0)
+    assert terms["r_c"] == pytest.approx(-0.1) and "r_2D" not in terms
+    expect = 0.30 + 0.5 * (0.02 + 0.02 + 0.10 * terms["r_dof"] + 0.10 * terms["r_3D"]) + 0.20 * -0.1
+    assert R == pytest.approx(expect)
+
+
+@pytest.mark.slow
+def test_search_lifts_spray_bottle(setup):
+    hand, sim = setup
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033)
+    cfg = GraspSearchConfig(n_envs=16, n_iters=6, dq0=1.5, sigma_pos=0.015, sigma_rot=0.15, sigma_q=0.15,
+                            sigma_dq=0.2)
+    res = grasp_search(sim, target_for(hand, T, q), cfg)
+    assert res.best is not None and res.best.z_lift >= 0.15
