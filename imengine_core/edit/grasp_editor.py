@@ -1,0 +1,327 @@
+"""The simulated grasp editor: the offline default, drawing a functional human grasp.
+
+Per edit it
+
+1. places the kinematic right hand (``assets/hand.py``) in the category's
+   functional grasp (the paper's grasp descriptions: pistol grip with the index on
+   the drill's trigger, index on the pump button or the sprayer's trigger, fingers
+   round the glass stem below the bowl, fingers wrapping the cup body with the
+   thumb opposite), by least squares over the wrist pose and the 20 joint angles:
+   fingertip pads on the annotated functional regions, every capsule of the hand
+   outside the object's collision pieces, a weak prior towards the category's
+   pre-shape; the hand's approach side is drawn at random where the object allows;
+2. rejects fits that penetrate the object by more than ``MAX_PENETRATION``;
+3. adds the hand to the scene as a visual-only fixed body in skin colour, renders
+   it from the camera of ``s0`` and corrupts the image photometrically exactly as
+   the goal editor does (``EditorConfig.photometric``).
+
+The hand (joints, vertices, contacts, category) goes to the sealed grasp record
+(``evaluation/grasp_record.py``); the sidecar carries only the edited scene's true
+depth, for the simulated monocular depth backend.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from ..assets import hand as H
+from ..assets.asset import Annotations, Asset, VisualPart
+from ..evaluation.grasp_record import GraspRecord, write_grasp_record
+from ..geometry.se3 import inv_T, make_T, transform_points
+from ..perception.hand_refine import ObjectSDF
+from ..sim.render import RenderedScene, SceneRenderer
+from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
+from . import photometric
+from .config import EditorConfig
+from .protocol import EditedImage, EditError
+
+MAX_PENETRATION = 0.002  # [m]
+CONTACT_TOL = 0.003  # a pad within this of a region touches it [m]
+_CLEARANCE = 0.0008  # capsules are kept this far outside the object [m]
+# Balls of the capsule radius at this many points per capsule cover the capsule to within
+# r - sqrt(r^2 - (L / 2(n-1))^2) < 0.5 mm for the hand's bones.
+_SAMPLES_PER_BONE = 11
+# Skin tones [0, 1] RGB the editor draws from (light to dark), all inside the usual YCrCb skin locus.
+SKIN_TONES = np.array([[0.92, 0.74, 0.63], [0.87, 0.66, 0.54], [0.76, 0.55, 0.42], [0.60, 0.42, 0.31]])
+
+
+@dataclass(frozen=True)
+class FingerTarget:
+    """Where one finger's pad goes: an annotation point (``point``) or a region (``region``)."""
+
+    finger: str
+    region: str
+    point: str | None = None
+
+
+@dataclass(frozen=True)
+class GraspSpec:
+    """A category's functional grasp, stated on the object's annotations.
+
+    Attributes:
+        grip_point: annotation point the palm is placed against.
+        grip_axis: object-frame axis the fingers stack along (index above pinky).
+        approach: object-frame direction from the grip to the back of the hand, or ``None``
+            for rotationally symmetric objects (drawn facing the camera ± ``approach_jitter_deg``).
+        tilt_deg: rotation of the fingers' direction towards the grip axis [deg].
+        targets: fingertip targets.
+        preshape: ``(20,)`` initial and prior joint angles [rad].
+    """
+
+    grip_point: str
+    grip_axis: str
+    approach: tuple | None
+    tilt_deg: float
+    targets: tuple
+    preshape: np.ndarray
+    approach_jitter_deg: float = 30.0
+
+
+def _preshape(finger_flex: tuple, thumb: tuple, index: tuple | None = None) -> np.ndarray:
+    th = np.zeros((5, 4))
+    th[0] = np.radians(thumb)
+    for f in (1, 2, 3, 4):
+        th[f] = np.radians([finger_flex[0], 0.0, finger_flex[1], finger_flex[2]])
+    if index is not None:
+        th[1] = np.radians([index[0], 0.0, index[1], index[2]])
+    return H.clamp_to_limits(th.reshape(-1))
+
+
+_WRAP = (55.0, 70.0, 35.0)
+GRASP_SPECS: dict[str, GraspSpec] = {
+    "power_drill": GraspSpec(
+        "grip_center", "grip_axis", (0.0, -1.0, 0.0), 0.0,
+        (FingerTarget("index", "trigger", "trigger_center"), FingerTarget("middle", "handle"),
+         FingerTarget("ring", "handle"), FingerTarget("pinky", "handle"), FingerTarget("thumb", "handle")),
+        _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(35.0, 45.0, 20.0)),
+    ),
+    "trigger_sprayer": GraspSpec(
+        "grip_center", "grip_axis", (-1.0, 0.0, 0.0), 0.0,
+        (FingerTarget("index", "trigger", "trigger_center"), FingerTarget("middle", "neck_grip"),
+         FingerTarget("ring", "neck_grip"), FingerTarget("thumb", "neck_grip")),
+        _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(35.0, 45.0, 20.0)),
+    ),
+    "spray_bottle": GraspSpec(
+        "body_center", "up", (-1.0, 0.0, 0.0), 0.0,
+        (FingerTarget("index", "pump_button", "button_center"), FingerTarget("middle", "body"),
+         FingerTarget("ring", "body"), FingerTarget("thumb", "body")),
+        _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(20.0, 30.0, 20.0)),
+    ),
+    "wine_glass": GraspSpec(
+        "stem_center", "up", None, 0.0,
+        (FingerTarget("index", "stem"), FingerTarget("middle", "stem"), FingerTarget("ring", "stem"),
+         FingerTarget("thumb", "stem")),
+        _preshape((60.0, 80.0, 40.0), (30.0, 30.0, 20.0, 20.0)),
+    ),
+    "paper_cup": GraspSpec(
+        "body_center", "up", None, 0.0,
+        (FingerTarget("index", "body"), FingerTarget("middle", "body"), FingerTarget("ring", "body"),
+         FingerTarget("pinky", "body"), FingerTarget("thumb", "body")),
+        _preshape((35.0, 40.0, 20.0), (30.0, 35.0, 15.0, 10.0)),
+    ),
+}
+_FINGER_INDEX = {f: i for i, f in enumerate(H.FINGERS)}
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def _capsule_samples(pose: H.HandPose) -> tuple[np.ndarray, np.ndarray]:
+    a, b, r = H.all_capsules(pose)
+    t = np.linspace(0.0, 1.0, _SAMPLES_PER_BONE)
+    pts = a[:, None] + t[None, :, None] * (b - a)[:, None]
+    return pts.reshape(-1, 3), np.repeat(r, _SAMPLES_PER_BONE)
+
+
+@dataclass
+class GraspFit:
+    """A fitted hand in the object frame: pose, residual facts."""
+
+    theta: np.ndarray
+    T_oh: np.ndarray
+    penetration: float
+    target_errors: dict
+    cost: float
+
+
+def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o: np.ndarray | None = None,
+              sdf: ObjectSDF | None = None) -> GraspFit:
+    """Fits the category's functional grasp to ``asset`` (object frame).
+
+    Args:
+        asset: the grasp object.
+        category: key of ``GRASP_SPECS``.
+        rng: random source (approach jitter, initial perturbation).
+        approach_o: for symmetric objects, the horizontal direction (object frame) the back of
+            the hand faces (e.g. towards the camera); ignored where the spec fixes it.
+        sdf: the object's SDF in its own frame (built when not given).
+
+    Returns:
+        The fit; ``penetration`` is the max depth [m] of hand surface vertices inside the object.
+    """
+    if category not in GRASP_SPECS:
+        raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
+    spec = GRASP_SPECS[category]
+    ann: Annotations = asset.annotations
+    for t in spec.targets:
+        if t.region not in ann.regions or (t.point and t.point not in ann.points):
+            raise EditError(f"asset '{asset.kind}' lacks annotation '{t.point or t.region}' for grasp '{category}'")
+    sdf = sdf or ObjectSDF(asset, np.eye(4))
+    c = ann.points[spec.grip_point]
+    a = _unit(ann.axes[spec.grip_axis])
+    if spec.approach is not None:
+        n = _unit(spec.approach)
+    else:
+        base = _unit(approach_o) if approach_o is not None else np.array([1.0, 0.0, 0.0])
+        phi = np.radians(rng.uniform(-spec.approach_jitter_deg, spec.approach_jitter_deg))
+        n = _unit(Rotation.from_rotvec(a * phi).apply(base))
+    n = _unit(n - a * np.dot(n, a))
+    z_h, y_h = n, a
+    x_h = np.cross(y_h, z_h)
+    if spec.tilt_deg:
+        x_h = Rotation.from_rotvec(z_h * np.radians(spec.tilt_deg)).apply(x_h)
+        y_h = np.cross(z_h, x_h)
+    R_oh = np.stack([x_h, y_h, z_h], axis=1)
+    # Distance from the grip point to the object's surface along n.
+    s = np.linspace(0.0, 0.15, 301)
+    sd = sdf.query(c[None] + s[:, None] * n[None])
+    reach = float(s[np.argmax(sd > 0)]) if np.any(sd > 0) else 0.03
+    palm_local = np.array([0.055, 0.0, -H.PALM_HALF_THICKNESS])  # palmar skin point at the palm centre
+    wrist = c + n * (reach + 0.004) - R_oh @ palm_local
+    x0 = np.concatenate([Rotation.from_matrix(R_oh).as_rotvec(), wrist, spec.preshape])
+    x0[:6] += np.concatenate([rng.normal(0, np.radians(3.0), 3), rng.normal(0, 0.003, 3)])
+
+    targets = [(t, _FINGER_INDEX[t.finger]) for t in spec.targets]
+
+    def unpack(x):
+        return make_T(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]), x[6:]
+
+    def residuals(x):
+        T, th = unpack(x)
+        pose = H.forward_kinematics(th, T, check=False)
+        pads = H.fingertip_pads(pose)
+        res = []
+        pad_sd = sdf.query(pads)
+        for t, f in targets:
+            if t.point is not None:
+                res.append((pads[f] - ann.points[t.point]) / 0.003)
+            else:
+                res.append(ann.regions[t.region].distance(pads[f]) / 0.004)
+            res.append(np.atleast_1d(pad_sd[f] / 0.002))
+        q, r = _capsule_samples(pose)
+        pen = np.maximum(0.0, r + _CLEARANCE - sdf.query(q))
+        res.append(pen / 0.0005)
+        res.append((th - spec.preshape) / np.radians(60.0))
+        return np.concatenate(res)
+
+    lo = np.concatenate([np.full(6, -np.inf), H.LIMITS[:, 0]])
+    hi = np.concatenate([np.full(6, np.inf), H.LIMITS[:, 1]])
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    sol = least_squares(residuals, x0, bounds=(lo, hi), method="trf", max_nfev=300, x_scale="jac")
+    T, th = unpack(sol.x)
+    th = H.clamp_to_limits(th)
+    model = H.HandModel(th, T)
+    verts = model.surface.mesh.vertices
+    penetration = float(max(0.0, -sdf.query(verts).min()))
+    pads = H.fingertip_pads(model.pose)
+    errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
+    return GraspFit(th, T, penetration, errs, float(sol.cost))
+
+
+def hand_asset(model: H.HandModel, rgba: tuple) -> Asset:
+    """The posed hand as a visual-only asset (its mesh already in the frame of ``model.T_fh``'s parent)."""
+    mesh = model.surface.mesh
+    key = hashlib.sha1(np.ascontiguousarray(mesh.vertices).tobytes()).hexdigest()[:16]
+    return Asset(kind="human_hand", params={}, key=key, visual=[VisualPart(mesh, rgba=tuple(rgba))],
+                 collision=[], mass=0.0, annotations=Annotations(), rest_rotation=np.eye(3))
+
+
+def contacts(asset: Asset, pose_o: H.HandPose, tol: float = CONTACT_TOL) -> dict:
+    """Finger → names of the object regions its pad (object frame) is within ``tol`` [m] of."""
+    pads = H.fingertip_pads(pose_o)
+    return {f: sorted(k for k, r in asset.annotations.regions.items() if r.distance(pads[i])[0] <= tol)
+            for i, f in enumerate(H.FINGERS)}
+
+
+class SimulatedGraspEditor:
+    """Simulated grasp editor for one grasp scene.
+
+    Args:
+        layout: the scene of ``s0`` (one free object named ``object``).
+        category: grasp category (``GRASP_SPECS``).
+        record_dir: folder that receives the sealed grasp record.
+        config: editor settings (the photometric difficulty is the goal editor's).
+        target: the object's name in ``layout``.
+        attempts: grasp fits tried before giving up.
+    """
+
+    name = "simulated"
+
+    def __init__(self, layout: SceneLayout, category: str, record_dir: str | Path,
+                 config: EditorConfig | None = None, target: str = "object", attempts: int = 4):
+        names = {o.name: o for o in layout.objects}
+        if target not in names:
+            raise EditError(f"target: no object '{target}' in the layout; objects: {sorted(names)}")
+        if category not in GRASP_SPECS:
+            raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
+        self.layout, self.category, self.record_dir = layout, category, Path(record_dir)
+        self.config = config or EditorConfig()
+        self.target_name, self._obj, self.attempts = target, names[target], attempts
+
+    def edit(self, rendered: RenderedScene, prompt: str, rng: np.random.Generator) -> EditedImage:
+        """Draws the functional grasp into ``s0``; writes the grasp record to ``record_dir``."""
+        cam = rendered.camera
+        W, Hh = int(cam.width), int(cam.height)
+        if np.asarray(rendered.rgb).shape[:2] != (Hh, W):
+            raise EditError(f"rendered.rgb has shape {np.asarray(rendered.rgb).shape}, its camera says {W}x{Hh}")
+        asset, T_wo = self._obj.asset, np.asarray(self._obj.T_wo, dtype=float)
+        sdf = ObjectSDF(asset, np.eye(4))
+        cam_o = transform_points(inv_T(T_wo), cam.T_wc[:3, 3][None])[0]
+        approach = cam_o - asset.bounds.mean(axis=0)
+        best = None
+        for _ in range(self.attempts):
+            fit = fit_grasp(asset, self.category, rng, approach_o=approach, sdf=sdf)
+            if best is None or (fit.penetration, fit.cost) < (best.penetration, best.cost):
+                best = fit
+            if fit.penetration <= MAX_PENETRATION and max(fit.target_errors.values()) <= CONTACT_TOL:
+                best = fit
+                break
+        if best.penetration > MAX_PENETRATION:
+            raise EditError(f"grasp '{self.category}': no fit within {MAX_PENETRATION * 1e3:.0f} mm penetration "
+                            f"(best {best.penetration * 1e3:.1f} mm)")
+        model_o = H.HandModel(best.theta, best.T_oh)
+        T_wh = T_wo @ best.T_oh
+        model_w = H.HandModel(best.theta, T_wh)
+        skin = SKIN_TONES[rng.integers(len(SKIN_TONES))]
+        skin = np.clip(skin * rng.uniform(0.95, 1.05, 3), 0, 1)
+        hand = SceneObject("hand", hand_asset(model_w, (*skin, 1.0)), np.eye(4), fixed=True)
+        layout = dataclasses.replace(self.layout, objects=[*self.layout.objects, hand])
+        sim = compile_scene(layout, build_spec(layout, offscreen=(max(W, 1200), max(Hh, 896))))
+        with SceneRenderer(sim) as r:
+            view = r.render(cam)
+        image, depth = view.rgb, view.depth
+        hand_mask = view.seg == view.object_ids["hand"]
+        photo: dict = {}
+        if self.config.photometric.enabled:
+            image, params = photometric.corrupt(image, rng, **self.config.photometric.ranges())
+            photo = params.to_dict()
+        record = GraspRecord(
+            category=self.category, theta=best.theta, T_wh=T_wh, joints_w=model_w.joints,
+            vertices_w=model_w.surface.mesh.vertices, T_wo=T_wo, hand_mask=hand_mask,
+            contacts=contacts(asset, model_o.pose), penetration_m=best.penetration, photometric=photo,
+            extra={"target_errors_m": best.target_errors, "hand_pixels": int(hand_mask.sum()),
+                   "skin_rgb": skin.tolist()},
+        )
+        write_grasp_record(self.record_dir, record)
+        provenance = {"backend": self.name, "prompt": prompt, "resized": False, "returned_size": [W, Hh]}
+        return EditedImage(image=np.ascontiguousarray(image), provenance=provenance,
+                           sidecar={"depth": np.ascontiguousarray(depth, dtype=np.float32)})
