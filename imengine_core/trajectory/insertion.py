@@ -56,6 +56,8 @@ class InsertionSettings:
         reference_step: the reference is resampled to at most this translation per action [m].
         reference_step_rotation_deg: and at most this rotation per action [deg].
         lookahead: reference poses searched ahead when updating progress.
+        stall_widen: while progress stalls, the sampling std grows by this factor per stalled step, up to ``max_widen``.
+        max_widen: largest factor on the sampling std.
         rotation_length: metres per radian in the pose distance [m/rad].
         release_translation: release when the object is this close to the goal [m].
         release_rotation_deg: and this close in rotation [deg].
@@ -79,6 +81,8 @@ class InsertionSettings:
     reference_step: float = 0.004
     reference_step_rotation_deg: float = 3.0
     lookahead: int = 6
+    stall_widen: float = 0.25
+    max_widen: float = 4.0
     rotation_length: float = 0.05
     release_translation: float = 0.004
     release_rotation_deg: float = 3.0
@@ -342,10 +346,13 @@ def solve_insertion(problem: InsertionProblem, accept: AcceptFn | None = None) -
     nominal = np.zeros((st.horizon, 6))  # offsets of the mocap from the reference, per action
     progress, reached, steps = 0, False, 0
     path_pen = 0.0
+    stalled = 0
     t_roll = 0.0
     for steps in range(1, K + st.max_extra_steps + 1):
         idx = np.minimum(progress + 1 + np.arange(st.horizon), K - 1)
-        noise = rng.normal(size=(st.n_samples, st.horizon, 6)) * sigma
+        # Blocked by contact: explore wider around the reference until progress resumes.
+        widen = min(st.max_widen, 1.0 + st.stall_widen * stalled)
+        noise = rng.normal(size=(st.n_samples, st.horizon, 6)) * sigma * widen
         offsets = nominal[None] + np.cumsum(noise, axis=1)
         offsets[0] = nominal
         offsets[1] = 0.0  # the reference itself
@@ -374,7 +381,9 @@ def solve_insertion(problem: InsertionProblem, accept: AcceptFn | None = None) -
         nominal = np.vstack([offsets[best, 1:], offsets[best, -1:]])
         window = np.arange(progress, min(progress + st.lookahead, K - 1) + 1)
         dists = [_pose_distance(T_obj, ref[j], L) for j in window]
-        progress = max(progress, int(window[int(np.argmin(dists))]))
+        new = int(window[int(np.argmin(dists))])
+        stalled = 0 if new > progress else stalled + 1
+        progress = max(progress, new)
         dt, dr = pose_error(T_obj, goal)
         if progress >= K - 2 and dt < st.release_translation and dr < st.release_rotation_deg:
             reached = True

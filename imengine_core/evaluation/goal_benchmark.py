@@ -1,0 +1,418 @@
+"""Goal benchmark (paper: Table 2): our pipeline against goal-proposal baselines.
+
+Every method proposes goal poses of the target; all share the same physics
+refinement (``validate_goal``). A trial succeeds when the refinement accepts a
+pose (physically valid in simulation) and the relation predicate holds on the
+settled pose. Methods:
+
+- ``ours``: render, edit (simulated editor), perceive; the pose hypotheses are the proposals.
+- ``lift2d``: the Molmo-2D baseline without a VLM. The pointed pixel is the centroid of
+  the perceived target mask in the edited image, lifted with the aligned depth; the
+  target keeps its start rotation. (The paper's baseline clicks in the rendered scene
+  with a VLM; no VLM is available offline, so the edit's target mask stands in for the click.)
+- ``grid``: a PhyScensis-like occupancy-grid search. A height map of the scene around the
+  anchor is ray cast; for each of the 24 axis-aligned rotations of the target's resting
+  orientation, the target is dropped onto a grid of positions; five feasible placements per
+  rotation are physics-checked together, and a geometric heuristic picks one (most contacts
+  with the anchor, then lowest). The paper selects with a VLM agent; the heuristic stands in
+  and never looks at the relation predicate.
+
+This module is on the evaluation side: it reads the sealed record only through
+``check_relation`` of the settled pose and gives perception nothing but the edit.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from itertools import permutations, product
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ..assets.asset import Asset
+from ..dataset.scene_manifest import Scene
+from ..errors import ImEngineError
+from ..geometry.camera import backproject_world
+from ..geometry.se3 import make_T, transform_points
+from ..physics.goal_validation import GoalValidationResult, GoalValidationSettings, validate_goal
+from ..sim.scene import SceneLayout, SimScene, compile_scene
+from .relations import RelationState, check_relation
+
+METHODS = ("ours", "lift2d", "grid")
+# Table 2 columns: scene-id prefix -> label.
+TASKS = {"mug": "Mug", "dish1": "Dish 1", "dish2": "Dish 2", "hanger": "Hanger", "tube": "Tube",
+         "scissor": "Scissor", "wine1": "Wine 1", "wine2": "Wine 2"}
+
+
+def task_of(scene_id: str) -> str:
+    """Task key of a benchmark scene id (``mug-3`` -> ``mug``)."""
+    return scene_id.rsplit("-", 1)[0]
+
+
+@dataclass
+class GoalTrial:
+    """One method on one scene.
+
+    Attributes:
+        scene: scene id; ``task`` its Table 2 column; ``method`` the method.
+        success: physically valid and the relation holds.
+        valid: the physics refinement accepted a pose.
+        relation_ok: the predicate on the settled pose (``None`` when nothing was valid).
+        reason: why it failed (empty on success).
+        n_proposals: poses the method proposed.
+        accepted: candidates the refinement accepted.
+        T_goal: settled goal pose as nested lists (``None`` when none).
+        seconds: wall time of the method (proposal + refinement) [s].
+    """
+
+    scene: str
+    task: str
+    method: str
+    success: bool
+    valid: bool
+    relation_ok: bool | None
+    reason: str
+    n_proposals: int = 0
+    accepted: int = 0
+    T_goal: list | None = None
+    seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class SceneContext:
+    """What the methods share for one scene: layout, simulation, and (for ours / lift2d) the edit and perception."""
+
+    scene: Scene
+    layout: SceneLayout
+    sim: SimScene
+    s0: object | None = None
+    perception: object | None = None
+    perception_error: str = ""
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def target(self) -> Asset:
+        return next(o.asset for o in self.layout.objects if o.name == "target")
+
+    @property
+    def anchor(self) -> Asset:
+        return next(o.asset for o in self.layout.objects if o.name == "anchor")
+
+    @property
+    def T_wa(self) -> np.ndarray:
+        return next(o.T_wo for o in self.layout.objects if o.name == "anchor")
+
+    @property
+    def T_start(self) -> np.ndarray:
+        return next(o.T_wo for o in self.layout.objects if o.name == "target")
+
+
+def prepare_scene(scene: Scene, workdir: str | Path | None = None, perceive: bool = True,
+                  cache_dir: str | None = None) -> SceneContext:
+    """Lays out the scene; with ``perceive``, renders, edits (simulated editor) and perceives the goal.
+
+    Args:
+        scene: a goal scene of the manifest.
+        workdir: folder for the editor's sealed record (a temporary folder when ``None``).
+        perceive: whether to run image generation and perception (``ours``, ``lift2d``).
+        cache_dir: convex-decomposition cache.
+    """
+    from ..edit.prompts import goal_prompt
+    from ..edit.protocol import make_editor
+    from ..perception.depth import make_depth_estimator
+    from ..perception.goal import PerceptionRejected, perceive_goal
+    from ..sim.layout import scene_layout
+    from ..sim.render import SceneRenderer
+    from ..sim.view import objects_aabb, select_view
+
+    if scene.task != "goal":
+        raise ImEngineError(f"scene '{scene.id}': the goal benchmark needs goal scenes, got task '{scene.task}'")
+    tim: dict[str, float] = {}
+    t = time.perf_counter()
+    layout = scene_layout(scene, cache_dir=cache_dir)
+    sim = compile_scene(layout)
+    tim["layout"] = time.perf_counter() - t
+    ctx = SceneContext(scene, layout, sim, timings=tim)
+    if not perceive:
+        return ctx
+    t = time.perf_counter()
+    with SceneRenderer(sim) as r:
+        s0 = r.render(select_view(objects_aabb(layout)))
+    ctx.s0 = s0
+    tim["render"] = time.perf_counter() - t
+    t = time.perf_counter()
+    base = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="imengine-bench-"))
+    editor = make_editor(layout=layout, relation=scene.relation, record_dir=base / scene.id / "eval")
+    edited = editor.edit(s0, goal_prompt(scene.description), np.random.default_rng(scene.seed))
+    tim["edit"] = time.perf_counter() - t
+    t = time.perf_counter()
+    try:
+        ctx.perception = perceive_goal(edited.image, edited.sidecar, s0, ctx.target, make_depth_estimator(),
+                                       seed=scene.seed)
+    except PerceptionRejected as e:
+        ctx.perception_error = str(e)
+    tim["perceive"] = time.perf_counter() - t
+    mujoco.mj_resetData(sim.model, sim.data)
+    return ctx
+
+
+# --------------------------------------------------------------------------- proposals
+
+
+def propose_ours(ctx: SceneContext) -> list[np.ndarray]:
+    """The perceived pose hypotheses, best first."""
+    if ctx.perception is None:
+        raise ImEngineError(f"perception failed: {ctx.perception_error}")
+    return [h.T_wo for h in ctx.perception.pose.hypotheses]
+
+
+def propose_lift2d(ctx: SceneContext) -> list[np.ndarray]:
+    """One pose: the target mask's centroid pixel lifted with the aligned depth, start rotation kept.
+
+    The lifted point becomes the centre of the target's bounding box (the paper: "the
+    object center is given by the lifted 3D coordinate while the rotation is fixed").
+    """
+    if ctx.perception is None:
+        raise ImEngineError(f"perception failed: {ctx.perception_error}")
+    mask, depth = ctx.perception.mask, ctx.perception.depth_aligned
+    valid = mask & np.isfinite(depth) & (depth > 0)
+    if not valid.any():
+        raise ImEngineError("no target pixel with aligned depth to lift")
+    rows, cols = np.nonzero(valid)
+    c = np.array([rows.mean(), cols.mean()])
+    # The centroid of a ring-shaped mask may fall off the object: point at the nearest mask pixel.
+    k = int(np.argmin((rows - c[0]) ** 2 + (cols - c[1]) ** 2))
+    point = np.zeros_like(mask)
+    point[rows[k], cols[k]] = True
+    p_w = backproject_world(depth, ctx.s0.camera, point)[0]
+    R = ctx.T_start[:3, :3]
+    lo, hi = ctx.target.mesh.bounds
+    centre_o = 0.5 * (lo + hi)
+    return [make_T(R, p_w - R @ centre_o)]
+
+
+@dataclass(frozen=True)
+class GridSettings:
+    """Occupancy-grid search of the ``grid`` baseline.
+
+    Attributes:
+        cell: height-map resolution [m].
+        spacing: candidate position spacing [m].
+        margin: search region beyond the anchor's footprint [m].
+        per_rotation: feasible placements sampled per rotation.
+        drop_clearance: gap above the height map at placement [m].
+        contact_tol: distance counted as contact with the anchor [m].
+        seed: sampling seed.
+    """
+
+    cell: float = 0.005
+    spacing: float = 0.02
+    margin: float = 0.05
+    per_rotation: int = 5
+    drop_clearance: float = 0.001
+    contact_tol: float = 0.002
+    seed: int = 0
+
+
+def cube_rotations() -> np.ndarray:
+    """The 24 proper rotations mapping the coordinate axes onto themselves ``(24, 3, 3)``."""
+    mats = []
+    for perm in permutations(range(3)):
+        for signs in product((1, -1), repeat=3):
+            R = np.zeros((3, 3))
+            for i, (j, s) in enumerate(zip(perm, signs)):
+                R[i, j] = s
+            if np.linalg.det(R) > 0:
+                mats.append(R)
+    return np.stack(mats)
+
+
+def _height_map(sim: SimScene, lo: np.ndarray, hi: np.ndarray, cell: float, z_top: float):
+    """Ray-cast heights ``(nx, ny)`` [m] of everything but the target; ``inf`` over the wall; cell centres."""
+    xs = np.arange(lo[0], hi[0] + 1e-9, cell)
+    ys = np.arange(lo[1], hi[1] + 1e-9, cell)
+    m, d = sim.model, sim.data
+    mujoco.mj_forward(m, d)
+    target_body = sim.body_id("target")
+    geomid = np.zeros(1, np.int32)
+    H = np.zeros((len(xs), len(ys)))
+    wall_id = sim.object_ids.get("wall", -1)
+    down = np.array([0.0, 0.0, -1.0])
+    for i, x in enumerate(xs):
+        for j, y in enumerate(ys):
+            dist = mujoco.mj_ray(m, d, np.array([x, y, z_top]), down, None, 1, target_body, geomid)
+            if dist < 0:
+                H[i, j] = 0.0
+            elif sim.geom_object_id[geomid[0]] == wall_id:
+                H[i, j] = np.inf
+            else:
+                H[i, j] = z_top - dist
+    return H, xs, ys
+
+
+def propose_grid(ctx: SceneContext, settings: GridSettings = GridSettings()) -> list[np.ndarray]:
+    """Occupancy-grid placements around the anchor for 24 rotations, five feasible per rotation."""
+    st = settings
+    rng = np.random.default_rng(st.seed)
+    anchor_pts = np.concatenate([h.vertices for h in ctx.anchor.collision])
+    a_w = transform_points(ctx.T_wa, anchor_pts)
+    lo, hi = a_w.min(axis=0) - st.margin, a_w.max(axis=0) + st.margin
+    tgt_pts = np.concatenate([h.vertices for h in ctx.target.collision])
+    # Dense points on the target's hulls, so thin parts leave a footprint in the grid.
+    import trimesh
+
+    dense = np.concatenate([trimesh.Trimesh(h.vertices, h.faces).sample(400, seed=st.seed) for h in ctx.target.collision]
+                           + [tgt_pts])
+    reach = float(np.linalg.norm(tgt_pts, axis=1).max())
+    H, xs, ys = _height_map(ctx.sim, lo[:2] - reach, hi[:2] + reach, st.cell, hi[2] + 2 * reach + 0.1)
+    proposals = []
+    for R0 in cube_rotations():
+        R = R0 @ ctx.target.rest_rotation
+        p = dense @ R.T
+        # Bottom profile of the rotated target on the grid's cells (relative to its origin).
+        ci = np.round(p[:, 0] / st.cell).astype(int)
+        cj = np.round(p[:, 1] / st.cell).astype(int)
+        cells = {}
+        for a, b, z in zip(ci, cj, p[:, 2]):
+            cells[(a, b)] = min(cells.get((a, b), np.inf), z)
+        offs = np.array(list(cells.keys()))
+        bottom = np.array(list(cells.values()))
+        feasible = []
+        for x in np.arange(lo[0], hi[0] + 1e-9, st.spacing):
+            for y in np.arange(lo[1], hi[1] + 1e-9, st.spacing):
+                i0 = int(round((x - xs[0]) / st.cell))
+                j0 = int(round((y - ys[0]) / st.cell))
+                ii, jj = i0 + offs[:, 0], j0 + offs[:, 1]
+                if ii.min() < 0 or jj.min() < 0 or ii.max() >= len(xs) or jj.max() >= len(ys):
+                    continue
+                z = float(np.max(H[ii, jj] - bottom)) + st.drop_clearance
+                support = float(np.max(H[ii, jj]))
+                # Feasible: not over the wall, and supported by the anchor rather than the bare table.
+                if np.isfinite(z) and support > 0.005:
+                    feasible.append(make_T(R, [x, y, z]))
+        if feasible:
+            pick = rng.choice(len(feasible), size=min(st.per_rotation, len(feasible)), replace=False)
+            proposals.extend(feasible[k] for k in pick)
+    return proposals
+
+
+def _anchor_contacts(sim: SimScene, T: np.ndarray, tol: float) -> int:
+    """Pairs of collision geoms (target, anchor) closer than ``tol`` [m] with the target at ``T``."""
+    m, d = sim.model, sim.data
+    sim.set_object_pose("target", T)
+    mujoco.mj_kinematics(m, d)
+    col = (m.geom_contype | m.geom_conaffinity) > 0
+    tg = np.flatnonzero((sim.geom_object_id == sim.object_ids["target"]) & col)
+    ag = np.flatnonzero((sim.geom_object_id == sim.object_ids["anchor"]) & col)
+    return sum(mujoco.mj_geomDistance(m, d, int(a), int(b), tol, None) < tol for a in tg for b in ag)
+
+
+def select_grid(ctx: SceneContext, proposals: list[np.ndarray], settings: GridSettings = GridSettings(),
+                validation: GoalValidationSettings = GoalValidationSettings()) -> tuple[np.ndarray, int]:
+    """Physics-checks all grid placements at once and picks one by the geometric heuristic.
+
+    Returns:
+        The chosen placement ``(4, 4)`` and the number of stable placements.
+
+    Raises:
+        ImEngineError: no placement is stable.
+    """
+    # Each placement is checked as it is (no perturbations): n_candidates = number of placements.
+    check = validate_goal(ctx.sim, "target", proposals,
+                          GoalValidationSettings(**{**asdict(validation), "n_candidates": len(proposals)}))
+    stable = [i for i, r in enumerate(check.per_candidate["reason"]) if r == ""]
+    if not stable:
+        raise ImEngineError(f"no grid placement is stable ({check.reason})")
+    key = [(-_anchor_contacts(ctx.sim, proposals[i], settings.contact_tol), proposals[i][2, 3]) for i in stable]
+    mujoco.mj_resetData(ctx.sim.model, ctx.sim.data)
+    return proposals[stable[min(range(len(stable)), key=lambda k: key[k])]], len(stable)
+
+
+# --------------------------------------------------------------------------- evaluation
+
+
+def judge(ctx: SceneContext, result: GoalValidationResult) -> tuple[bool, bool | None, str]:
+    """Success, relation verdict and reason of a refinement result (evaluation side)."""
+    if not result.ok:
+        return False, None, result.reason
+    rel = check_relation(ctx.scene.relation, ctx.target, ctx.anchor,
+                         RelationState(result.T_validated, ctx.T_wa, result.touching))
+    return rel.ok, rel.ok, "" if rel.ok else f"relation does not hold: {rel.reason}"
+
+
+def evaluate_method(ctx: SceneContext, method: str,
+                    validation: GoalValidationSettings = GoalValidationSettings(),
+                    grid: GridSettings = GridSettings()) -> GoalTrial:
+    """Proposes with ``method``, refines with ``validate_goal`` and judges the settled pose.
+
+    Raises:
+        ImEngineError: unknown method.
+    """
+    if method not in METHODS:
+        raise ImEngineError(f"unknown method '{method}'; known: {', '.join(METHODS)}")
+    sid, task = ctx.scene.id, task_of(ctx.scene.id)
+    t0 = time.perf_counter()
+    tim: dict[str, float] = {}
+    try:
+        if method == "ours":
+            proposals = propose_ours(ctx)
+        elif method == "lift2d":
+            proposals = propose_lift2d(ctx)
+        else:
+            placements = propose_grid(ctx, grid)
+            tim["grid_search"] = time.perf_counter() - t0
+            if not placements:
+                raise ImEngineError("no feasible grid placement around the anchor")
+            chosen, n_stable = select_grid(ctx, placements, grid, validation)
+            tim["grid_check"] = time.perf_counter() - t0 - tim["grid_search"]
+            tim["grid_stable"] = n_stable
+            proposals = [chosen]
+    except ImEngineError as e:
+        return GoalTrial(sid, task, method, False, False, None, str(e), seconds=time.perf_counter() - t0, timings=tim)
+    t = time.perf_counter()
+    res = validate_goal(ctx.sim, "target", proposals, validation)
+    tim["validation"] = time.perf_counter() - t
+    tim["validation_candidates_per_s"] = res.candidates_per_s
+    ok, rel_ok, reason = judge(ctx, res)
+    mujoco.mj_resetData(ctx.sim.model, ctx.sim.data)
+    return GoalTrial(
+        sid, task, method, ok, res.ok, rel_ok, reason, len(proposals), res.accepted,
+        None if res.T_validated is None else np.round(res.T_validated, 6).tolist(),
+        time.perf_counter() - t0, tim,
+    )
+
+
+def evaluate_scene(scene: Scene, methods: tuple[str, ...] = METHODS, workdir: str | Path | None = None,
+                   validation: GoalValidationSettings = GoalValidationSettings(),
+                   cache_dir: str | None = None) -> list[GoalTrial]:
+    """All ``methods`` on one scene (the edit and perception are shared by ``ours`` and ``lift2d``)."""
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ImEngineError(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+    ctx = prepare_scene(scene, workdir, perceive=any(m in ("ours", "lift2d") for m in methods), cache_dir=cache_dir)
+    trials = [evaluate_method(ctx, m, validation) for m in methods]
+    for tr in trials:
+        tr.timings.update({f"scene_{k}": v for k, v in ctx.timings.items()})
+    return trials
+
+
+def summarize(trials: list[GoalTrial]) -> dict[str, dict[str, tuple[int, int]]]:
+    """``{method: {task or 'overall': (successes, trials)}}`` in Table 2's column order."""
+    out: dict[str, dict[str, tuple[int, int]]] = {}
+    for m in dict.fromkeys(t.method for t in trials):
+        row = {}
+        for task in list(TASKS) + sorted({t.task for t in trials} - set(TASKS)):
+            sel = [t for t in trials if t.method == m and t.task == task]
+            if sel:
+                row[task] = (sum(t.success for t in sel), len(sel))
+        mine = [t for t in trials if t.method == m]
+        row["overall"] = (sum(t.success for t in mine), len(mine))
+        out[m] = row
+    return out
