@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+
+import imengine_core  # noqa: F401
+from imengine_core.assets.registry import build_asset
+from imengine_core.edit.grasp_editor import MAX_PENETRATION, SimulatedGraspEditor
+from imengine_core.edit.prompts import grasp_prompt
+from imengine_core.evaluation.grasp_record import read_grasp_record
+from imengine_core.evaluation.hoi_metrics import hoi_metrics
+from imengine_core.perception.depth import SimulatedDepth
+from imengine_core.perception.grasp import perceive_grasp
+from imengine_core.perception.hand import SimulatedHandEstimator
+from imengine_core.perception.hand_refine import ObjectSDF
+from imengine_core.perception.segmentation import change_mask, mask_iou
+from imengine_core.sim.layout import resting_pose
+from imengine_core.sim.render import SceneRenderer
+from imengine_core.sim.scene import SceneLayout, SceneObject, Table, build_spec, compile_scene
+from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
+
+
+@pytest.fixture(scope="module")
+def drill_edit(cache_dir, tmp_path_factory):
+    asset = build_asset("power_drill", {}, cache_dir=cache_dir)
+    layout = SceneLayout([SceneObject("object", asset, resting_pose(asset, np.radians(200.0), np.zeros(2)))],
+                         table=Table())
+    cam = select_view(objects_aabb(layout), ViewSettings(width=480, height=360))
+    sim = compile_scene(layout, build_spec(layout))
+    with SceneRenderer(sim) as r:
+        s0 = r.render(cam)
+    rec_dir = tmp_path_factory.mktemp("grasp_rec")
+    ed = SimulatedGraspEditor(layout, "power_drill", rec_dir)
+    edited = ed.edit(s0, grasp_prompt("power_drill"), np.random.default_rng(3))
+    return asset, layout, s0, edited, rec_dir
+
+
+def test_grasp_editor_drill_index_on_trigger_without_penetration(drill_edit):
+    asset, layout, s0, edited, rec_dir = drill_edit
+    rec = read_grasp_record(rec_dir)
+    assert "trigger" in rec.contacts["index"]
+    assert any("handle" in rec.contacts[f] for f in ("middle", "ring", "pinky"))
+    assert rec.penetration_m < MAX_PENETRATION
+    assert rec.joints_w.shape == (21, 3)
+    assert set(edited.sidecar) == {"depth"}
+
+
+def test_grasp_editor_hand_visible_in_image(drill_edit):
+    asset, layout, s0, edited, rec_dir = drill_edit
+    rec = read_grasp_record(rec_dir)
+    assert rec.hand_mask.sum() > 500
+    changed = change_mask(edited.image, s0.rgb)
+    assert changed[rec.hand_mask].mean() > 0.6  # skin over similar-toned wood is missed in places
+
+
+def test_grasp_perception_hand_mask_and_grounding(drill_edit):
+    asset, layout, s0, edited, rec_dir = drill_edit
+    rec = read_grasp_record(rec_dir)
+    T_wo = layout.objects[0].T_wo
+    gp = perceive_grasp(edited.image, edited.sidecar, s0, asset, T_wo, SimulatedHandEstimator(rec_dir),
+                        SimulatedDepth(), rng=np.random.default_rng(0))
+    assert mask_iou(gp.hand_mask, rec.hand_mask) >= 0.8
+    err = np.linalg.norm(gp.joints_w - rec.joints_w, axis=1)
+    assert np.median(err) < 0.02  # the estimate started several cm off in depth
+    m = hoi_metrics(gp.vertices_w, gp.model_w.capsules(), ObjectSDF(asset, T_wo))
+    print("HOI", m.to_dict(), "median joint err [m]", float(np.median(err)))
+    assert m.pdm_max_cm < 1.0
