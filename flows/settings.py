@@ -14,11 +14,15 @@ Why each is here:
   events into rows; the event persister) commits in between, SQLite refuses the
   upgrade at once with ``SQLITE_BUSY_SNAPSHOT`` (``busy_timeout`` does not apply to
   it), the server answers 503, and Prefect's client backs off ``2**n`` seconds
-  (2 s, then 4 s): the 2–6 s stall at the start of many flows. The event persister
-  writes the bulk of those competing transactions and is not needed to run flows or
-  to see flow and task runs in the UI (only the event feed), so it is off on the
-  embedded server; a real server (``imengine ui``, or any ``PREFECT_API_URL``) keeps
-  Prefect's defaults.
+  (2 s, then 4 s, 8 s): the 2–6 s stall at the start of many flows (longer on a
+  loaded machine). The competing writers are the event persister and the task-run
+  recorder. The event persister is not needed to run flows or to see flow and task
+  runs in the UI (only the event feed), so it is off on the embedded server; this
+  makes the stalls rarer but does not remove them. Turning the task-run recorder off
+  too (``PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_ENABLED=false``) removes most of
+  the rest, at the price of task runs missing from the UI, so it is left to the user.
+  A real server (``imengine ui``, or any ``PREFECT_API_URL``) keeps Prefect's
+  defaults; on Postgres the conflict does not arise.
 - ``PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS=90``: the first flow of a
   process migrates a fresh database; on a loaded 2-core machine that can pass the
   default 20 s.
