@@ -56,7 +56,9 @@ class InsertionSettings:
         reference_step: the reference is resampled to at most this translation per action [m].
         reference_step_rotation_deg: and at most this rotation per action [deg].
         lookahead: reference poses searched ahead when updating progress.
-        stall_widen: while progress stalls, the sampling std grows by this factor per stalled step, up to ``max_widen``.
+        stall_widen: while progress stalls, the sampling std grows by this much per stalled step, up to
+            ``max_widen`` (off by default: on the benchmark scenes it did not unblock the mug, hanger or
+            scissors and cost the wine-rack insertion its accuracy).
         max_widen: largest factor on the sampling std.
         rotation_length: metres per radian in the pose distance [m/rad].
         release_translation: release when the object is this close to the goal [m].
@@ -81,7 +83,7 @@ class InsertionSettings:
     reference_step: float = 0.004
     reference_step_rotation_deg: float = 3.0
     lookahead: int = 6
-    stall_widen: float = 0.25
+    stall_widen: float = 0.0
     max_widen: float = 4.0
     rotation_length: float = 0.05
     release_translation: float = 0.004
