@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 from typing import Optional
 
+import pandas as pd
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -145,7 +146,7 @@ def query(
         show = df if cols else df[[c for c in df.columns if c not in ("spec", "artifacts", "scene_dir")]]
         t = Table(*map(str, show.columns), title=f"{len(show)} scenes")
         for rec in show.itertuples(index=False):
-            t.add_row(*["" if v is None or v != v else (f"{v:.4g}" if isinstance(v, float) else str(v)) for v in rec])
+            t.add_row(*["" if pd.isna(v) else (f"{v:.4g}" if isinstance(v, float) else str(v)) for v in rec])
         Console().print(t)
 
 
