@@ -40,8 +40,8 @@ def test_query_formats_and_filters(out):
     assert json.loads(r.output) == [{"id": "a", "failed_stage": "edit"}]
     r = runner.invoke(app, ["query", str(out), "--columns", "id,status", "--format", "csv"])
     assert r.exit_code == 0 and r.output.splitlines() == ["id,status", "a,failed", "b,succeeded"]
-    r = runner.invoke(app, ["query", str(out)])
-    assert r.exit_code == 0 and "succeeded" in r.output
+    r = runner.invoke(app, ["query", str(out), "--columns", "id,status"])
+    assert r.exit_code == 0 and "succeeded" in r.output and "2 scenes" in r.output
 
 
 @pytest.mark.parametrize("where", ["status ==", "nope == 1", "__import__('os')"])
