@@ -43,6 +43,26 @@ BUILD_FILE = "build.json"
 REASON_MAX_CHARS = 500
 
 
+def load_config_file(path: str | None, kind: str) -> dict | None:
+    """Reads and validates a YAML config; stages get its content, so that an edited file
+    (same path, new values) changes their cache keys."""
+    if path is None:
+        return None
+    import yaml
+
+    from imengine_core.edit.config import load_editor_config
+    from imengine_core.perception.depth import DepthConfig
+
+    p = Path(path)
+    if not p.exists():
+        raise ImEngineError(f"--{kind}-config: file not found: {p}")
+    if kind == "editor":
+        load_editor_config(p)  # raises naming the bad key
+    else:
+        DepthConfig.from_yaml(p)
+    return yaml.safe_load(p.read_text()) or {}
+
+
 def scene_hash(scene: Scene) -> str:
     """Hash of a scene's manifest entry [16 hex digits]."""
     blob = json.dumps(scene.model_dump(mode="json"), sort_keys=True)
@@ -224,7 +244,8 @@ def build_dataset(
         for i in ids:
             m.scene(i)  # raises ManifestError naming the unknown id
         m = m.subset(ids)
-    config = {"editor": editor, "editor_config": editor_config, "depth_config": depth_config}
+    config = {"editor": editor, "editor_config": load_config_file(editor_config, "editor"),
+              "depth_config": load_config_file(depth_config, "depth")}
     out = str(Path(out).resolve())
     atomic_write_json(Path(out) / BUILD_FILE, {
         "manifest": str(Path(manifest).resolve()), "pipeline": pipeline, "config": config,

@@ -226,3 +226,15 @@ def get_pipeline(name: str) -> dict[str, tuple[Stage, ...]]:
 def stage_config(stage: Stage, config: dict[str, Any]) -> dict[str, Any]:
     """The subset of the build options that ``stage`` takes."""
     return {k: config.get(k) for k in stage.config_keys}
+
+
+EVALUATION_DIR = "evaluation"
+
+
+def evaluation_dir(scene_folder: str | Path) -> Path:
+    """``OUT/evaluation/<id>``: the sealed ground truth of a scene's edit.
+
+    Kept outside ``OUT/scenes/<id>`` so that nothing perception reads sits next to it.
+    """
+    folder = Path(scene_folder)
+    return folder.parent.parent / EVALUATION_DIR / folder.name

@@ -1,11 +1,21 @@
-"""The default pipeline: the stages whose core APIs are in place, in order."""
+"""The default pipeline: the stages of each scene task, in order."""
 
 from __future__ import annotations
 
 from .common import Stage, register_pipeline
+from .edit import edit
+from .evaluate import evaluate
+from .perceive import perceive
 from .render import render
+from .validate import validate
 
-# Edit, perceive, validate and trajectory stages join here as their core APIs settle.
-STAGES = [Stage("render", render)]
+GOAL_STAGES = [
+    Stage("render", render),
+    Stage("edit", edit, config_keys=("editor", "editor_config")),
+    Stage("perceive", perceive, config_keys=("depth_config",)),
+    Stage("validate", validate),
+    Stage("evaluate", evaluate),
+]
+GRASP_STAGES = [Stage("render", render)]
 
-register_pipeline("default", goal=STAGES, grasp=STAGES)
+register_pipeline("default", goal=GOAL_STAGES, grasp=GRASP_STAGES)

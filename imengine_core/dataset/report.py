@@ -29,7 +29,7 @@ FIGURE_COLUMNS = (
 CLOUD_VIEW = "cloud_on_anchor.png"
 REPORT_NAME = "report.html"
 FILES_DIR = "report_files"
-THUMB_WIDTH = 360
+THUMB_WIDTH = 280
 
 _CSS = """
 body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1600px}

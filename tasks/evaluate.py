@@ -1,0 +1,43 @@
+"""Evaluate stage (ground-truth side): perception errors against the sealed record, relation check.
+
+The only stage that reads ``OUT/evaluation/<id>``. It never fails a scene for a
+bad score: scores are data (``evaluate_*`` columns of the run manifest).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from imengine_core.dataset.atomic import atomic_write_json
+from imengine_core.dataset.scene_files import load_image
+from imengine_core.evaluation.goal_metrics import goal_perception_metrics
+from imengine_core.evaluation.record import read_record
+from imengine_core.evaluation.relations import RelationState, check_relation
+
+from .common import StageResult, Timer, evaluation_dir, stage_task
+from .scene_state import edited_of, layout_of
+from .validate import VALIDATION
+
+
+@stage_task("evaluate")
+def evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
+    folder = Path(scene_dir)
+    with Timer() as t:
+        record = read_record(evaluation_dir(folder))
+        pose = json.loads((folder / "pose.json").read_text())
+        _, sidecar = edited_of(folder)
+        mask = load_image(folder / "mask_target.png") > 0
+        metrics = goal_perception_metrics(record, np.asarray(pose["T_wo"]), mask,
+                                          np.load(folder / "depth_aligned.npy"), sidecar.get("depth"))
+        val = json.loads((folder / VALIDATION).read_text())
+        layout = layout_of(scene)
+        objs = {o.name: o for o in layout.objects}
+        rel = check_relation(scene["relation"], objs["target"].asset, objs["anchor"].asset,
+                             RelationState(np.asarray(val["T_validated"]), objs["anchor"].T_wo,
+                                           frozenset(val["touching"])))
+        metrics["relation_ok"] = float(rel.ok)
+        atomic_write_json(folder / "evaluation.json", {**metrics, "relation_reason": rel.reason})
+    return StageResult("evaluate", artifacts={"evaluation": "evaluation.json"}, metrics=metrics, seconds=t.seconds)
