@@ -83,6 +83,6 @@ def register(app: typer.Typer) -> None:
             return
         from rich.console import Console
 
-        console = Console()
+        console = Console(width=max(Console().width, 130))  # the nine Table 2 columns fit unabridged
         console.print(_table(summary, TASKS))
         console.print(f"{len(sel)} scenes, methods {', '.join(chosen)}, wall time {wall:.1f} s")
