@@ -73,6 +73,11 @@ class GraspSpec:
         tilt_deg: rotation of the fingers' direction towards the grip axis [deg].
         targets: fingertip targets.
         preshape: ``(20,)`` initial and prior joint angles [rad].
+        approach_jitter_deg: half range of the drawn approach about the grip axis [deg].
+        palm_shift: ``(2,)`` shift [m] of the palm centre from the grip point along the
+            hand's distal (+x) and radial (+y) axes: where the palm sits so that the
+            fingers, stacked along the grip axis, reach their targets.
+        standoffs: palm-to-surface gaps [m] the fit starts from, in order (multi-start).
     """
 
     grip_point: str
@@ -82,6 +87,8 @@ class GraspSpec:
     targets: tuple
     preshape: np.ndarray
     approach_jitter_deg: float = 30.0
+    palm_shift: tuple = (0.0, 0.0)
+    standoffs: tuple = (0.004, 0.012)
 
 
 def _preshape(finger_flex: tuple, thumb: tuple, index: tuple | None = None) -> np.ndarray:
@@ -95,36 +102,50 @@ def _preshape(finger_flex: tuple, thumb: tuple, index: tuple | None = None) -> n
 
 
 _WRAP = (55.0, 70.0, 35.0)
+# Hand frame: +x distal, +y radial (thumb side), +z dorsal. ``approach`` is where the back of
+# the hand faces; ``grip_axis`` is the hand's +y, so the index is the finger nearest its tip.
 GRASP_SPECS: dict[str, GraspSpec] = {
+    # Pistol grip: palm on the handle's right side (-y), fingers forward round its front,
+    # the index (top finger) on the trigger.
     "power_drill": GraspSpec(
         "grip_center", "grip_axis", (0.0, -1.0, 0.0), 0.0,
         (FingerTarget("index", "trigger", "trigger_center"), FingerTarget("middle", "handle"),
          FingerTarget("ring", "handle"), FingerTarget("pinky", "handle"), FingerTarget("thumb", "handle")),
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(35.0, 45.0, 20.0)),
     ),
+    # The same pistol grip on the sprayer's neck: palm on its right side, the index hooked on the
+    # trigger's front face, middle and thumb round the neck; ring and pinky rest on the shoulder.
     "trigger_sprayer": GraspSpec(
-        "grip_center", "grip_axis", (-1.0, 0.0, 0.0), 0.0,
+        "grip_center", "grip_axis", (0.0, -1.0, 0.0), 0.0,
         (FingerTarget("index", "trigger", "trigger_center"), FingerTarget("middle", "neck_grip"),
-         FingerTarget("ring", "neck_grip"), FingerTarget("thumb", "neck_grip")),
+         FingerTarget("thumb", "neck_grip")),
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(35.0, 45.0, 20.0)),
+        palm_shift=(-0.02, -0.022), standoffs=(0.004, 0.010, 0.018),
     ),
+    # Fingers round the upper body, thumb opposite, index over the top on the pump button.
     "spray_bottle": GraspSpec(
-        "body_center", "up", (-1.0, 0.0, 0.0), 0.0,
+        "body_center", "up", None, 0.0,
         (FingerTarget("index", "pump_button", "button_center"), FingerTarget("middle", "body"),
          FingerTarget("ring", "body"), FingerTarget("thumb", "body")),
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(20.0, 30.0, 20.0)),
+        approach_jitter_deg=20.0, palm_shift=(0.0, 0.055), standoffs=(0.010, 0.004),
     ),
+    # Pinch round the stem just below the bowl: index and middle on one side, thumb on the
+    # other, the ring finger lower on the stem; the fingers horizontal, the glass upright.
     "wine_glass": GraspSpec(
-        "stem_center", "up", None, 0.0,
+        "stem_top", "up", None, 0.0,
         (FingerTarget("index", "stem"), FingerTarget("middle", "stem"), FingerTarget("ring", "stem"),
          FingerTarget("thumb", "stem")),
-        _preshape((60.0, 80.0, 40.0), (30.0, 30.0, 20.0, 20.0)),
+        _preshape((50.0, 70.0, 40.0), (40.0, 20.0, 20.0, 20.0)),
+        approach_jitter_deg=20.0, palm_shift=(-0.02, -0.03), standoffs=(0.025, 0.035, 0.045),
     ),
+    # Side wrap: four fingers round the body, the thumb on the opposite side.
     "paper_cup": GraspSpec(
         "body_center", "up", None, 0.0,
         (FingerTarget("index", "body"), FingerTarget("middle", "body"), FingerTarget("ring", "body"),
          FingerTarget("pinky", "body"), FingerTarget("thumb", "body")),
-        _preshape((35.0, 40.0, 20.0), (30.0, 35.0, 15.0, 10.0)),
+        _preshape((45.0, 50.0, 25.0), (35.0, 40.0, 20.0, 15.0)),
+        approach_jitter_deg=20.0, palm_shift=(-0.015, 0.008), standoffs=(0.002, 0.008),
     ),
 }
 _FINGER_INDEX = {f: i for i, f in enumerate(H.FINGERS)}
@@ -151,32 +172,16 @@ class GraspFit:
     penetration: float
     target_errors: dict
     cost: float
+    starts: int = 1
+
+    @property
+    def ok(self) -> bool:
+        """Non-penetrating and every targeted pad on its region."""
+        return self.penetration <= MAX_PENETRATION and max(self.target_errors.values()) <= CONTACT_TOL
 
 
-def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o: np.ndarray | None = None,
-              sdf: ObjectSDF | None = None) -> GraspFit:
-    """Fits the category's functional grasp to ``asset`` (object frame).
-
-    Args:
-        asset: the grasp object.
-        category: key of ``GRASP_SPECS``.
-        rng: random source (approach jitter, initial perturbation).
-        approach_o: for symmetric objects, the horizontal direction (object frame) the back of
-            the hand faces (e.g. towards the camera); ignored where the spec fixes it.
-        sdf: the object's SDF in its own frame (built when not given).
-
-    Returns:
-        The fit; ``penetration`` is the max depth [m] of hand surface vertices inside the object.
-    """
-    if category not in GRASP_SPECS:
-        raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
-    spec = GRASP_SPECS[category]
-    ann: Annotations = asset.annotations
-    for t in spec.targets:
-        if t.region not in ann.regions or (t.point and t.point not in ann.points):
-            raise EditError(f"asset '{asset.kind}' lacks annotation '{t.point or t.region}' for grasp '{category}'")
-    sdf = sdf or ObjectSDF(asset, np.eye(4))
-    c = ann.points[spec.grip_point]
+def _hand_frame(spec: GraspSpec, ann: Annotations, approach_o, rng) -> np.ndarray:
+    """``R_oh`` of the spec: +y along the grip axis, +z (back of the hand) along the approach."""
     a = _unit(ann.axes[spec.grip_axis])
     if spec.approach is not None:
         n = _unit(spec.approach)
@@ -190,51 +195,106 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
     if spec.tilt_deg:
         x_h = Rotation.from_rotvec(z_h * np.radians(spec.tilt_deg)).apply(x_h)
         y_h = np.cross(z_h, x_h)
-    R_oh = np.stack([x_h, y_h, z_h], axis=1)
-    # Distance from the grip point to the object's surface along n.
+    return np.stack([x_h, y_h, z_h], axis=1)
+
+
+def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o: np.ndarray | None = None,
+              sdf: ObjectSDF | None = None, max_starts: int | None = None) -> GraspFit:
+    """Fits the category's functional grasp to ``asset`` (object frame).
+
+    The palm is placed against the object at the spec's grip point (shifted by
+    ``palm_shift`` in the hand frame) at each of the spec's ``standoffs``; from each
+    start two least-squares stages run over the wrist pose and the 20 joint angles:
+    (A) fingertip pads onto their targets with a soft non-penetration term, (B) the
+    same with the penetration term 10x stiffer and pad errors below 1 mm forgiven.
+    The first start that is non-penetrating with every pad on its region wins,
+    otherwise the one of least (penetration, cost).
+
+    Args:
+        asset: the grasp object.
+        category: key of ``GRASP_SPECS``.
+        rng: random source (approach jitter, initial perturbation).
+        approach_o: for symmetric objects, the horizontal direction (object frame) the back of
+            the hand faces (e.g. towards the camera); ignored where the spec fixes it.
+        sdf: the object's SDF in its own frame (built when not given).
+        max_starts: limit on the starts tried (default: all of the spec's standoffs).
+
+    Returns:
+        The fit; ``penetration`` is the max depth [m] of hand surface vertices inside the object.
+    """
+    if category not in GRASP_SPECS:
+        raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
+    spec = GRASP_SPECS[category]
+    ann: Annotations = asset.annotations
+    for t in spec.targets:
+        if t.region not in ann.regions or (t.point and t.point not in ann.points):
+            raise EditError(f"asset '{asset.kind}' lacks annotation '{t.point or t.region}' for grasp '{category}'")
+    sdf = sdf or ObjectSDF(asset, np.eye(4))
+    R_oh = _hand_frame(spec, ann, approach_o, rng)
+    n = R_oh[:, 2]
+    c = ann.points[spec.grip_point] + R_oh[:, :2] @ np.asarray(spec.palm_shift, dtype=float)
+    # Distance from the (shifted) grip point out to the object's outermost surface along n
+    # (the last crossing: a cup's wall, not its hollow inside).
     s = np.linspace(0.0, 0.15, 301)
     sd = sdf.query(c[None] + s[:, None] * n[None])
-    reach = float(s[np.argmax(sd > 0)]) if np.any(sd > 0) else 0.03
+    inside = np.flatnonzero(sd <= 0)
+    reach = float(s[inside[-1]]) if inside.size else float(s[np.argmin(sd)])
     palm_local = np.array([0.055, 0.0, -H.PALM_HALF_THICKNESS])  # palmar skin point at the palm centre
-    wrist = c + n * (reach + 0.004) - R_oh @ palm_local
-    x0 = np.concatenate([Rotation.from_matrix(R_oh).as_rotvec(), wrist, spec.preshape])
-    x0[:6] += np.concatenate([rng.normal(0, np.radians(3.0), 3), rng.normal(0, 0.003, 3)])
-
     targets = [(t, _FINGER_INDEX[t.finger]) for t in spec.targets]
+    tgt_pts = {t.finger: ann.points[t.point] for t, _ in targets if t.point is not None}
+    regions = {t.finger: ann.regions[t.region] for t, _ in targets}
+    fidx = np.array([f for _, f in targets])
 
     def unpack(x):
         return make_T(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]), x[6:]
 
-    def residuals(x):
-        T, th = unpack(x)
-        pose = H.forward_kinematics(th, T, check=False)
-        pads = H.fingertip_pads(pose)
-        res = []
-        pad_sd = sdf.query(pads)
-        for t, f in targets:
-            if t.point is not None:
-                res.append((pads[f] - ann.points[t.point]) / 0.003)
-            else:
-                res.append(ann.regions[t.region].distance(pads[f]) / 0.004)
-            res.append(np.atleast_1d(pad_sd[f] / 0.002))
-        q, r = _capsule_samples(pose)
-        pen = np.maximum(0.0, r + _CLEARANCE - sdf.query(q))
-        res.append(pen / 0.0005)
-        res.append((th - spec.preshape) / np.radians(60.0))
-        return np.concatenate(res)
+    def make_residuals(pen_scale: float, slack: float):
+        def residuals(x):
+            T, th = unpack(x)
+            pose = H.forward_kinematics(th, T, check=False)
+            pads = H.fingertip_pads(pose)
+            q, r = _capsule_samples(pose)
+            sd_all = sdf.query(np.concatenate([pads[fidx], q]))
+            pad_sd, sd_q = sd_all[: len(fidx)], sd_all[len(fidx):]
+            res = []
+            for (t, f), psd in zip(targets, pad_sd):
+                if t.point is not None:
+                    e = pads[f] - tgt_pts[t.finger]
+                    nrm = np.linalg.norm(e)
+                    res.append(e * (max(nrm - slack, 0.0) / max(nrm, 1e-12)) / 0.003)
+                else:
+                    res.append(np.maximum(regions[t.finger].distance(pads[f]) - slack, 0.0) / 0.004)
+                res.append(np.atleast_1d(np.sign(psd) * max(abs(psd) - slack, 0.0) / 0.002))
+            res.append(np.maximum(0.0, r + _CLEARANCE - sd_q) / pen_scale)
+            res.append((th - spec.preshape) / np.radians(60.0))
+            return np.concatenate(res)
+        return residuals
 
     lo = np.concatenate([np.full(6, -np.inf), H.LIMITS[:, 0]])
     hi = np.concatenate([np.full(6, np.inf), H.LIMITS[:, 1]])
-    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
-    sol = least_squares(residuals, x0, bounds=(lo, hi), method="trf", max_nfev=300, x_scale="jac")
-    T, th = unpack(sol.x)
-    th = H.clamp_to_limits(th)
-    model = H.HandModel(th, T)
-    verts = model.surface.mesh.vertices
-    penetration = float(max(0.0, -sdf.query(verts).min()))
-    pads = H.fingertip_pads(model.pose)
-    errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
-    return GraspFit(th, T, penetration, errs, float(sol.cost))
+    stage_a, stage_b = make_residuals(0.001, 0.0), make_residuals(0.0001, 0.001)
+    best: GraspFit | None = None
+    standoffs = spec.standoffs[:max_starts] if max_starts else spec.standoffs
+    for k, gap in enumerate(standoffs):
+        wrist = c + n * (reach + gap) - R_oh @ palm_local
+        x0 = np.concatenate([Rotation.from_matrix(R_oh).as_rotvec(), wrist, spec.preshape])
+        x0[:6] += np.concatenate([rng.normal(0, np.radians(2.0), 3), rng.normal(0, 0.002, 3)])
+        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+        sol = least_squares(stage_a, x0, bounds=(lo, hi), method="trf", max_nfev=120, x_scale="jac")
+        sol = least_squares(stage_b, sol.x, bounds=(lo, hi), method="trf", max_nfev=80, x_scale="jac")
+        T, th = unpack(sol.x)
+        th = H.clamp_to_limits(th)
+        model = H.HandModel(th, T)
+        penetration = float(max(0.0, -sdf.query(model.surface.mesh.vertices).min()))
+        pads = H.fingertip_pads(model.pose)
+        errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
+        fit = GraspFit(th, T, penetration, errs, float(sol.cost), k + 1)
+        if best is None or (fit.ok, -fit.penetration, -fit.cost) > (best.ok, -best.penetration, -best.cost):
+            best = fit
+        if fit.ok:
+            break
+    best.starts = k + 1
+    return best
 
 
 def hand_asset(model: H.HandModel, rgba: tuple) -> Asset:
@@ -290,10 +350,9 @@ class SimulatedGraspEditor:
         best = None
         for _ in range(self.attempts):
             fit = fit_grasp(asset, self.category, rng, approach_o=approach, sdf=sdf)
-            if best is None or (fit.penetration, fit.cost) < (best.penetration, best.cost):
+            if best is None or (fit.ok, -fit.penetration, -fit.cost) > (best.ok, -best.penetration, -best.cost):
                 best = fit
-            if fit.penetration <= MAX_PENETRATION and max(fit.target_errors.values()) <= CONTACT_TOL:
-                best = fit
+            if fit.ok:
                 break
         if best.penetration > MAX_PENETRATION:
             raise EditError(f"grasp '{self.category}': no fit within {MAX_PENETRATION * 1e3:.0f} mm penetration "
