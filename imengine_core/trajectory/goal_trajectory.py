@@ -1,0 +1,130 @@
+"""Goal trajectories, stage (d): from a validated goal to an executed arm trajectory.
+
+The steps of the paper's "Trajectory generation": a kinematic escape path from
+the goal (``escape``), reversed into an insertion reference; the forward MPC in
+simulation warm-started by it (``insertion``), which checks that the object can
+really be carried in and released into the relation; then the xArm7 with its
+gripper picks the target at its start pose and carries it along the insertion
+path (``grasp_pose``, ``arm`` with mink IK), timed by ruckig (``timing``) and
+replayed in MuJoCo (``replay``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..sim.scene import SceneLayout, compile_scene
+from .arm import PHASES, PlanSettings, build_arm_scene, plan_pick_and_place
+from .escape import EscapeSettings, plan_escape
+from .grasp_pose import sample_grasps
+from .insertion import InsertionSettings, insert
+from .replay import ReplayResult, ReplaySettings, replay
+from .robots import load_xarm7
+from .timing import time_parameterize
+
+
+@dataclass(frozen=True)
+class GoalTrajectorySettings:
+    """Knobs of stage (d).
+
+    Attributes:
+        escape: escape MPC settings.
+        insertion: forward MPC settings.
+        plan: pick-and-place geometry and IK.
+        replay: replay settings.
+        speed: fraction of the arm's velocity and acceleration limits used.
+        grasp_dwell: time the arm waits while the gripper closes or opens [s].
+        dt: trajectory sampling period [s].
+        max_grasps: grasp candidates tried before giving up on IK.
+    """
+
+    escape: EscapeSettings = field(default_factory=EscapeSettings)
+    insertion: InsertionSettings = field(default_factory=InsertionSettings)
+    plan: PlanSettings = field(default_factory=PlanSettings)
+    replay: ReplaySettings = field(default_factory=ReplaySettings)
+    speed: float = 0.5
+    grasp_dwell: float = 0.6
+    dt: float = 0.02
+    max_grasps: int = 4
+
+
+@dataclass
+class GoalTrajectory:
+    """Outcome of stage (d).
+
+    Attributes:
+        ok: the replayed arm trajectory put the object at the goal.
+        failed_step: ``escape``, ``insertion``, ``grasp``, ``ik`` or ``replay`` when not ok.
+        reason: why not.
+        insertion_path: ``(K, 4, 4)`` reversed escape path (object poses into the goal).
+        insertion_ok: the warm-started forward MPC carried the object in and it settled.
+        replay: the replayed trajectory (arrays for the episode), when IK succeeded.
+        seconds: wall time per step [s].
+    """
+
+    ok: bool
+    failed_step: str
+    reason: str
+    insertion_path: np.ndarray
+    insertion_ok: bool = False
+    replay: ReplayResult | None = None
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def plan_goal_trajectory(
+    layout: SceneLayout, T_goal: np.ndarray, settings: GoalTrajectorySettings = GoalTrajectorySettings(),
+    accept=None, target: str = "target", anchor: str = "anchor",
+) -> GoalTrajectory:
+    """Escape → insertion MPC → grasp → IK → ruckig → replay, for the target's validated goal ``T_goal``.
+
+    Args:
+        layout: the scene (target at its start pose).
+        T_goal: ``(4, 4)`` validated goal pose.
+        settings: knobs.
+        accept: optional ``f(settled_T, touching) -> bool`` relation check for the forward MPC.
+    """
+    sec: dict[str, float] = {}
+    objs = {o.name: o for o in layout.objects}
+    T_start = objs[target].T_wo
+    t = time.perf_counter()
+    esc = plan_escape(compile_scene(layout), target, T_goal, anchor, settings.escape)
+    sec["escape"] = time.perf_counter() - t
+    path = esc.insertion()
+    if not esc.ok:
+        return GoalTrajectory(False, "escape", f"escape path did not clear the anchor "
+                              f"(clearance {esc.clearance * 1000:.1f} mm after {esc.steps} steps)", path, seconds=sec)
+
+    t = time.perf_counter()
+    ins = insert(layout, T_goal, path, target, settings.insertion, accept=accept)
+    sec["insertion"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    robot = load_xarm7()
+    arm = build_arm_scene(layout, robot)
+    grasps = sample_grasps(objs[target].asset, T_start, T_goal, objs[anchor].asset, objs[anchor].T_wo)
+    sec["grasp"] = time.perf_counter() - t
+    if not grasps:
+        return GoalTrajectory(False, "grasp", "no collision-free parallel-jaw grasp on the target", path,
+                              ins.ok, seconds=sec)
+    t = time.perf_counter()
+    plan, reasons = None, []
+    for g in grasps[: settings.max_grasps]:
+        plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, settings.plan, target=target)
+        if plan.ok:
+            break
+        reasons.append(plan.reason)
+    sec["ik"] = time.perf_counter() - t
+    if plan is None or not plan.ok:
+        return GoalTrajectory(False, "ik", f"IK failed for {len(reasons)} grasps: {reasons[0] if reasons else ''}",
+                              path, ins.ok, seconds=sec)
+    t = time.perf_counter()
+    hold = np.isin(plan.phase, [PHASES.index("close"), PHASES.index("release")])
+    traj = time_parameterize(plan.q, robot.velocity_limit * settings.speed, robot.acceleration_limit * settings.speed,
+                             robot.jerk_limit, dt=settings.dt, dwell=np.where(hold, settings.grasp_dwell, 0.0))
+    rep = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_goal, T_start, target,
+                 settings.replay)
+    sec["replay"] = time.perf_counter() - t
+    return GoalTrajectory(rep.ok, "" if rep.ok else "replay", rep.reason, path, ins.ok, rep, sec)
