@@ -7,7 +7,9 @@ from .edit import edit
 from .evaluate import evaluate
 from .perceive import perceive
 from .render import render
+from .trajectory import trajectory
 from .validate import validate
+from .write import write
 
 GOAL_STAGES = [
     Stage("render", render),
@@ -15,6 +17,8 @@ GOAL_STAGES = [
     Stage("perceive", perceive, config_keys=("depth_config",)),
     Stage("validate", validate),
     Stage("evaluate", evaluate),
+    Stage("trajectory", trajectory),
+    Stage("write", write),
 ]
 GRASP_STAGES = [Stage("render", render)]
 
