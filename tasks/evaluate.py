@@ -14,7 +14,7 @@ import numpy as np
 from imengine_core.dataset.atomic import atomic_write_json
 from imengine_core.dataset.scene_files import load_image
 from imengine_core.evaluation.goal_metrics import goal_perception_metrics
-from imengine_core.evaluation.record import read_record
+from imengine_core.evaluation.record import RECORD_FILE, read_record
 from imengine_core.evaluation.relations import RelationState, check_relation
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
@@ -26,12 +26,18 @@ from .validate import VALIDATION
 def evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     folder = Path(scene_dir)
     with Timer() as t:
-        record = read_record(evaluation_dir(folder))
-        pose = json.loads((folder / "pose.json").read_text())
-        _, sidecar = edited_of(folder)
-        mask = load_image(folder / "mask_target.png") > 0
-        metrics = goal_perception_metrics(record, np.asarray(pose["T_wo"]), mask,
-                                          np.load(folder / "depth_aligned.npy"), sidecar.get("depth"))
+        metrics: dict[str, float] = {}
+        if (evaluation_dir(folder) / RECORD_FILE).exists():  # real editors leave no ground truth
+            record = read_record(evaluation_dir(folder))
+            pose = json.loads((folder / "pose.json").read_text())
+            _, sidecar = edited_of(folder)
+            mask = load_image(folder / "mask_target.png") > 0
+            metrics = goal_perception_metrics(record, np.asarray(pose["T_wo"]), mask,
+                                              np.load(folder / "depth_aligned.npy"), sidecar.get("depth"))
+        if not (folder / VALIDATION).exists():  # perception-only runs (``imengine bench perception``)
+            atomic_write_json(folder / "evaluation.json", metrics)
+            return StageResult("evaluate", artifacts={"evaluation": "evaluation.json"}, metrics=metrics,
+                               seconds=t.seconds)
         val = json.loads((folder / VALIDATION).read_text())
         layout = layout_of(scene)
         objs = {o.name: o for o in layout.objects}

@@ -8,17 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import die, user_errors
-
-
-def _bench_group(app: typer.Typer) -> typer.Typer:
-    """The ``bench`` group: the one already on ``app`` (another module may add it), else a new one."""
-    for g in app.registered_groups:
-        if g.name == "bench" and g.typer_instance is not None:
-            return g.typer_instance
-    bench = typer.Typer(help="Benchmarks of the paper's tables.", no_args_is_help=True)
-    app.add_typer(bench, name="bench")
-    return bench
+from .common import die, user_errors, bench_group
 
 
 def _table(summary: dict, tasks: dict) -> "object":
@@ -38,7 +28,7 @@ def _table(summary: dict, tasks: dict) -> "object":
 
 
 def register(app: typer.Typer) -> None:
-    bench = _bench_group(app)
+    bench = bench_group(app)
 
     @bench.command("goal")
     def goal(

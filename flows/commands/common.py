@@ -26,3 +26,13 @@ def user_errors():
 def die(message: str, code: int = 2) -> None:
     print(f"error: {message}", file=sys.stderr)
     raise typer.Exit(code)
+
+
+def bench_group(app: typer.Typer) -> typer.Typer:
+    """The ``bench`` group: the one already on ``app`` (another command module may add it), else a new one."""
+    for g in app.registered_groups:
+        if g.name == "bench" and g.typer_instance is not None:
+            return g.typer_instance
+    bench = typer.Typer(help="Benchmarks: commands that print figures.", no_args_is_help=True)
+    app.add_typer(bench, name="bench")
+    return bench
