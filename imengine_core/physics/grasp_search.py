@@ -365,12 +365,76 @@ class GraspSimulator:
             return list(pool.map(lambda x: self.rollout(x, target, cfg), X))
 
 
+def pregrasp_penetration(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray) -> float:
+    """Deepest hand penetration [m] (object or table) with the hand teleported to ``(T_wr, q)``."""
+    m, d = sim.model, sim._data()
+    mujoco.mj_resetData(m, d)
+    set_wrist(m, d, sim.mocap_id, sim.hand.T_w_root(T_wr))
+    d.qpos[sim.q_adr] = sim.hand.couple(q)
+    mujoco.mj_forward(m, d)
+    return sim._penetration(d)
+
+
+def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> set[int]:
+    """Fingers (0 thumb .. 4 little, 5 palm) with a geom deeper than ``tol`` [m] in the object or table."""
+    out = set()
+    for c in d.contact[:d.ncon]:
+        h1, h2 = sim.geom_hand[c.geom1], sim.geom_hand[c.geom2]
+        if h1 != h2 and -c.dist > tol:
+            out.add(int(sim.geom_finger[c.geom1 if h1 else c.geom2]))
+    return out
+
+
+def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray, tol: float,
+                            step_q: float = 0.1, step_back: float = 0.003, max_steps: int = 40
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """The retargeted grasp opened finger by finger until it no longer penetrates.
+
+    The retarget reproduces a closed human grasp with a larger robot hand, so it
+    usually intersects the object. Greedily, while any hand geom is deeper than
+    ``tol`` in the object or the table: each penetrating finger opens by ``step_q``
+    [rad] against its joints' closing directions, and a penetrating palm (or a finger
+    that cannot open further) moves the wrist back by ``step_back`` [m] along the palm
+    normal (the palm frame's +y; the fingers close towards -y). Fingers that do not
+    penetrate keep their retargeted angles, so they still close onto their contacts.
+
+    Returns:
+        ``(T_wr_pre, q_pre)``: the first collision-free pre-grasp, or the last one tried.
+    """
+    h = sim.hand
+    m, d = sim.model, sim._data()
+    T = np.array(T_wr, dtype=float)
+    q = h.couple(q)
+    for _ in range(max_steps):
+        pregrasp_penetration(sim, T, q)
+        bad = _penetrating_fingers(sim, d, tol)
+        if not bad:
+            break
+        back = PALM in bad
+        for f in bad - {PALM}:
+            js = (h.finger_of_joint == f) & (h.closing_dir != 0) & ~h.coupled
+            q_new = h.couple(np.where(js, q - step_q * h.closing_dir, q))
+            if np.allclose(q_new, q):
+                back = True
+            q = q_new
+        if back:
+            T[:3, 3] += step_back * T[:3, 1]
+    return T, q
+
+
 def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig) -> np.ndarray:
-    """Search mean from the retarget: wrist pose, ``q_pre = q*``, ``Δq = dq0`` along closing."""
+    """Search mean from the retarget.
+
+    The pre-grasp is the retargeted grasp made collision-free
+    (``collision_free_pregrasp``); the closing delta takes every closing joint back
+    to its retargeted angle and ``dq0`` [rad] beyond it (the squeeze that holds the
+    object once the fingers meet it).
+    """
     ret = target.retarget
-    dq = cfg.dq0 * sim.hand.closing_dir
+    T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, ret.q, cfg.penetration_tol)
+    dq = np.where(sim.hand.closing_dir != 0, sim.hand.closing_dir * cfg.dq0 + (ret.q - q_pre), 0.0)
     dq[sim.hand.coupled] = 0.0
-    return sim.vector(ret.T_wr, ret.q, dq)
+    return sim.vector(T_pre, q_pre, dq)
 
 
 def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig = GraspSearchConfig(),
