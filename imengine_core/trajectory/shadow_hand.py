@@ -231,8 +231,18 @@ def _closing_directions(hand: ShadowHand, q_mid: np.ndarray) -> np.ndarray:
     return dirs
 
 
-def load_shadow_hand() -> ShadowHand:
+# Position-servo stiffness of the finger actuators [N·m/rad]. The gym model's kp = 1 reaches its
+# force limits (0.7-2.4 N·m, kept as they are: the motors' limits) only at ~1 rad of tracking
+# error, and the targets are clipped to the joint ranges, so a hand closing on an object near a
+# joint limit could not squeeze at all; with kp = 10 the limit is reached within ~0.1 rad.
+FINGER_SERVO_KP = 10.0
+
+
+def load_shadow_hand(finger_kp: float | None = FINGER_SERVO_KP) -> ShadowHand:
     """Loads the right ShadowHand as a floating (mocap) hand.
+
+    Args:
+        finger_kp: position-servo gain [N·m/rad] of the finger actuators (``None``: the model's own).
 
     Returns:
         ``ShadowHand`` with the spec, compiled model and joint bookkeeping.
@@ -260,6 +270,12 @@ def load_shadow_hand() -> ShadowHand:
     # the position servos should not fight the links' weight.
     for b in root.find_all(mujoco.mjtObj.mjOBJ_BODY):
         b.gravcomp = 1.0
+    if finger_kp is not None:
+        for a in spec.actuators:
+            if a.name[len(p):].startswith("A_WR"):
+                continue
+            a.gainprm[0] = finger_kp
+            a.biasprm[1] = -finger_kp
     for i, (body, off) in enumerate(_GYM_KEYPOINTS):
         spec.body(p + body).add_site(name=f"{p}kp{i:02d}", pos=list(off), size=[0.004, 0, 0], group=5)
     model = spec.compile()
