@@ -6,7 +6,7 @@ import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
 from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, GraspTarget, grasp_search,
-                                                initial_mean)
+                                                initial_mean, pregrasp_penetration)
 from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
 from imengine_core.trajectory.shadow_hand import load_shadow_hand
 
@@ -51,11 +51,23 @@ def test_colliding_candidates_are_never_banked(setup):
     T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033, gap=-0.05)
     tgt = target_for(hand, T, q)
     cfg = GraspSearchConfig(n_envs=4, n_iters=2, sigma_pos=0.002, sigma_rot=0.01)
-    res = grasp_search(sim, tgt, cfg)
+    # Search round the raw retarget (initial_mean would first make it collision-free).
+    x0 = sim.vector(tgt.retarget.T_wr, tgt.retarget.q, np.zeros(hand.nq))
+    res = grasp_search(sim, tgt, cfg, x0=x0)
     assert res.n_collision == res.n_candidates == 8
     assert res.banked == [] and res.best is None
-    o = sim.rollout(initial_mean(sim, tgt, cfg), tgt, cfg)
+    o = sim.rollout(x0, tgt, cfg)
     assert not o.C and not o.L and o.z_lift == 0.0 and not o.banked
+
+
+def test_initial_mean_is_collision_free(setup):
+    hand, sim = setup
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033, gap=-0.01)  # palm 1 cm into the bottle
+    tgt = target_for(hand, T, q)
+    cfg = GraspSearchConfig()
+    assert pregrasp_penetration(sim, tgt.retarget.T_wr, tgt.retarget.q) > cfg.penetration_tol
+    x, T_pre, q_pre, _ = sim.clip(initial_mean(sim, tgt, cfg))
+    assert pregrasp_penetration(sim, T_pre, q_pre) <= cfg.penetration_tol
 
 
 def test_reward_terms_follow_the_appendix(setup):
