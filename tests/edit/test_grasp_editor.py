@@ -18,6 +18,38 @@ from imengine_core.sim.scene import SceneLayout, SceneObject, Table, build_spec,
 from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
 
 
+# Category → (finger, region its pad must touch) of the paper's grasp descriptions.
+FUNCTIONAL_PADS = {
+    "power_drill": [("index", "trigger"), ("middle", "handle")],
+    "trigger_sprayer": [("index", "trigger"), ("middle", "neck_grip")],
+    "spray_bottle": [("index", "pump_button"), ("thumb", "body"), ("middle", "body")],
+    "wine_glass": [("thumb", "stem"), ("index", "stem"), ("middle", "stem")],
+    "paper_cup": [("thumb", "body"), ("index", "body"), ("middle", "body"), ("ring", "body"), ("pinky", "body")],
+}
+
+
+@pytest.mark.parametrize("category", [
+    pytest.param("power_drill", marks=pytest.mark.slow), pytest.param("trigger_sprayer", marks=pytest.mark.slow),
+    pytest.param("spray_bottle", marks=pytest.mark.slow), "wine_glass", pytest.param("paper_cup", marks=pytest.mark.slow),
+])
+def test_fit_grasp_functional_and_non_penetrating(cache_dir, category):
+    import time
+
+    from imengine_core.assets import hand as H
+    from imengine_core.edit.grasp_editor import contacts, fit_grasp
+
+    asset = build_asset(category, None, cache_dir=cache_dir)
+    sdf = ObjectSDF(asset, np.eye(4))
+    t0 = time.perf_counter()
+    fit = fit_grasp(asset, category, np.random.default_rng(0), approach_o=np.array([1.0, 0.0, 0.0]), sdf=sdf)
+    dt = time.perf_counter() - t0
+    touched = contacts(asset, H.HandModel(fit.theta, fit.T_oh).pose)
+    print(category, f"fit {dt:.1f} s, starts {fit.starts}, penetration {fit.penetration * 1e3:.2f} mm", touched)
+    assert fit.penetration <= MAX_PENETRATION
+    for finger, region in FUNCTIONAL_PADS[category]:
+        assert region in touched[finger], (finger, region, touched)
+
+
 @pytest.fixture(scope="module")
 def drill_edit(cache_dir, tmp_path_factory):
     asset = build_asset("power_drill", {}, cache_dir=cache_dir)
@@ -33,6 +65,7 @@ def drill_edit(cache_dir, tmp_path_factory):
     return asset, layout, s0, edited, rec_dir
 
 
+@pytest.mark.slow
 def test_grasp_editor_drill_index_on_trigger_without_penetration(drill_edit):
     asset, layout, s0, edited, rec_dir = drill_edit
     rec = read_grasp_record(rec_dir)
@@ -43,6 +76,7 @@ def test_grasp_editor_drill_index_on_trigger_without_penetration(drill_edit):
     assert set(edited.sidecar) == {"depth"}
 
 
+@pytest.mark.slow
 def test_grasp_editor_hand_visible_in_image(drill_edit):
     asset, layout, s0, edited, rec_dir = drill_edit
     rec = read_grasp_record(rec_dir)
@@ -51,6 +85,7 @@ def test_grasp_editor_hand_visible_in_image(drill_edit):
     assert changed[rec.hand_mask].mean() > 0.6  # skin over similar-toned wood is missed in places
 
 
+@pytest.mark.slow
 def test_grasp_perception_hand_mask_and_grounding(drill_edit):
     asset, layout, s0, edited, rec_dir = drill_edit
     rec = read_grasp_record(rec_dir)
