@@ -14,16 +14,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from ..assets.asset import Asset
 from ..errors import ImEngineError
 from ..geometry.hopf import hopf_grid
 from ..sim.render import RenderedScene
-from .alignment import AlignmentResult, align_depth, visible_anchor_mask
+from .alignment import AlignmentResult, FieldAlignmentResult, align_depth, align_depth_field, visible_anchor_mask
 from .depth import DepthEstimator
 from .pose import PoseConfig, PoseResult, estimate_pose, goal_cloud, render_templates
-from .segmentation import AppearanceModel, SegmentationConfig, segment_target_classic
+from .segmentation import AppearanceModel, SegmentationConfig, change_mask, segment_target_classic
 
 
 class PerceptionRejected(ImEngineError):
@@ -39,13 +40,20 @@ class GoalPerceptionConfig:
     """Settings of goal perception.
 
     Attributes:
-        alignment: ``ransac`` (default), ``huber`` or ``lstsq``.
+        alignment: ``field`` (default: smooth scale field fitted on the unchanged scene,
+            anchor judged on its residuals), or an affine fit on the anchor: ``ransac``, ``huber``, ``lstsq``.
+        field_cells: control-grid cells of the ``field`` alignment.
+        field_min_inlier_ratio: anchor inlier ratio below which ``field`` judges the anchor changed.
+        static_margin_px: changed pixels are grown by this margin [px] before the static region is taken.
         pose: pose-estimator settings.
         segmentation: classic segmentation thresholds.
         appearance_templates: templates (of the 48) used for the colour model.
     """
 
-    alignment: str = "ransac"
+    alignment: str = "field"
+    field_cells: int = 5
+    field_min_inlier_ratio: float = 0.9
+    static_margin_px: int = 6
     pose: PoseConfig = field(default_factory=PoseConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     appearance_templates: int = 12
@@ -68,7 +76,7 @@ class GoalPerception:
     mask: np.ndarray
     depth_mono: np.ndarray
     depth_aligned: np.ndarray
-    alignment: AlignmentResult
+    alignment: AlignmentResult | FieldAlignmentResult
     pose: PoseResult
     cloud_w: np.ndarray
     timings: dict[str, float]
@@ -76,6 +84,24 @@ class GoalPerception:
     @property
     def T_wo(self) -> np.ndarray:
         return self.pose.best.T_wo
+
+
+def target_appearance(s0: RenderedScene, target: Asset, config: GoalPerceptionConfig = GoalPerceptionConfig(),
+                      target_name: str = "target") -> AppearanceModel:
+    """Colour model of the target from a spread of its rendered templates against the ``s0`` background."""
+    cam = s0.camera
+    dist = float(np.median(s0.depth[s0.mask(target_name)])) if s0.mask(target_name).any() else 0.6
+    rotations = hopf_grid(config.pose.n_sphere, config.pose.n_inplane)
+    step = max(1, len(rotations) // config.appearance_templates)
+    tpls = render_templates(target, float(cam.K[0, 0]), dist, rotations[::step], R_wc=cam.T_wc[:3, :3])
+    return AppearanceModel([x.rgb for x in tpls], [x.mask for x in tpls], s0.rgb, ~s0.mask(target_name))
+
+
+def segment_goal_target(edited_image: np.ndarray, s0: RenderedScene, target: Asset,
+                        config: GoalPerceptionConfig = GoalPerceptionConfig(), target_name: str = "target") -> np.ndarray:
+    """``(H, W)`` bool mask of the moved target (classic segmenter, pixels only)."""
+    appearance = target_appearance(s0, target, config, target_name)
+    return segment_target_classic(edited_image, s0.rgb, s0.mask(target_name), appearance, config.segmentation)
 
 
 def perceive_goal(
@@ -107,13 +133,7 @@ def perceive_goal(
     rng = np.random.default_rng(seed)
     cam = s0.camera
     t = time.perf_counter()
-    # Appearance model of the target from a spread of its rendered templates.
-    dist = float(np.median(s0.depth[s0.mask(target_name)])) if s0.mask(target_name).any() else 0.6
-    rotations = hopf_grid(config.pose.n_sphere, config.pose.n_inplane)
-    step = max(1, len(rotations) // config.appearance_templates)
-    tpls = render_templates(target, float(cam.K[0, 0]), dist, rotations[::step], R_wc=cam.T_wc[:3, :3])
-    appearance = AppearanceModel([x.rgb for x in tpls], [x.mask for x in tpls], s0.rgb, ~s0.mask(target_name))
-    mask = segment_target_classic(edited_image, s0.rgb, s0.mask(target_name), appearance, config.segmentation)
+    mask = segment_goal_target(edited_image, s0, target, config, target_name)
     tim["segmentation"] = time.perf_counter() - t
     if mask.sum() < 30:
         raise PerceptionRejected("no_target", f"the moved target was not found in the edited image ({int(mask.sum())} px)")
@@ -124,7 +144,15 @@ def perceive_goal(
 
     t = time.perf_counter()
     omega = visible_anchor_mask(s0.mask(anchor_name), mask)
-    al = align_depth(d_mono, s0.depth, omega, method=config.alignment, seed=seed)
+    if config.alignment == "field":
+        # Everything the edit left unchanged is a depth reference (see align_depth_field).
+        moved = change_mask(edited_image, s0.rgb, config.segmentation) | s0.mask(target_name) | mask
+        k = np.ones((2 * config.static_margin_px + 1,) * 2, np.uint8)
+        static = ~cv2.dilate(moved.astype(np.uint8), k).astype(bool)
+        al = align_depth_field(d_mono, s0.depth, static, omega, cells=config.field_cells,
+                               min_inlier_ratio=config.field_min_inlier_ratio)
+    else:
+        al = align_depth(d_mono, s0.depth, omega, method=config.alignment, seed=seed)
     tim["alignment"] = time.perf_counter() - t
     if not al.accepted:
         raise PerceptionRejected(
@@ -134,7 +162,8 @@ def perceive_goal(
     d_aligned = al.apply(d_mono)
 
     t = time.perf_counter()
-    pose = estimate_pose(edited_image, mask, d_aligned, cam, target, config.pose, seed=seed)
+    pose = estimate_pose(edited_image, mask, d_aligned, cam, target, config.pose, seed=seed,
+                         scene_depth=s0.depth)
     tim["pose"] = time.perf_counter() - t
     pc = config.pose
     cloud = goal_cloud(d_aligned, mask, cam, pc.dbscan_eps, pc.dbscan_min_points, pc.edge_threshold)

@@ -41,6 +41,7 @@ from ..sim.render import SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 
 _reg = o3d.pipelines.registration
+o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,9 @@ class PoseConfig:
     Attributes:
         n_sphere: Hopf grid base points; ``n_sphere * n_inplane`` templates.
         n_inplane: Hopf grid in-plane angles.
-        provider: ``auto`` (SIFT, FPFH when SIFT finds fewer than ``min_matches``), ``sift``, ``fpfh``, ``dinov3``.
+        provider: ``auto`` (``geometric`` hypotheses always, plus SIFT ones when SIFT finds at least
+            ``min_matches``; all are ranked by the same depth + silhouette score), ``geometric``,
+            ``sift``, ``fpfh``, ``dinov3``.
         min_matches: SIFT matches in the best template below which ``auto`` switches to FPFH.
         ratio: Lowe ratio-test threshold.
         inlier_threshold: 3D residual [m] of a Kabsch-RANSAC inlier.
@@ -64,6 +67,10 @@ class PoseConfig:
         template_margin: template image side over the projected object diameter.
         voxel: voxel size [m] of the FPFH clouds.
         dino_path: local folder of a DINOv2/DINOv3 model (``provider='dinov3'``).
+        geo_points: mesh points of the ``geometric`` provider's ICP runs.
+        geo_icp_iters: ICP iterations per Hopf rotation (``geometric``).
+        geo_silhouette_weight: weight of the silhouette IoU against the depth fit in the score.
+        geo_refine_k: best coarse hypotheses of ``geometric`` refined further.
     """
 
     n_sphere: int = 6
@@ -82,6 +89,10 @@ class PoseConfig:
     template_margin: float = 1.15
     voxel: float = 0.004
     dino_path: str | None = None
+    geo_points: int = 1500
+    geo_icp_iters: int = 25
+    geo_silhouette_weight: float = 1.0
+    geo_refine_k: int = 4
 
 
 @dataclass
@@ -441,6 +452,7 @@ def estimate_pose(
     asset: Asset,
     config: PoseConfig = PoseConfig(),
     seed: int = 0,
+    scene_depth: np.ndarray | None = None,
 ) -> PoseResult:
     """World pose of the target from the edited image, its mask and the aligned depth.
 
@@ -452,6 +464,7 @@ def estimate_pose(
         asset: the target asset (mesh in its object frame).
         config: estimator settings.
         seed: random seed of the RANSAC stages.
+        scene_depth: ``(H, W)`` z-depth [m] of the original render, for the occlusion-aware silhouette score.
 
     Returns:
         ``PoseResult`` whose ``hypotheses`` (at most ``top_k``) are sorted by score.
@@ -477,6 +490,8 @@ def estimate_pose(
     ok_goal = _edge_free(gv.depth, gv.mask, config.edge_threshold)
     tim["goal_cloud"] = time.perf_counter() - t0
 
+    if config.provider == "geometric":
+        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, [], tim, t0)
     t = time.perf_counter()
     radius = float(asset.mesh.bounding_sphere.primitive.radius)
     c_c = transform_points(camera.T_cw, cloud)
@@ -505,15 +520,28 @@ def estimate_pose(
         if provider_name == "auto":
             provider_name = "sift"
             if best_n < config.min_matches:
-                provider_name, cands = "fpfh", []
+                cands = []
     if provider_name == "fpfh":
         n_goal = max(len(_o3d_cloud(cloud).voxel_down_sample(config.voxel).points), 1)
         for m, tpl in enumerate(templates):
             A, B = fpfh_pairs(tpl, gv, config.voxel, seed + m)
             cands.append((m, A, B, n_goal))
-    if provider_name not in ("sift", "fpfh", "dinov3"):
+    if provider_name not in ("sift", "fpfh", "dinov3", "geometric"):
         raise ImEngineError(f"pose: unknown correspondence provider '{config.provider}'")
 
+    if config.provider == "auto":
+        # Feature poses become extra starts of the geometric search; one score ranks all.
+        inits = []
+        for m, A, B, n_goal in cands:
+            if len(A) < config.min_matches:
+                continue
+            fit, inl = ransac_kabsch(A, B, config.inlier_threshold, config.ransac_iters, rng)
+            if fit is not None and inl.sum() >= config.min_matches:
+                inits.append((int(inl.sum()), fit.T))
+        inits.sort(key=lambda x: -x[0])
+        tim["matching"] = time.perf_counter() - t
+        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed,
+                                 [T for _, T in inits[: config.top_k]], tim, t0)
     scored = []
     for m, A, B, n_goal in cands:
         fit, inl = ransac_kabsch(A, B, config.inlier_threshold, config.ransac_iters, rng)
@@ -545,3 +573,138 @@ def estimate_pose(
     tim["icp"] = time.perf_counter() - t
     tim["total"] = time.perf_counter() - t0
     return PoseResult(hyps, provider_name, tim, len(cloud))
+
+
+# ----------------------------------------------------------------------------- depth-geometric provider
+
+
+def silhouette_iou(points_o: np.ndarray, T_wo: np.ndarray, camera: Camera, mask: np.ndarray,
+                   scene_depth: np.ndarray | None = None, radius_px: int = 1, tolerance: float = 0.01) -> float:
+    """IoU of the posed object's projected silhouette with ``mask``, aware of occlusion.
+
+    The silhouette is the dense surface samples projected into the image and dilated by
+    ``radius_px``. A silhouette pixel outside the mask counts against the pose only if a
+    surface point there lies in front of the static scene (``scene_depth`` minus
+    ``tolerance``): behind the anchor the target may be hidden, in front of it it would be seen.
+
+    Args:
+        points_o: ``(N, 3)`` dense surface points in the object frame [m].
+        T_wo: ``(4, 4)`` pose.
+        camera: the goal view.
+        mask: ``(H, W)`` bool target mask.
+        scene_depth: ``(H, W)`` z-depth [m] of the scene without the target (``s0``), or ``None``
+            (then every silhouette pixel counts).
+        radius_px: splat radius [px].
+        tolerance: depth margin [m] of the occlusion test.
+    """
+    H, W = mask.shape
+    pc = transform_points(camera.T_cw @ T_wo, points_o)
+    pc = pc[pc[:, 2] > 1e-3]
+    uv = (camera.K @ (pc / pc[:, 2:3]).T).T[:, :2]
+    ys, xs = np.nonzero(mask)
+    pad = 30 + radius_px
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, H)
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, W)
+    c = np.round(uv[:, 0]).astype(int)
+    r = np.round(uv[:, 1]).astype(int)
+    inside = (c >= x0) & (c < x1) & (r >= y0) & (r < y1)
+    outside = int(((~inside) & (c >= 0) & (c < W) & (r >= 0) & (r < H)).sum() > 0) * int((~inside).sum())
+    c, r, z = c[inside], r[inside], pc[inside, 2]
+    front = np.ones(len(z), bool) if scene_depth is None else z < scene_depth[r, c] - tolerance
+    k = np.ones((2 * radius_px + 1,) * 2, np.uint8)
+    sil = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    sil[r - y0, c - x0] = 1
+    seen = np.zeros_like(sil)
+    seen[r[front] - y0, c[front] - x0] = 1
+    sil = cv2.dilate(sil, k).astype(bool)
+    seen = cv2.dilate(seen, k).astype(bool)
+    m = mask[y0:y1, x0:x1]
+    inter = int((sil & m).sum())
+    union = int(m.sum()) + int((seen & ~m).sum()) + outside
+    return inter / union if union else 0.0
+
+
+def geometric_hypotheses(
+    cloud_w: np.ndarray,
+    mask: np.ndarray,
+    camera: Camera,
+    asset: Asset,
+    config: PoseConfig = PoseConfig(),
+    scene_depth: np.ndarray | None = None,
+    seed: int = 0,
+    initial: list[np.ndarray] | None = None,
+) -> list[tuple[float, np.ndarray, float, float, float]]:
+    """Depth-geometric pose hypotheses: ICP from every Hopf rotation, scored by depth and silhouette.
+
+    For each of the grid's rotations (as object-to-camera rotations, so the grid is
+    the one the templates use) the object's camera-facing points are centred on the
+    goal cloud and registered with point-to-point ICP (Open3D); each result is
+    scored by ``f_model · f_goal · exp(-rmse / d) · (1 + w · IoU_silhouette)``
+    where ``f_model`` and ``f_goal`` are the fractions of visible model and goal points
+    with a partner within ``d`` (half the ICP distance). This needs no texture, so it
+    serves plain-coloured and thin targets where image features fail.
+
+    Args:
+        cloud_w: ``(N, 3)`` goal cloud in the world [m].
+        mask: ``(H, W)`` bool target mask.
+        camera: the goal view.
+        asset: the target asset.
+        config: settings (``n_sphere``, ``n_inplane``, ``geo_*``, ``icp_distance``).
+        scene_depth: ``(H, W)`` z-depth [m] of the scene without the target (occlusion-aware silhouette).
+        seed: surface sampling seed.
+        initial: extra ``(4, 4)`` initial poses (e.g. from image features) refined and scored alike.
+
+    Returns:
+        ``(start index, (score, T_wo, rmse, fitness, silhouette_iou))`` tuples, best first
+        (indices past the grid are the ``initial`` poses).
+    """
+    pts = asset.sample_surface(config.geo_points, seed=seed)
+    dense = asset.sample_surface(4 * config.geo_points, seed=seed + 1)
+    cam_pos = camera.T_wc[:3, 3]
+    R_wc = camera.T_wc[:3, :3]
+    centroid = cloud_w.mean(axis=0)
+    tgt = _o3d_cloud(cloud_w)
+    tree = o3d.geometry.KDTreeFlann(tgt)
+    d_in = 0.5 * config.icp_distance
+
+    def run(T0: np.ndarray, coarse: bool) -> tuple[float, np.ndarray, float, float, float]:
+        T = T0
+        for dist, iters in ((3 * config.icp_distance, config.geo_icp_iters), (config.icp_distance, config.geo_icp_iters)):
+            vis = visible_points(pts, T, cam_pos)
+            if len(vis) < 10:
+                return 0.0, T, np.inf, 0.0, 0.0
+            r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
+                                      _reg.ICPConvergenceCriteria(max_iteration=iters))
+            T = np.asarray(r.transformation).copy()
+        vis_w = transform_points(T, visible_points(pts, T, cam_pos))
+        d_model = np.asarray(_o3d_cloud(vis_w).compute_point_cloud_distance(tgt))
+        d_goal = np.asarray(tgt.compute_point_cloud_distance(_o3d_cloud(vis_w)))
+        f_m, f_g = float((d_model < d_in).mean()), float((d_goal < d_in).mean())
+        rmse = float(np.sqrt(np.mean(np.minimum(d_model, 3 * d_in) ** 2)))
+        iou = silhouette_iou(dense, T, camera, mask, scene_depth)
+        score = f_m * f_g * np.exp(-rmse / d_in) * (1.0 + config.geo_silhouette_weight * iou)
+        return float(score), T, rmse, f_m, iou
+
+    del tree
+    starts = []
+    for R_co in hopf_grid(config.n_sphere, config.n_inplane):
+        R_wo = R_wc @ R_co
+        T = make_T(R_wo, np.zeros(3))
+        T[:3, 3] = centroid - R_wo @ visible_points(pts, make_T(R_wo, centroid), cam_pos).mean(axis=0)
+        starts.append(T)
+    starts += list(initial or [])
+    coarse = [(i, run(T0, True)) for i, T0 in enumerate(starts)]
+    coarse.sort(key=lambda h: -h[1][0])
+    return coarse
+
+
+def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, initial, tim, t0) -> PoseResult:
+    t = time.perf_counter()
+    hyps = geometric_hypotheses(cloud, mask, camera, asset, config, scene_depth, seed, initial)
+    n_grid = config.n_sphere * config.n_inplane
+    out = [PoseHypothesis(T, sc, rmse, fit, "geometric" if i_start < n_grid else "sift", i_start, 0, float("nan"))
+           for i_start, (sc, T, rmse, fit, iou) in hyps]
+    out.sort(key=lambda h: -h.score)
+    tim["geometric"] = time.perf_counter() - t
+    tim["total"] = time.perf_counter() - t0
+    return PoseResult(out[: config.top_k], out[0].provider, tim, len(cloud))

@@ -36,6 +36,16 @@ class SegmentationConfig:
         appearance_ratio: target/background likelihood ratio needed inside the old target region.
         grabcut_iters: GrabCut iterations.
         margin_px: crop margin around the seed [px].
+        min_area_px: changed components smaller than this [px] are noise.
+        min_change_threshold: lowest adaptive change threshold [0-255 units].
+        noise_factor: adaptive threshold over the 95th percentile of the colour difference [-].
+        uncovered_px: distance [px] around the target's old place where a removed shadow may brighten the scene.
+        shadow_min_ratio: darkest brightness ratio (edit / s0) still read as a shadow [-].
+        shadow_max_ratio: brightness ratio below which a same-chromaticity change is a shadow [-].
+        shadow_chroma: largest relative spread of the channel ratios of a shadow [-].
+        thin_fraction: a seed whose eroded core keeps less than this fraction of it is a thin
+            structure; GrabCut (which erodes thin parts) is then skipped.
+        group_px: changed components within this distance [px] of the main one belong to the target.
     """
 
     change_threshold: float = 18.0
@@ -43,6 +53,15 @@ class SegmentationConfig:
     appearance_ratio: float = 1.0
     grabcut_iters: int = 4
     margin_px: int = 20
+    min_area_px: int = 12
+    min_change_threshold: float = 8.0
+    noise_factor: float = 3.0
+    uncovered_px: int = 60
+    shadow_min_ratio: float = 0.15
+    shadow_max_ratio: float = 0.93
+    shadow_chroma: float = 0.12
+    thin_fraction: float = 0.35
+    group_px: int = 15
 
 
 def photometric_gain(edited: np.ndarray, s0: np.ndarray, ignore: np.ndarray | None = None) -> np.ndarray:
@@ -57,8 +76,47 @@ def photometric_gain(edited: np.ndarray, s0: np.ndarray, ignore: np.ndarray | No
     return np.median(e[ok] / s[ok], axis=0)
 
 
-def change_mask(edited: np.ndarray, s0: np.ndarray, config: SegmentationConfig = SegmentationConfig()) -> np.ndarray:
-    """Boolean ``(H, W)`` mask of pixels that differ between the edit and ``s0`` after gain correction."""
+def _remove_small(mask: np.ndarray, min_area: int) -> np.ndarray:
+    """Drops connected components smaller than ``min_area`` [px] (keeps thin but long structures)."""
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
+    return keep[lab]
+
+
+def shadow_mask(edited: np.ndarray, reference: np.ndarray, config: "SegmentationConfig") -> np.ndarray:
+    """``(H, W)`` bool pixels that are a darker copy of the reference: a cast shadow, not an object.
+
+    A shadow scales all channels by about the same factor below one; an object of
+    another colour changes the chromaticity.
+
+    Args:
+        edited: ``(H, W, 3) float32`` blurred edited image.
+        reference: ``(H, W, 3) float32`` blurred, gain-corrected ``s0``.
+        config: ``shadow_min_ratio``, ``shadow_max_ratio`` and ``shadow_chroma``.
+    """
+    ratio = (edited + 1.0) / (reference + 1.0)
+    mean = ratio.mean(axis=2)
+    spread = (ratio.max(axis=2) - ratio.min(axis=2)) / np.maximum(mean, 1e-3)
+    return (mean > config.shadow_min_ratio) & (mean < config.shadow_max_ratio) & (spread < config.shadow_chroma)
+
+
+def change_mask(edited: np.ndarray, s0: np.ndarray, config: SegmentationConfig = SegmentationConfig(),
+                drop_shadows: bool = False, uncovered: np.ndarray | None = None) -> np.ndarray:
+    """Boolean ``(H, W)`` mask of pixels that differ between the edit and ``s0`` after gain correction.
+
+    The threshold adapts to the image's noise: ``min(change_threshold,
+    max(min_change_threshold, noise_factor · p95))`` of the colour difference, since
+    the changed region is a small part of the image.
+
+    Args:
+        edited: ``(H, W, 3) uint8`` edited image.
+        s0: ``(H, W, 3) uint8`` original render.
+        config: thresholds.
+        drop_shadows: leave out pixels that are only darker (``shadow_mask``).
+        uncovered: ``(H, W)`` bool region where a shadow of ``s0`` may have been removed by
+            the edit (around the target's old place); there pixels that are only brighter are left out too.
+    """
     if edited.shape != s0.shape:
         raise ImEngineError(f"edited image {edited.shape} and s0 {s0.shape} differ in shape")
     gain = photometric_gain(edited, s0)
@@ -66,9 +124,15 @@ def change_mask(edited: np.ndarray, s0: np.ndarray, config: SegmentationConfig =
     a = cv2.GaussianBlur(edited.astype(np.float32), (0, 0), config.blur_px)
     b = cv2.GaussianBlur(ref, (0, 0), config.blur_px)
     diff = np.linalg.norm(a - b, axis=2)
-    m = (diff > config.change_threshold).astype(np.uint8)
-    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    return m.astype(bool)
+    thr = min(config.change_threshold, max(config.min_change_threshold, config.noise_factor * float(np.percentile(diff, 95))))
+    m = diff > thr
+    if drop_shadows:
+        m &= ~shadow_mask(a, b, config)
+        if uncovered is not None:
+            m &= ~(uncovered & shadow_mask(b, a, config))
+    # Small specks are removed by area, not by a morphological opening, which would
+    # erase thin structures (a hanger's wire is 2-3 px wide).
+    return _remove_small(m, config.min_area_px)
 
 
 class AppearanceModel:
@@ -104,6 +168,25 @@ def _largest_component(mask: np.ndarray) -> np.ndarray:
     return lab == k
 
 
+def _grouped_component(mask: np.ndarray, group_px: int, likely: np.ndarray | None = None) -> np.ndarray:
+    """The best group of components (components closer than ``group_px`` join), as a mask.
+
+    Groups are ranked by area, weighted by the fraction of their pixels the appearance
+    model (``likely``) calls target, if given.
+    """
+    k = np.ones((2 * group_px + 1,) * 2, np.uint8)
+    n, lab = cv2.connectedComponents(cv2.dilate(mask.astype(np.uint8), k), connectivity=8)
+    if n <= 1:
+        return mask.astype(bool)
+    lab = np.where(mask, lab, 0)
+    area = np.bincount(lab.ravel(), minlength=n).astype(float)
+    score = area.copy()
+    if likely is not None:
+        score *= 0.1 + np.bincount(lab.ravel(), weights=likely.ravel().astype(float), minlength=n) / np.maximum(area, 1)
+    score[0] = -1
+    return lab == int(np.argmax(score))
+
+
 def segment_target_classic(
     edited: np.ndarray,
     s0: np.ndarray,
@@ -113,6 +196,12 @@ def segment_target_classic(
 ) -> np.ndarray:
     """Mask ``(H, W)`` bool of the moved target in the edited image.
 
+    Change against ``s0`` without cast shadows; where the target stood in ``s0`` a
+    change counts only if the appearance model says "target" (elsewhere the target
+    left, uncovering the background). Nearby changed components are grouped (a thin
+    wire breaks into pieces), then GrabCut refines the seed in a crop, except for
+    thin structures, which GrabCut would erode; there the seed itself is the mask.
+
     Args:
         edited: ``(H, W, 3) uint8`` edited image.
         s0: ``(H, W, 3) uint8`` original render.
@@ -120,15 +209,21 @@ def segment_target_classic(
         appearance: colour model of the target (``AppearanceModel``).
         config: thresholds.
     """
-    changed = change_mask(edited, s0, config)
     ratio = appearance.ratio(edited)
     likely = ratio > config.appearance_ratio
     old = cv2.dilate(target_mask_s0.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    k_unc = np.ones((2 * config.uncovered_px + 1,) * 2, np.uint8)
+    uncovered = cv2.dilate(target_mask_s0.astype(np.uint8), k_unc).astype(bool)
+    changed = change_mask(edited, s0, config, drop_shadows=True, uncovered=uncovered)
     seed = changed & (~old | likely)
-    seed = cv2.morphologyEx(seed.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    seed = _remove_small(seed, config.min_area_px)
     if seed.sum() < 20:
         raise ImEngineError("segmentation: no changed region that looks like the target")
-    seed = _largest_component(seed)
+    seed = _grouped_component(seed, config.group_px, likely)
+    core = cv2.erode(seed.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    if core.sum() < config.thin_fraction * seed.sum():
+        out = cv2.morphologyEx(seed.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
+        return _grouped_component(out, config.group_px)
     ys, xs = np.nonzero(seed)
     H, W = seed.shape
     m = config.margin_px
@@ -136,19 +231,21 @@ def segment_target_classic(
     x0, x1 = max(xs.min() - m, 0), min(xs.max() + m + 1, W)
     crop = np.ascontiguousarray(cv2.cvtColor(edited[y0:y1, x0:x1], cv2.COLOR_RGB2BGR))
     gc = np.full(crop.shape[:2], cv2.GC_BGD, np.uint8)
-    s = seed[y0:y1, x0:x1]
-    near = cv2.dilate(s.astype(np.uint8), np.ones((2 * m // 2 + 1,) * 2, np.uint8)).astype(bool)
+    sd = seed[y0:y1, x0:x1]
+    near = cv2.dilate(sd.astype(np.uint8), np.ones((2 * m // 2 + 1,) * 2, np.uint8)).astype(bool)
     gc[near] = cv2.GC_PR_BGD
-    gc[s] = cv2.GC_PR_FGD
-    core = cv2.erode(s.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & (ratio[y0:y1, x0:x1] > 1.0)
-    gc[core] = cv2.GC_FGD
+    gc[sd] = cv2.GC_PR_FGD
+    gc[core[y0:y1, x0:x1] & (ratio[y0:y1, x0:x1] > 1.0)] = cv2.GC_FGD
+    # Unchanged pixels (and shadows) are background for sure: GrabCut must not grow into them.
+    unchanged = ~changed[y0:y1, x0:x1]
+    gc[unchanged & ~sd] = cv2.GC_BGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.grabCut(crop, gc, None, bgd, fgd, config.grabcut_iters, cv2.GC_INIT_WITH_MASK)
     fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     out = np.zeros_like(seed)
     out[y0:y1, x0:x1] = fg
     out = cv2.morphologyEx(out.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
-    return _largest_component(out)
+    return _grouped_component(out, config.group_px)
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
