@@ -66,12 +66,15 @@ class ArmScene:
         """``T_wg`` of the TCP site in ``data`` (after kinematics)."""
         return make_T(data.site_xmat[self.tcp].reshape(3, 3), data.site_xpos[self.tcp])
 
-    def arm_geoms(self) -> list[str]:
-        """Names of the robot's collision geoms."""
+    def arm_geoms(self, fingers: bool = True) -> list[str]:
+        """Names of the robot's collision geoms (without the finger bodies' when ``fingers`` is False)."""
         m = self.model
+        skip = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, PREFIX + b) for b in self.robot.finger_bodies}
         out = []
         for g in range(m.ngeom):
             n = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+            if not fingers and m.geom_bodyid[g] in skip:
+                continue
             if n.startswith(PREFIX) and (m.geom_contype[g] or m.geom_conaffinity[g]):
                 out.append(n)
         return out
@@ -103,6 +106,29 @@ def default_base_pose(layout: SceneLayout, offset: float = 0.4) -> np.ndarray:
         ys.append(c[:, 1].max())
         xs.append(o.T_wo[0, 3])
     return make_T(rot_z(-np.pi / 2), [float(np.mean(xs)), max(ys) + offset, 0.0])
+
+
+def candidate_base_poses(layout: SceneLayout, offsets: tuple = (0.4, 0.25), shifts: tuple = (0.0, 0.15, -0.15),
+                         sides: tuple = (1, -1)) -> list[np.ndarray]:
+    """Robot base placements to try, the default (``default_base_pose``) first.
+
+    On each side (``+1``: +y facing -y, ``-1``: -y facing +y), ``offsets`` [m] past the
+    objects' extent on that side and ``shifts`` [m] along x from their mean x.
+    """
+    ys_lo, ys_hi, xs = [], [], []
+    for o in layout.objects:
+        c = (o.T_wo[:3, :3] @ o.asset.bounds.T).T + o.T_wo[:3, 3]
+        ys_lo.append(c[:, 1].min())
+        ys_hi.append(c[:, 1].max())
+        xs.append(o.T_wo[0, 3])
+    x0 = float(np.mean(xs))
+    out = []
+    for side in sides:
+        for off in offsets:
+            for dx in shifts:
+                y = max(ys_hi) + off if side > 0 else min(ys_lo) - off
+                out.append(make_T(rot_z(-side * np.pi / 2), [x0 + dx, y, 0.0]))
+    return out
 
 
 def build_arm_scene(
@@ -167,6 +193,9 @@ class IKSettings:
         min_distance: closest allowed distance between arm and environment [m].
         detection_distance: distance at which collision avoidance becomes active [m].
         collision: use the collision-avoidance limit.
+        finger_min_distance: closest allowed distance between the fingers and the environment [m]. The
+            grasp sampler keeps the open fingers only 1 mm clear of the anchor at the goal, so with the
+            arm's ``min_distance`` the insertion would stall short of its tolerance.
         solver: QP solver name (qpsolvers).
     """
 
@@ -179,6 +208,7 @@ class IKSettings:
     min_distance: float = 0.003
     detection_distance: float = 0.03
     collision: bool = True
+    finger_min_distance: float = 0.0
     solver: str = "daqp"
 
 
@@ -215,17 +245,29 @@ class IKSolver:
         if settings.collision:
             env = arm.environment_geoms(exclude)
             if env:
-                self.limits.append(mink.CollisionAvoidanceLimit(
-                    m, [(arm.arm_geoms(), env)], minimum_distance_from_collisions=settings.min_distance,
-                    collision_detection_distance=settings.detection_distance,
-                ))
+                links = arm.arm_geoms(fingers=False)
+                fingers = sorted(set(arm.arm_geoms()) - set(links))
+                for geoms, dmin in ((links, settings.min_distance), (fingers, settings.finger_min_distance)):
+                    if geoms:
+                        self.limits.append(mink.CollisionAvoidanceLimit(
+                            m, [(geoms, env)], minimum_distance_from_collisions=dmin,
+                            collision_detection_distance=settings.detection_distance,
+                        ))
         self.frozen = np.ones(m.nv, bool)
         self.frozen[arm.dofadr] = False
         self.q_full = arm.scene.data.qpos.copy()
 
-    def solve(self, T_wg: np.ndarray, q_seed: np.ndarray) -> IKResult:
-        """Moves the arm from ``q_seed`` until the TCP is at ``T_wg`` or the iterations run out."""
+    def solve(self, T_wg: np.ndarray, q_seed: np.ndarray, pos_tol: float | None = None,
+              rot_tol_deg: float | None = None) -> IKResult:
+        """Moves the arm from ``q_seed`` until the TCP is at ``T_wg`` or the iterations run out.
+
+        The iteration always aims for the settings' tolerances; ``pos_tol`` [m] / ``rot_tol_deg``
+        [deg], when looser, are what is accepted if it stalls or runs out of iterations short of them.
+        """
         st, arm = self.st, self.arm
+        pos_tol_ok = st.pos_tol if pos_tol is None else max(pos_tol, st.pos_tol)
+        rot_tol_ok = st.rot_tol_deg if rot_tol_deg is None else max(rot_tol_deg, st.rot_tol_deg)
+        pos_tol, rot_tol = st.pos_tol, st.rot_tol_deg
         q = self.q_full.copy()
         q[arm.qadr] = q_seed
         self.config.update(q)
@@ -235,7 +277,7 @@ class IKSolver:
         for it in range(st.max_iters + 1):
             T = self.config.get_transform_frame_to_world(PREFIX + arm.robot.tcp_site, "site").as_matrix()
             dp, dr = pose_errors(T, T_wg)
-            if dp <= st.pos_tol and dr <= st.rot_tol_deg:
+            if dp <= pos_tol and dr <= rot_tol:
                 return IKResult(True, self.config.q[arm.qadr].copy(), dp, dr, it)
             if it == st.max_iters:
                 break
@@ -248,6 +290,8 @@ class IKSolver:
             if np.linalg.norm(v) * st.dt < 1e-7:
                 break  # stalled: at a joint or collision limit, or out of reach
             self.config.integrate_inplace(v, st.dt)
+        if dp <= pos_tol_ok and dr <= rot_tol_ok:
+            return IKResult(True, self.config.q[arm.qadr].copy(), dp, dr, it)
         return IKResult(False, self.config.q[arm.qadr].copy(), dp, dr, it,
                         f"not reached: {dp * 1e3:.1f} mm / {dr:.1f} deg off after {it} iterations")
 
@@ -266,6 +310,10 @@ class PlanSettings:
         step: spacing of Cartesian waypoints [m].
         step_rot_deg: angular spacing of Cartesian waypoints [deg].
         open_margin: jaw opening beyond the grasp width while approaching [m].
+        hover_z: height of the hover pose above the pre-grasp that the arm reaches first [m].
+        free_pos_tol: IK position tolerance in free space (pre-grasp, carry, retreat) [m]; grasping,
+            lifting and insertion use ``ik.pos_tol``.
+        free_rot_tol_deg: IK rotation tolerance in free space [deg].
         ik: IK settings.
     """
 
@@ -275,10 +323,14 @@ class PlanSettings:
     step: float = 0.01
     step_rot_deg: float = 5.0
     open_margin: float = 0.02
+    hover_z: float = 0.3
+    free_pos_tol: float = 0.03
+    free_rot_tol_deg: float = 10.0
     ik: IKSettings = field(default_factory=IKSettings)
 
 
 PHASES = ("home", "pregrasp", "approach", "close", "lift", "carry", "insert", "release", "retreat")
+FREE_PHASES = ("pregrasp", "carry", "retreat")
 
 
 @dataclass
@@ -347,8 +399,13 @@ def cartesian_targets(
     T_in0 = insertion[0] @ T_og
     T_goal = insertion[-1] @ T_og
     T_ret = T_goal @ make_T(t=[0, 0, -st.retreat])
-    tg: list[np.ndarray] = [T_pre]
-    ph = [PHASES.index("pregrasp")]
+    # From home the arm first goes to a hover pose above the pre-grasp, so that the
+    # differential IK is not dragged through the anchor on the way.
+    T_hover = T_pre.copy()
+    T_hover[2, 3] = max(T_pre[2, 3], st.hover_z)
+    tg: list[np.ndarray] = [T_hover] if T_hover[2, 3] > T_pre[2, 3] + 1e-6 else []
+    tg += _interp(T_hover, T_pre, 4 * st.step, 4 * st.step_rot_deg) if tg else [T_pre]
+    ph = [PHASES.index("pregrasp")] * len(tg)
 
     def add(poses, name):
         tg.extend(poses)
@@ -401,7 +458,8 @@ def plan_pick_and_place(
     for T, p in zip(targets, phases):
         t0 = time.perf_counter()
         # The release waypoint is the same pose as the last insertion pose; close likewise.
-        res = ik.solve(T, q)
+        free = PHASES[p] in FREE_PHASES
+        res = ik.solve(T, q, settings.free_pos_tol if free else None, settings.free_rot_tol_deg if free else None)
         dt = time.perf_counter() - t0
         if not res.ok:
             reason = f"IK failed at waypoint {len(qs)} ({PHASES[p]}): {res.reason}"

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..sim.scene import SceneLayout, compile_scene
-from .arm import PHASES, PlanSettings, build_arm_scene, plan_pick_and_place
+from .arm import PHASES, PlanSettings, build_arm_scene, candidate_base_poses, plan_pick_and_place
 from .escape import EscapeSettings, plan_escape
 from .grasp_pose import sample_grasps
 from .insertion import InsertionSettings, insert
@@ -38,7 +38,8 @@ class GoalTrajectorySettings:
         speed: fraction of the arm's velocity and acceleration limits used.
         grasp_dwell: time the arm waits while the gripper closes or opens [s].
         dt: trajectory sampling period [s].
-        max_grasps: grasp candidates tried before giving up on IK.
+        max_grasps: grasp candidates tried per base placement.
+        max_bases: base placements tried (``candidate_base_poses`` order).
     """
 
     escape: EscapeSettings = field(default_factory=EscapeSettings)
@@ -49,6 +50,7 @@ class GoalTrajectorySettings:
     grasp_dwell: float = 0.6
     dt: float = 0.02
     max_grasps: int = 4
+    max_bases: int = 6
 
 
 @dataclass
@@ -101,30 +103,66 @@ def plan_goal_trajectory(
     ins = insert(layout, T_goal, path, target, settings.insertion, accept=accept)
     sec["insertion"] = time.perf_counter() - t
 
+    arm_part = plan_arm_trajectory(layout, T_goal, path, settings, target, anchor)
+    arm_part.insertion_ok = ins.ok
+    arm_part.seconds = {**sec, **arm_part.seconds}
+    return arm_part
+
+
+def plan_arm_trajectory(
+    layout: SceneLayout, T_goal: np.ndarray, path: np.ndarray, settings: GoalTrajectorySettings = GoalTrajectorySettings(),
+    target: str = "target", anchor: str = "anchor",
+) -> GoalTrajectory:
+    """Grasp → IK → ruckig → replay of the xArm7 carrying the target along the insertion ``path``.
+
+    Base placements (``candidate_base_poses``, default first) and grasps (best first,
+    ``settings.max_grasps`` per base) are tried in turn until a replay puts the object
+    at the goal; an IK or replay failure moves on to the next grasp, then the next base.
+
+    Args:
+        layout: the scene (target at its start pose).
+        T_goal: ``(4, 4)`` validated goal pose.
+        path: ``(K, 4, 4)`` object poses from free space into the goal.
+        settings: knobs.
+
+    Returns:
+        A ``GoalTrajectory`` (``insertion_ok`` left False; the caller fills it).
+    """
+    sec: dict[str, float] = {"grasp": 0.0, "ik": 0.0, "replay": 0.0}
+    objs = {o.name: o for o in layout.objects}
+    T_start = objs[target].T_wo
     t = time.perf_counter()
     robot = load_xarm7()
-    arm = build_arm_scene(layout, robot)
     grasps = sample_grasps(objs[target].asset, T_start, T_goal, objs[anchor].asset, objs[anchor].T_wo)
     sec["grasp"] = time.perf_counter() - t
     if not grasps:
-        return GoalTrajectory(False, "grasp", "no collision-free parallel-jaw grasp on the target", path,
-                              ins.ok, seconds=sec)
-    t = time.perf_counter()
-    plan, reasons = None, []
-    for g in grasps[: settings.max_grasps]:
-        plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, settings.plan, target=target)
-        if plan.ok:
-            break
-        reasons.append(plan.reason)
-    sec["ik"] = time.perf_counter() - t
-    if plan is None or not plan.ok:
-        return GoalTrajectory(False, "ik", f"IK failed for {len(reasons)} grasps: {reasons[0] if reasons else ''}",
-                              path, ins.ok, seconds=sec)
-    t = time.perf_counter()
-    hold = np.isin(plan.phase, [PHASES.index("close"), PHASES.index("release")])
-    traj = time_parameterize(plan.q, robot.velocity_limit * settings.speed, robot.acceleration_limit * settings.speed,
-                             robot.jerk_limit, dt=settings.dt, dwell=np.where(hold, settings.grasp_dwell, 0.0))
-    rep = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_goal, T_start, target,
-                 settings.replay)
-    sec["replay"] = time.perf_counter() - t
-    return GoalTrajectory(rep.ok, "" if rep.ok else "replay", rep.reason, path, ins.ok, rep, sec)
+        return GoalTrajectory(False, "grasp", "no collision-free parallel-jaw grasp on the target", path, seconds=sec)
+    reasons: list[str] = []
+    failed_step = "ik"
+    last_rep = None
+    for T_wb in candidate_base_poses(layout)[: settings.max_bases]:
+        t = time.perf_counter()
+        arm = build_arm_scene(layout, robot, T_wb)
+        sec["ik"] += time.perf_counter() - t
+        for g in grasps[: settings.max_grasps]:
+            t = time.perf_counter()
+            plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, settings.plan, target=target)
+            sec["ik"] += time.perf_counter() - t
+            if not plan.ok:
+                reasons.append(plan.reason)
+                continue
+            t = time.perf_counter()
+            hold = np.isin(plan.phase, [PHASES.index("close"), PHASES.index("release")])
+            traj = time_parameterize(plan.q, robot.velocity_limit * settings.speed,
+                                     robot.acceleration_limit * settings.speed, robot.jerk_limit, dt=settings.dt,
+                                     dwell=np.where(hold, settings.grasp_dwell, 0.0))
+            rep = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_goal, T_start, target,
+                         settings.replay)
+            sec["replay"] += time.perf_counter() - t
+            if rep.ok:
+                return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec)
+            failed_step, last_rep = "replay", rep
+            reasons.append(f"replay: {rep.reason}")
+    n = len(reasons)
+    return GoalTrajectory(False, failed_step, f"{n} base/grasp tries failed; first: {reasons[0] if reasons else ''}; "
+                          f"last: {reasons[-1] if reasons else ''}", path, replay=last_rep, seconds=sec)

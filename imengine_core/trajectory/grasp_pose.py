@@ -30,7 +30,8 @@ class GripperProxy:
 
     Attributes:
         stroke: maximum jaw opening.
-        pad_half: half extents (x, y, z) of a finger pad; pads are centred on the TCP plane z = 0.
+        pad_half: half extents (x, y, z) of a finger pad.
+        pad_z: pad centre along z (the fallback xArm7's pads reach 20 mm past the TCP).
         palm_half: half extents of the palm box.
         palm_z: palm centre along z (negative: behind the TCP).
         wrist_radius: radius of the wrist column behind the palm.
@@ -39,6 +40,7 @@ class GripperProxy:
 
     stroke: float = 0.085
     pad_half: tuple = (0.011, 0.009, 0.025)
+    pad_z: float = -0.005
     palm_half: tuple = (0.025, 0.06, 0.03)
     palm_z: float = -0.097
     wrist_radius: float = 0.04
@@ -49,7 +51,7 @@ class GripperProxy:
         g = np.linspace(-1, 1, n)
         cube = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
         ph = np.array(self.pad_half)
-        pads = [cube * ph + [0, s * (opening / 2 + ph[1]), 0] for s in (-1, 1)]
+        pads = [cube * ph + [0, s * (opening / 2 + ph[1]), self.pad_z] for s in (-1, 1)]
         palm = cube * self.palm_half + [0, 0, self.palm_z]
         wrist = cube * [self.wrist_radius, self.wrist_radius, self.wrist_length / 2]
         wrist = wrist + [0, 0, self.palm_z - self.palm_half[2] - self.wrist_length / 2]
@@ -78,16 +80,24 @@ def _inside_any(pts: np.ndarray, hs: list[tuple[np.ndarray, np.ndarray]], margin
 
 
 def antipodal_pairs(
-    target: Asset, n_points: int, stroke: float, friction: float = 0.4, seed: int = 0,
+    target: Asset, n_points: int, stroke: float, friction: float = 0.75, seed: int = 0, n_tilt: int = 6,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Antipodal contact pairs on the target.
+
+    From each surface sample a ray is cast into the mesh along the inward normal and,
+    to find pairs on edges and lips (a plate's rim, whose faces meet at large angles),
+    along ``n_tilt`` directions tilted by 0.8 of the cone half-angle around it; each
+    point where the ray leaves the mesh is a second contact.
 
     Args:
         target: the asset (its visual mesh is ray cast).
         n_points: surface samples.
         stroke: maximum jaw opening [m].
-        friction: friction coefficient defining the cone half-angle ``atan(friction)``.
+        friction: friction coefficient defining the cone half-angle ``atan(friction)``. The default
+            is half the fallback gripper pads' coefficient (1.5; MuJoCo takes the larger of the two
+            geoms' coefficients), a safety margin of two.
         seed: sampling seed.
+        n_tilt: tilted ray directions per sample (0: the inward normal only).
 
     Returns:
         ``centres (M, 3)``: midpoints of the contact pairs, and ``d (M, 3)``: second contact
@@ -96,15 +106,30 @@ def antipodal_pairs(
     mesh = target.mesh
     pts, fid = trimesh.sample.sample_surface(mesh, n_points, seed=seed)
     nrm = mesh.face_normals[fid]
-    origins = pts - nrm * 1e-4
-    loc, ray_idx, tri = mesh.ray.intersects_location(origins, -nrm, multiple_hits=False)
+    half = np.arctan(friction)
+    dirs = [-nrm]
+    if n_tilt:
+        t1 = np.cross(nrm, [1.0, 0, 0])
+        t1[np.linalg.norm(t1, axis=1) < 0.1] = np.cross(nrm[np.linalg.norm(t1, axis=1) < 0.1], [0, 1.0, 0])
+        t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+        t2 = np.cross(nrm, t1)
+        tilt = 0.8 * half
+        for phi in np.linspace(0, 2 * np.pi, n_tilt, endpoint=False):
+            side = np.cos(phi) * t1 + np.sin(phi) * t2
+            dirs.append(-np.cos(tilt) * nrm + np.sin(tilt) * side)
+    k = len(dirs)
+    ray_d = np.concatenate(dirs)
+    p_all, n_all = np.tile(pts, (k, 1)), np.tile(nrm, (k, 1))
+    # Every exit along the ray is a candidate second contact: the first one pinches a wall or lip,
+    # later ones enclose hollow parts (a tube's both walls).
+    loc, ray_idx, tri = mesh.ray.intersects_location(p_all - n_all * 1e-4, ray_d, multiple_hits=True)
     if len(loc) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    p1, n1 = pts[ray_idx], nrm[ray_idx]
+    p1, n1 = p_all[ray_idx], n_all[ray_idx]
     n2 = mesh.face_normals[tri]
     d = loc - p1
     w = np.linalg.norm(d, axis=1)
-    cos_cone = np.cos(np.arctan(friction))
+    cos_cone = np.cos(half)
     u = d / np.maximum(w[:, None], 1e-12)
     ok = (w > 0.004) & (w < stroke - 0.01)
     ok &= (np.einsum("ij,ij->i", -n1, u) > cos_cone) & (np.einsum("ij,ij->i", n2, u) > cos_cone)
@@ -113,10 +138,18 @@ def antipodal_pairs(
 
 def sample_grasps(
     target: Asset, T_wo_start: np.ndarray, T_wo_goal: np.ndarray, anchor: Asset | None, T_wa: np.ndarray | None,
-    gripper: GripperProxy = GripperProxy(), n_points: int = 400, n_approach: int = 12, clearance: float = 0.004,
-    table_z: float = 0.0, seed: int = 0, max_candidates: int = 20,
+    gripper: GripperProxy = GripperProxy(), n_points: int = 600, n_approach: int = 12, clearance: float = 0.004,
+    table_z: float = 0.0, seed: int = 0, max_candidates: int = 20, depths: tuple = (0.0, 0.008, 0.016, 0.019),
+    table_clearance: float = 0.001, anchor_clearance: float = 0.001,
+    n_pairs: int = 150, per_pair: int = 3, proxy_n: int = 5,
 ) -> list[GraspCandidate]:
     """Scored collision-free grasps, best first.
+
+    Thin or lying objects (a plate flat on the table, a tube on its side) can only be
+    taken from above with the pads' tips near the table, so each pair is also tried
+    with the TCP backed off along the approach axis by ``depths`` (the contact then
+    lies on the pads' outer part), and pairs whose closing axis is horizontal at the
+    start pose (the ones a top-down approach can use) are tried first.
 
     Args:
         target: the grasped asset.
@@ -127,17 +160,35 @@ def sample_grasps(
         gripper: gripper proxy geometry.
         n_points: surface samples for antipodal pairs.
         n_approach: approach directions tried around each closing axis.
-        clearance: the proxy must keep this far from the table and other pieces [m].
+        clearance: the proxy must keep this far from the anchor and the target's pieces [m].
         table_z: height of the table top [m].
         seed: sampling seed.
         max_candidates: how many to return.
+        table_clearance: the proxy must keep this far above the table [m].
+        anchor_clearance: and this far from the anchor's pieces at the goal [m].
+        depths: TCP offsets behind the contact midpoint along the approach axis [m].
+        n_pairs: contact pairs tried (after deduplication on a 5 mm grid).
+        per_pair: at most this many candidates (approach, depth) kept per contact pair.
+        proxy_n: proxy sampling points per box edge.
 
     Returns:
         Candidates sorted by score (empty when none is feasible).
     """
-    centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed)
-    if len(centres) == 0:
-        return []
+    # Pairs along the inward normals first; tilted rays (rims, edges) only when those give nothing.
+    out: list[GraspCandidate] = []
+    for n_tilt in (0, 6):
+        centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed, n_tilt=n_tilt)
+        if len(centres):
+            out = _score_pairs(centres, d, target, T_wo_start, T_wo_goal, anchor, T_wa, gripper, n_approach,
+                               clearance, table_z, table_clearance, anchor_clearance, depths, n_pairs, per_pair,
+                               proxy_n)
+        if out:
+            break
+    return out[:max_candidates]
+
+
+def _score_pairs(centres, d, target, T_wo_start, T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z,
+                 table_clearance, anchor_clearance, depths, n_pairs, per_pair, proxy_n) -> list[GraspCandidate]:
     widths = np.linalg.norm(d, axis=1)
     y = d / widths[:, None]
     tgt_hs = _halfspaces(target.collision)
@@ -145,46 +196,48 @@ def sample_grasps(
     T_ao_goal = np.linalg.inv(T_wa) @ T_wo_goal if anchor is not None else None
     com = target.mesh.bounds.mean(axis=0)
     size = float(np.linalg.norm(np.ptp(target.mesh.bounds, axis=0)))
-    # Keep the pair list small: nearest-to-centre pairs first, deduplicated on a 5 mm grid.
-    order = np.argsort(np.linalg.norm(centres - com, axis=1))
+    # Pairs with a horizontal closing axis at the start first, then near the centre; 5 mm grid dedup.
+    tilt = np.abs((y @ T_wo_start[:3, :3].T)[:, 2])
+    prio = tilt + np.linalg.norm(centres - com, axis=1) / max(size, 1e-6)
+    order = np.argsort(prio)
     _, keep = np.unique(np.round(centres[order] / 0.005), axis=0, return_index=True)
-    idx = order[np.sort(keep)][:60]
+    idx = order[np.sort(keep)][:n_pairs]
     out: list[GraspCandidate] = []
     down = np.array([0.0, 0.0, -1.0])
+    down_o = T_wo_start[:3, :3].T @ down
     for i in idx:
         yi = y[i]
-        a = np.cross(yi, [1.0, 0, 0]) if abs(yi[0]) < 0.9 else np.cross(yi, [0, 1.0, 0])
+        # Approach angle 0 is the steepest top-down approach at the start pose.
+        a = down_o - (down_o @ yi) * yi
+        if np.linalg.norm(a) < 1e-3:
+            a = np.cross(yi, [1.0, 0, 0]) if abs(yi[0]) < 0.9 else np.cross(yi, [0, 1.0, 0])
         a /= np.linalg.norm(a)
         b = np.cross(yi, a)
         opening = min(gripper.stroke, widths[i] + 0.02)
-        pts = gripper.points(opening)
-        # Pad points inside the target are the contact patches, not collisions.
-        pad_n = 2 * 6 ** 3
+        pts = gripper.points(opening, proxy_n)
+        mine: list[GraspCandidate] = []
         for th in np.linspace(0, 2 * np.pi, n_approach, endpoint=False):
             z = np.cos(th) * a + np.sin(th) * b
             R = np.stack([np.cross(yi, z), yi, z], axis=1)
-            T_og = make_T(R, centres[i])
-            p_o = transform_points(T_og, pts)
-            if _inside_any(p_o[pad_n:], tgt_hs, clearance).any():
-                continue
-            bad = False
-            score = 0.0
-            for T_wo in (T_wo_start, T_wo_goal):
-                p_w = transform_points(T_wo, p_o)
-                if np.any(p_w[:, 2] < table_z + clearance):
-                    bad = True
-                    break
-                score += float((T_wo[:3, :3] @ z) @ down)
-            if bad:
-                continue
-            if anc_hs:
-                p_a = transform_points(T_ao_goal, p_o)
-                if _inside_any(p_a, anc_hs, -clearance).any():
+            up = sum(float((T[:3, :3] @ z) @ down) for T in (T_wo_start, T_wo_goal))
+            for depth in depths:
+                T_og = make_T(R, centres[i] - depth * z)
+                p_o = transform_points(T_og, pts)
+                if any(np.any(transform_points(T, p_o)[:, 2] < table_z + table_clearance)
+                       for T in (T_wo_start, T_wo_goal)):
                     continue
-            score -= 2.0 * float(np.linalg.norm(centres[i] - com)) / max(size, 1e-6)
-            out.append(GraspCandidate(T_og, float(widths[i]), score))
+                # The open pads stand 10 mm off the contacts, so no proxy point may be inside the target.
+                if _inside_any(p_o, tgt_hs, clearance).any():
+                    continue
+                if anc_hs and _inside_any(transform_points(T_ao_goal, p_o), anc_hs, -anchor_clearance).any():
+                    continue
+                score = up - 2.0 * float(np.linalg.norm(centres[i] - com)) / max(size, 1e-6) - 5.0 * depth
+                mine.append(GraspCandidate(T_og, float(widths[i]), score))
+                break  # the shallowest feasible depth for this approach
+        mine.sort(key=lambda c: -c.score)
+        out.extend(mine[:per_pair])
     out.sort(key=lambda c: -c.score)
-    return out[:max_candidates]
+    return out
 
 
 def best_grasp(*args, **kwargs) -> GraspCandidate:

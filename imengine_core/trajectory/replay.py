@@ -34,7 +34,9 @@ class ReplaySettings:
         pos_tol: success position tolerance [m].
         rot_tol_deg: success rotation tolerance [deg].
         attach: ``"weld"`` or ``"friction"`` (see the module docstring).
-        weld_delay: time after reaching the grasp waypoint before the weld engages [s].
+        weld_delay: time after reaching the grasp waypoint before the weld engages [s], unless both
+            fingers touch the object earlier (then it engages at that moment, before the closing jaws
+            can squeeze a small or round object out of the grasp).
     """
 
     settle: float = 0.5
@@ -87,12 +89,24 @@ def _set_weld(arm: ArmScene, d: mujoco.MjData, target_body: int) -> None:
     b1 = m.eq_obj1id[arm.weld]
     T1 = make_T(d.xmat[b1].reshape(3, 3), d.xpos[b1])
     T2 = make_T(d.xmat[target_body].reshape(3, 3), d.xpos[target_body])
-    T_12 = inv_T(T2) @ T1  # MuJoCo's weld relpose: body1's pose in body2's frame
+    T_12 = inv_T(T1) @ T2
     m.eq_data[arm.weld, 0:3] = 0.0
     m.eq_data[arm.weld, 3:6] = T_12[:3, 3]
     m.eq_data[arm.weld, 6:10] = quat_wxyz_from_R(T_12[:3, :3])
     m.eq_data[arm.weld, 10] = 1.0
     d.eq_active[arm.weld] = 1
+
+
+def _fingers_touch(m: mujoco.MjModel, d: mujoco.MjData, finger_bodies: list[int], body: int) -> bool:
+    """Whether every finger body is in contact with ``body``."""
+    touched = set()
+    for c in d.contact[: d.ncon]:
+        b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+        if b1 == body and b2 in finger_bodies:
+            touched.add(b2)
+        elif b2 == body and b1 in finger_bodies:
+            touched.add(b1)
+    return len(touched) == len(finger_bodies)
 
 
 def replay(
@@ -142,7 +156,9 @@ def replay(
     T = len(traj.t)
     rec_q, rec_qd = np.zeros((T, 7)), np.zeros((T, 7))
     rec_a, rec_ee, rec_obj, rec_g = np.zeros((T, 8)), np.zeros((T, 7)), np.zeros((T, 7)), np.zeros(T)
-    t_grasp = traj.waypoint_times[grasp_index] + st.weld_delay
+    t_close = traj.waypoint_times[grasp_index]
+    t_grasp = t_close + st.weld_delay
+    finger_bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, arm.name(b)) for b in arm.robot.finger_bodies]
     t_release = traj.waypoint_times[release_index]
     welded = False
     for k in range(T):
@@ -156,7 +172,8 @@ def replay(
             d.ctrl[arm.act] = (1 - s) * traj.q[j0] + s * traj.q[j]
             d.ctrl[arm.gripper_act] = gripper[traj.waypoint_index[j]]
             if st.attach == "weld":
-                want = t_grasp <= tn < t_release
+                want = (t_grasp <= tn or (t_close <= tn and _fingers_touch(m, d, finger_bodies, bid))) \
+                    and tn < t_release
                 if want and not welded:
                     _set_weld(arm, d, bid)
                     welded = True
