@@ -110,7 +110,7 @@ def default_base_pose(layout: SceneLayout, offset: float = 0.4) -> np.ndarray:
 
 def candidate_base_poses(layout: SceneLayout, offsets: tuple = (0.4, 0.25), shifts: tuple = (0.0, 0.15, -0.15),
                          sides: tuple = (1, -1)) -> list[np.ndarray]:
-    """Robot base placements to try, the default (``default_base_pose``) first.
+    """Robot base placements to try, the default (``default_base_pose``) first, then alternating sides.
 
     On each side (``+1``: +y facing -y, ``-1``: -y facing +y), ``offsets`` [m] past the
     objects' extent on that side and ``shifts`` [m] along x from their mean x.
@@ -123,9 +123,9 @@ def candidate_base_poses(layout: SceneLayout, offsets: tuple = (0.4, 0.25), shif
         xs.append(o.T_wo[0, 3])
     x0 = float(np.mean(xs))
     out = []
-    for side in sides:
-        for off in offsets:
-            for dx in shifts:
+    for off in offsets:
+        for dx in shifts:
+            for side in sides:
                 y = max(ys_hi) + off if side > 0 else min(ys_lo) - off
                 out.append(make_T(rot_z(-side * np.pi / 2), [x0 + dx, y, 0.0]))
     return out

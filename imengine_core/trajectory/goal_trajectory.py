@@ -50,7 +50,7 @@ class GoalTrajectorySettings:
     grasp_dwell: float = 0.6
     dt: float = 0.02
     max_grasps: int = 4
-    max_bases: int = 6
+    max_bases: int = 12
 
 
 @dataclass

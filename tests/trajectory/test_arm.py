@@ -126,3 +126,25 @@ def test_unreachable_goal_reports_the_failing_phase(arm):
     T_og = make_T(np.diag([1.0, -1.0, -1.0]), [0, 0, 0.03])
     plan = plan_pick_and_place(arm, T_START, vertical_insertion(far_goal), T_og, 0.04)
     assert not plan.ok and "IK failed" in plan.reason and ("carry" in plan.reason or "insert" in plan.reason)
+
+
+def test_candidate_bases_start_with_the_default_and_cover_both_sides(arm):
+    from imengine_core.trajectory.arm import candidate_base_poses, default_base_pose
+
+    layout = arm.scene.layout
+    bases = candidate_base_poses(layout)
+    assert np.allclose(bases[0], default_base_pose(layout))
+    ys = np.array([T[1, 3] for T in bases])
+    assert (ys > 0.2).any() and (ys < -0.2).any()
+    # Every base faces the scene: its x axis points towards the objects' mean y.
+    for T in bases:
+        assert T[:3, 0] @ [0, -np.sign(T[1, 3]), 0] > 0.99
+
+
+def test_loose_tolerance_still_converges_tightly_when_reachable(arm):
+    ik = IKSolver(arm)
+    d = arm.scene.data
+    set_arm(arm, d, arm.robot.home)
+    T = arm.tcp_pose(d) @ make_T(t=[0.05, 0.0, 0.03])
+    res = ik.solve(T, arm.robot.home, pos_tol=0.05, rot_tol_deg=10.0)
+    assert res.ok and res.pos_err <= 1e-3

@@ -69,3 +69,38 @@ def test_replay_becomes_an_episode(planned, tmp_path):
     st = read_episodes(tmp_path / "dataset.zarr")
     assert st.episode_ends.tolist() == [len(traj.t)]
     np.testing.assert_allclose(st.episode("arm_test").data["object_pose"], res.object_pose)
+
+
+def test_weld_holds_the_object_where_it_was_grasped(planned):
+    # Engaging the weld must not move the object: it keeps its pose relative to link7.
+    import mujoco
+
+    from imengine_core.geometry.se3 import inv_T, make_T
+    from imengine_core.trajectory.arm import set_arm
+    from imengine_core.trajectory.replay import _set_weld
+
+    arm, plan, _ = planned
+    m = arm.model
+    d = mujoco.MjData(m)
+    set_arm(arm, d, plan.q[plan.grasp_index], arm.robot.gripper_open)
+    bid = arm.scene.body_id("target")
+    link7 = m.eq_obj1id[arm.weld]
+
+    def rel():
+        return inv_T(make_T(d.xmat[link7].reshape(3, 3), d.xpos[link7])) @ make_T(d.xmat[bid].reshape(3, 3), d.xpos[bid])
+
+    # An asymmetric relative pose (a top-down grasp's is its own inverse), clear of the fingers.
+    from imengine_core.geometry.se3 import quat_wxyz_from_R, rot_x, rot_z
+    T_l7 = make_T(d.xmat[link7].reshape(3, 3), d.xpos[link7])
+    T_obj = T_l7 @ make_T(rot_z(0.5) @ rot_x(0.3), [0.03, -0.02, 0.3])
+    qadr = m.jnt_qposadr[m.body_jntadr[bid]]
+    d.qpos[qadr:qadr + 3] = T_obj[:3, 3]
+    d.qpos[qadr + 3:qadr + 7] = quat_wxyz_from_R(T_obj[:3, :3])
+    mujoco.mj_forward(m, d)
+    T0 = rel()
+    _set_weld(arm, d, bid)
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+    T1 = rel()
+    assert np.linalg.norm(T1[:3, 3] - T0[:3, 3]) < 2e-3
+    assert np.degrees(np.arccos(np.clip((np.trace(T0[:3, :3].T @ T1[:3, :3]) - 1) / 2, -1, 1))) < 2.0
