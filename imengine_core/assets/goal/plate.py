@@ -47,8 +47,9 @@ def make_plate(p: PlateParams) -> AssetDesign:
     ann = Annotations(
         points={"center": np.array([0.0, 0.0, h / 2]), "rim_center": np.array([0.0, 0.0, h]),
                 "com": np.asarray(hull.center_mass)},
-        axes={"normal": np.array([0.0, 0.0, 1.0])},
-        scalars={"rim_radius": R, "height": h, "foot_radius": p.foot_fraction * R},
+        # Plain colour on a surface of revolution: turning about the normal changes nothing visible.
+        axes={"normal": np.array([0.0, 0.0, 1.0]), "symmetry_axis": np.array([0.0, 0.0, 1.0])},
+        scalars={"rim_radius": R, "height": h, "foot_radius": p.foot_fraction * R, "symmetry_order": 0.0},
     )
     return AssetDesign(
         visual=[VisualPart(solid, rgba=(p.r, p.g, p.b, 1.0))],

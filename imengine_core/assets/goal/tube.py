@@ -64,8 +64,9 @@ def test_tube(p: TestTubeParams) -> AssetDesign:
     com = pieces_com(pieces)
     ann = Annotations(
         points={"bottom": np.zeros(3), "top": np.array([0.0, 0.0, L]), "com": com},
-        axes={"tube_axis": np.array([0.0, 0.0, 1.0])},
-        scalars={"radius": r, "rim_radius": r_rim, "length": L},
+        # Untextured glass of revolution: the rotation about the axis is not visible.
+        axes={"tube_axis": np.array([0.0, 0.0, 1.0]), "symmetry_axis": np.array([0.0, 0.0, 1.0])},
+        scalars={"radius": r, "rim_radius": r_rim, "length": L, "symmetry_order": 0.0},
     )
     R_rest = stable_rest_rotation(pieces, ann.axes["tube_axis"], horizontal=True)
     return AssetDesign(

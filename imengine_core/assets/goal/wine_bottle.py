@@ -70,10 +70,12 @@ def wine_bottle(p: WineBottleParams) -> AssetDesign:
     ann = Annotations(
         points={"base": np.zeros(3), "top": np.array([0.0, 0.0, z_top]),
                 "body_center": np.array([0.0, 0.0, z_sh / 2]), "com": pieces_com(pieces)},
-        axes={"bottle_axis": np.array([0.0, 0.0, 1.0])},
+        # The label's stripes run round the bottle (constant along u), so the look is
+        # rotationally symmetric about the axis.
+        axes={"bottle_axis": np.array([0.0, 0.0, 1.0]), "symmetry_axis": np.array([0.0, 0.0, 1.0])},
         # body_radius is the polygon's circumradius, body_apothem the distance to its facets.
         scalars={"body_radius": R, "body_apothem": R * np.cos(np.pi / SECTIONS), "body_height": z_sh,
-                 "length": z_top, "sections": float(SECTIONS)},
+                 "length": z_top, "sections": float(SECTIONS), "symmetry_order": 0.0},
     )
     return AssetDesign(
         visual=visual, collision=[CollisionPart(m, convex=True) for m in pieces], mass=p.mass,

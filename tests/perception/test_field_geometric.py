@@ -1,0 +1,85 @@
+"""Smooth-field depth alignment, the depth-geometric pose provider, shadow-aware change
+detection and the symmetry-aware rotation metric."""
+
+import cv2
+import numpy as np
+import pytest
+
+from imengine_core.evaluation.goal_metrics import symmetric_rotation_error_deg
+from imengine_core.geometry.se3 import make_T, rot_x, rot_z
+from imengine_core.perception.alignment import align_depth_field, control_grid_field, visible_anchor_mask
+from imengine_core.perception.depth import SimulatedDepth
+from imengine_core.perception.pose import silhouette_iou
+from imengine_core.perception.segmentation import SegmentationConfig, change_mask
+
+
+def _static(g):
+    moved = g.s0.mask("target") | g.goal.mask("target")
+    return ~cv2.dilate(moved.astype(np.uint8), np.ones((13, 13), np.uint8)).astype(bool)
+
+
+def test_control_grid_field_is_bicubic_upsampling():
+    c = np.random.default_rng(0).uniform(0.5, 1.5, 16)
+    ref = cv2.resize(c.reshape(4, 4).astype(np.float32), (120, 90), interpolation=cv2.INTER_CUBIC)
+    assert np.abs(control_grid_field((90, 120), 3, c) - ref).max() < 1e-5
+
+
+def test_field_alignment_removes_warp_and_affine(goal_scene):
+    g = goal_scene
+    om = visible_anchor_mask(g.s0.mask("anchor"), g.goal.mask("target"))
+    tm = g.goal.mask("target")
+    for seed in range(2):
+        dm = SimulatedDepth().estimate(g.goal.rgb, {"depth": g.goal.depth}, np.random.default_rng(seed))
+        res = align_depth_field(dm, g.s0.depth, _static(g), om)
+        assert res.accepted and res.inlier_ratio > 0.9, res
+        err = res.apply(dm) - g.goal.depth
+        assert abs(np.median(err[tm])) < 0.004  # target depth unbiased within 4 mm
+
+
+@pytest.mark.parametrize("shift", [[0.0, 0.04, 0.0], [0.03, 0.0, 0.0]])
+def test_field_alignment_flags_moved_anchor(goal_scene, shift):
+    from .conftest import T_WA, layout_for, render_layout
+
+    g = goal_scene
+    moved = render_layout(layout_for(g.target, g.anchor, g.T_wo_goal, T_wa=make_T(t=shift) @ T_WA), g.camera)
+    dm = SimulatedDepth().estimate(moved.rgb, {"depth": moved.depth}, np.random.default_rng(0))
+    ch = change_mask(moved.rgb, g.s0.rgb) | g.s0.mask("target") | moved.mask("target")
+    static = ~cv2.dilate(ch.astype(np.uint8), np.ones((13, 13), np.uint8)).astype(bool)
+    res = align_depth_field(dm, g.s0.depth, static, visible_anchor_mask(g.s0.mask("anchor"), moved.mask("target")),
+                            min_inlier_ratio=0.9)
+    assert not res.accepted and res.reason == "anchor_changed", res
+
+
+def test_silhouette_iou_prefers_true_pose(goal_scene):
+    g = goal_scene
+    pts = g.target.sample_surface(6000, seed=0)
+    m = g.goal.mask("target")
+    good = silhouette_iou(pts, g.T_wo_goal, g.camera, m, g.s0.depth)
+    bad = silhouette_iou(pts, make_T(t=[0.0, 0.03, 0.0]) @ g.T_wo_goal, g.camera, m, g.s0.depth)
+    assert good > 0.8 and bad < good - 0.2
+
+
+def test_shadows_are_not_changes():
+    rng = np.random.default_rng(0)
+    s0 = rng.integers(90, 160, (120, 160, 3)).astype(np.uint8)
+    s0 = cv2.GaussianBlur(s0, (0, 0), 2)
+    ed = s0.copy()
+    ed[20:60, 20:60] = (ed[20:60, 20:60] * 0.6).astype(np.uint8)  # a cast shadow
+    ed[70:100, 100:104] = (250, 30, 30)  # a thin red object, 4 px wide
+    cfg = SegmentationConfig()
+    m = change_mask(ed, s0, cfg, drop_shadows=True)
+    assert m[75:95, 101:103].all()  # the thin object survives (no morphological opening)
+    assert m[25:55, 25:55].mean() < 0.05
+    assert change_mask(ed, s0, cfg)[25:55, 25:55].mean() > 0.9
+
+
+def test_symmetric_rotation_error():
+    R = rot_x(0.3)[:3, :3] if np.asarray(rot_x(0.3)).shape == (4, 4) else rot_x(0.3)
+    Rz = rot_z(1.2)[:3, :3] if np.asarray(rot_z(1.2)).shape == (4, 4) else rot_z(1.2)
+    a = np.array([0.0, 0.0, 1.0])
+    assert symmetric_rotation_error_deg(R, R @ Rz, a, 0) < 1e-6  # turn about the axis is free
+    assert abs(symmetric_rotation_error_deg(R, R @ Rz, None) - np.degrees(1.2)) < 1e-6
+    # 4-fold: a quarter turn is free, 1.2 rad leaves |1.2 - pi/2|.
+    assert abs(symmetric_rotation_error_deg(R, R @ Rz, a, 4) - np.degrees(abs(1.2 - np.pi / 2))) < 1e-6
+    tilt = rot_x(0.1)[:3, :3] if np.asarray(rot_x(0.1)).shape == (4, 4) else rot_x(0.1)
+    assert abs(symmetric_rotation_error_deg(R, R @ tilt @ Rz, a, 0) - np.degrees(0.1)) < 1e-6
