@@ -168,6 +168,34 @@ class GraspSearchResult:
     mean_rewards: list[float] = field(default_factory=list)
 
 
+WRIST_TARGET = "wrist_target"
+WRIST_FREE = "wrist_free"
+# Weld of the floating hand root to its mocap target: time constant [s], damping ratio.
+WRIST_WELD_SOLREF = (0.01, 1.0)
+
+
+def weld_driven_hand_spec(hand: ShadowHand) -> mujoco.MjSpec:
+    """A copy of the hand whose root is a free body welded to a mocap target.
+
+    A mocap body moves kinematically: MuJoCo gives it no velocity, so a hand that *is* the
+    mocap body teleports at every waypoint and its fingers cannot carry an object by
+    friction (the frictional constraints act on velocities, and the hand's is zero); the
+    object slips out while the hand jumps up. Here the root has a free joint and follows
+    the mocap target ``<prefix>wrist_target`` through a soft weld, so the hand has a real
+    velocity and the contacts lift what it holds. The hand links keep gravity compensation.
+    """
+    spec = hand.spec.copy()
+    root = spec.body(hand.root_body)
+    root.mocap = False
+    root.add_freejoint(name=hand.prefix + WRIST_FREE)
+    spec.worldbody.add_body(name=hand.prefix + WRIST_TARGET, mocap=True, pos=list(root.pos), quat=list(root.quat))
+    spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1=hand.root_body, name2=hand.prefix + WRIST_TARGET,
+                      objtype=mujoco.mjtObj.mjOBJ_BODY, solref=list(WRIST_WELD_SOLREF),
+                      data=[0.0] * 3 + [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0] + [1.0, 0.0],
+                      name=hand.prefix + "wrist_weld")
+    return spec
+
+
 class GraspSimulator:
     """The object on the table with the floating ShadowHand; rollouts on a thread pool."""
 
@@ -188,11 +216,13 @@ class GraspSimulator:
         with warnings.catch_warnings():
             # The gym MJCF sets solver sizes (njmax, nuser_*…) the scene keeps at its own values.
             warnings.simplefilter("ignore", UserWarning)
-            spec.attach(hand.spec.copy(), prefix=HAND_PREFIX, frame=frame)
+            spec.attach(weld_driven_hand_spec(hand), prefix=HAND_PREFIX, frame=frame)
             self.model = spec.compile()
         m = self.model
         p = HAND_PREFIX + hand.prefix
-        self.mocap_id = int(m.body_mocapid[m.body(HAND_PREFIX + hand.root_body).id])
+        self.mocap_id = int(m.body_mocapid[m.body(HAND_PREFIX + hand.prefix + WRIST_TARGET).id])
+        free = m.joint(HAND_PREFIX + hand.prefix + WRIST_FREE)
+        self.root_qadr, self.root_vadr = int(free.qposadr[0]), int(free.dofadr[0])
         self.obj_body = m.body(OBJECT_NAME).id
         jids = [m.joint(HAND_PREFIX + n).id for n in hand.finger_joints]
         self.q_adr = m.jnt_qposadr[jids]
@@ -213,6 +243,13 @@ class GraspSimulator:
                                   for g in range(m.ngeom)])
         self.tip_site = np.array([m.site(f"{p}kp{i:02d}").id for i in TIP_IDX])
         self._local = threading.local()
+
+    def teleport(self, d: mujoco.MjData, T_w_root: np.ndarray) -> None:
+        """Puts the mocap target and the welded hand root at ``T_w_root`` at rest."""
+        set_wrist(self.model, d, self.mocap_id, T_w_root)
+        d.qpos[self.root_qadr:self.root_qadr + 3] = T_w_root[:3, 3]
+        d.qpos[self.root_qadr + 3:self.root_qadr + 7] = d.mocap_quat[self.mocap_id]
+        d.qvel[self.root_vadr:self.root_vadr + 6] = 0.0
 
     def _data(self) -> mujoco.MjData:
         d = getattr(self._local, "data", None)
@@ -287,7 +324,7 @@ class GraspSimulator:
         x, T_wr, q_pre, q_post = self.clip(x)
         mujoco.mj_resetData(m, d)
         T_root = h.T_w_root(T_wr)
-        set_wrist(m, d, self.mocap_id, T_root)
+        self.teleport(d, T_root)
         d.qpos[self.q_adr] = q_pre
         self._set_ctrl(d, q_pre)
         mujoco.mj_forward(m, d)
@@ -369,20 +406,25 @@ def pregrasp_penetration(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray) -
     """Deepest hand penetration [m] (object or table) with the hand teleported to ``(T_wr, q)``."""
     m, d = sim.model, sim._data()
     mujoco.mj_resetData(m, d)
-    set_wrist(m, d, sim.mocap_id, sim.hand.T_w_root(T_wr))
+    sim.teleport(d, sim.hand.T_w_root(T_wr))
     d.qpos[sim.q_adr] = sim.hand.couple(q)
     mujoco.mj_forward(m, d)
     return sim._penetration(d)
 
 
-def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> set[int]:
-    """Fingers (0 thumb .. 4 little, 5 palm) with a geom deeper than ``tol`` [m] in the object or table."""
-    out = set()
+def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> tuple[set[int], bool]:
+    """Fingers (0 thumb .. 4 little, 5 palm) deeper than ``tol`` [m] in the object, and whether
+    any hand geom is deeper than ``tol`` in the table."""
+    out, table = set(), False
     for c in d.contact[:d.ncon]:
         h1, h2 = sim.geom_hand[c.geom1], sim.geom_hand[c.geom2]
         if h1 != h2 and -c.dist > tol:
-            out.add(int(sim.geom_finger[c.geom1 if h1 else c.geom2]))
-    return out
+            other = c.geom2 if h1 else c.geom1
+            if sim.geom_object[other]:
+                out.add(int(sim.geom_finger[c.geom1 if h1 else c.geom2]))
+            else:
+                table = True
+    return out, table
 
 
 def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray, tol: float,
@@ -393,9 +435,10 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     The retarget reproduces a closed human grasp with a larger robot hand, so it
     usually intersects the object. Greedily, while any hand geom is deeper than
     ``tol`` in the object or the table: each penetrating finger opens by ``step_q``
-    [rad] against its joints' closing directions, and a penetrating palm (or a finger
+    [rad] against its joints' closing directions, a penetrating palm (or a finger
     that cannot open further) moves the wrist back by ``step_back`` [m] along the palm
-    normal (the palm frame's +y; the fingers close towards -y). Fingers that do not
+    normal (the palm frame's +y; the fingers close towards -y), and a hand geom in the
+    table (the forearm, under a low grasp) raises the wrist by ``step_back``. Fingers that do not
     penetrate keep their retargeted angles, so they still close onto their contacts.
 
     Returns:
@@ -407,9 +450,11 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     q = h.couple(q)
     for _ in range(max_steps):
         pregrasp_penetration(sim, T, q)
-        bad = _penetrating_fingers(sim, d, tol)
-        if not bad:
+        bad, table = _penetrating_fingers(sim, d, tol)
+        if not bad and not table:
             break
+        if table:  # the forearm or a finger in the table: raise the wrist
+            T[2, 3] += step_back
         back = PALM in bad
         for f in bad - {PALM}:
             js = (h.finger_of_joint == f) & (h.closing_dir != 0) & ~h.coupled
