@@ -81,5 +81,6 @@ def hand_mask(edited: np.ndarray, s0: np.ndarray, config: HandMaskConfig = HandM
     gc[~changed & ~seed] = cv2.GC_BGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     img = cv2.cvtColor(edited, cv2.COLOR_RGB2BGR)
+    cv2.setRNGSeed(0)  # GrabCut's GMM init draws from OpenCV's global RNG: fix it, or masks vary per call
     cv2.grabCut(img, gc, None, bgd, fgd, config.grabcut_iters, cv2.GC_INIT_WITH_MASK)
     return (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)

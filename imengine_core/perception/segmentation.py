@@ -240,6 +240,7 @@ def segment_target_classic(
     unchanged = ~changed[y0:y1, x0:x1]
     gc[unchanged & ~sd] = cv2.GC_BGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.setRNGSeed(0)  # GrabCut's GMM init draws from OpenCV's global RNG: fix it, or masks vary per call
     cv2.grabCut(crop, gc, None, bgd, fgd, config.grabcut_iters, cv2.GC_INIT_WITH_MASK)
     fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     out = np.zeros_like(seed)
