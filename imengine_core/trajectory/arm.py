@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..errors import SimulationError
-from ..geometry.se3 import make_T, quat_wxyz_from_R, rot_z
+from ..geometry.se3 import make_T, quat_wxyz_from_R, rot_z, transform_points
 from ..sim.scene import SceneLayout, SimScene, build_spec, compile_scene
 from .robots import RobotModel
 
@@ -311,6 +311,8 @@ class PlanSettings:
         step_rot_deg: angular spacing of Cartesian waypoints [deg].
         open_margin: jaw opening beyond the grasp width while approaching [m].
         hover_z: height of the hover pose above the pre-grasp that the arm reaches first [m].
+        carry_clearance: the carried object passes this far above the fixed objects [m].
+        over_the_top: carry over the fixed objects (``carry_clearance``) rather than straight.
         free_pos_tol: IK position tolerance in free space (pre-grasp, carry, retreat) [m]; grasping,
             lifting and insertion use ``ik.pos_tol``.
         free_rot_tol_deg: IK rotation tolerance in free space [deg].
@@ -324,6 +326,8 @@ class PlanSettings:
     step_rot_deg: float = 5.0
     open_margin: float = 0.02
     hover_z: float = 0.3
+    carry_clearance: float = 0.04
+    over_the_top: bool = True
     free_pos_tol: float = 0.03
     free_rot_tol_deg: float = 10.0
     ik: IKSettings = field(default_factory=IKSettings)
@@ -389,8 +393,13 @@ def _resample(poses: np.ndarray, step: float, step_rot_deg: float) -> list[np.nd
 
 def cartesian_targets(
     T_wo_start: np.ndarray, insertion: np.ndarray, T_og: np.ndarray, settings: PlanSettings = PlanSettings(),
+    carry_z: float | None = None,
 ) -> tuple[list[np.ndarray], list[int]]:
-    """TCP targets and their phases for the whole pick-and-place (home excluded)."""
+    """TCP targets and their phases for the whole pick-and-place (home excluded).
+
+    With ``carry_z`` [m] the carry goes over the top: up to that TCP height, across, and
+    down to the start of the insertion, instead of straight from the lift pose.
+    """
     st = settings
     back = make_T(t=[0, 0, -st.pregrasp])
     T_grasp = T_wo_start @ T_og
@@ -414,12 +423,30 @@ def cartesian_targets(
     add(_interp(T_pre, T_grasp, st.step, st.step_rot_deg), "approach")
     add([T_grasp], "close")
     add(_interp(T_grasp, T_lift, st.step, st.step_rot_deg), "lift")
-    add(_interp(T_lift, T_in0, st.step, st.step_rot_deg), "carry")
+    if carry_z is not None and carry_z > max(T_lift[2, 3], T_in0[2, 3]):
+        T_up, T_over = T_lift.copy(), T_in0.copy()
+        T_up[2, 3] = T_over[2, 3] = carry_z
+        legs = [T_lift, T_up, T_over, T_in0]
+    else:
+        legs = [T_lift, T_in0]
+    for Ta, Tb in zip(legs[:-1], legs[1:]):
+        add(_interp(Ta, Tb, st.step, st.step_rot_deg), "carry")
     if len(insertion) > 1:
         add(_resample(np.stack([T @ T_og for T in insertion]), st.step, st.step_rot_deg), "insert")
     add([T_goal], "release")
     add(_interp(T_goal, T_ret, st.step, st.step_rot_deg), "retreat")
     return tg, ph
+
+
+def over_the_top_height(arm: ArmScene, T_wo: np.ndarray, T_og: np.ndarray, target: str, clearance: float) -> float:
+    """TCP height [m] at which the held ``target`` (grasped by ``T_og``, oriented as in ``T_wo``)
+    clears the top of every fixed object by ``clearance`` [m]."""
+    objs = {o.name: o for o in arm.scene.layout.objects}
+    tops = [transform_points(o.T_wo, o.asset.mesh.vertices)[:, 2].max() for o in objs.values() if o.fixed]
+    if not tops:
+        return -np.inf
+    low = transform_points(T_wo, objs[target].asset.mesh.vertices)[:, 2].min() - (T_wo @ T_og)[2, 3]
+    return float(max(tops) + clearance - low)
 
 
 def plan_pick_and_place(
@@ -443,7 +470,10 @@ def plan_pick_and_place(
     """
     robot = arm.robot
     q0 = robot.home if q_home is None else np.asarray(q_home, float)
-    targets, phases = cartesian_targets(T_wo_start, np.asarray(insertion, float), T_og, settings)
+    insertion = np.asarray(insertion, float)
+    z_over = over_the_top_height(arm, insertion[0], T_og, target, settings.carry_clearance) \
+        if settings.over_the_top else None
+    targets, phases = cartesian_targets(T_wo_start, insertion, T_og, settings, z_over)
     open_ctrl = robot.gripper_ctrl(min(robot.stroke, grasp_width + settings.open_margin))
     closed_ctrl = robot.gripper_closed
     ik = IKSolver(arm, settings.ik, exclude=target)

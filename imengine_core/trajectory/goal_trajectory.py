@@ -12,7 +12,7 @@ replayed in MuJoCo (``replay``).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -40,6 +40,8 @@ class GoalTrajectorySettings:
         dt: trajectory sampling period [s].
         max_grasps: grasp candidates tried per base placement.
         max_bases: base placements tried (``candidate_base_poses`` order).
+        ik_without_collision_avoidance: when the IK with the collision limit fails for a grasp, plan
+            it again without the limit and let the replay judge.
     """
 
     escape: EscapeSettings = field(default_factory=EscapeSettings)
@@ -50,7 +52,8 @@ class GoalTrajectorySettings:
     grasp_dwell: float = 0.6
     dt: float = 0.02
     max_grasps: int = 4
-    max_bases: int = 12
+    max_bases: int = 6
+    ik_without_collision_avoidance: bool = True
 
 
 @dataclass
@@ -65,6 +68,9 @@ class GoalTrajectory:
         insertion_ok: the warm-started forward MPC carried the object in and it settled.
         replay: the replayed trajectory (arrays for the episode), when IK succeeded.
         seconds: wall time per step [s].
+        ik_collision_avoidance: the successful plan was solved with the arm-environment collision
+            limit (False: it needed the fallback without it; ``replay.arm_penetration`` says how deep
+            the arm then touched the table, wall or anchor).
     """
 
     ok: bool
@@ -74,6 +80,7 @@ class GoalTrajectory:
     insertion_ok: bool = False
     replay: ReplayResult | None = None
     seconds: dict[str, float] = field(default_factory=dict)
+    ik_collision_avoidance: bool = True
 
 
 def plan_goal_trajectory(
@@ -147,6 +154,19 @@ def plan_arm_trajectory(
         for g in grasps[: settings.max_grasps]:
             t = time.perf_counter()
             plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, settings.plan, target=target)
+            if not plan.ok and settings.plan.over_the_top:  # out of reach over the top: carry straight
+                reasons.append(plan.reason)
+                plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width,
+                                           replace(settings.plan, over_the_top=False), target=target)
+            avoided = True
+            if not plan.ok and settings.ik_without_collision_avoidance:
+                reasons.append(plan.reason)
+                # The replay's contact physics then judges whether arm-anchor contacts spoil it;
+                # the result reports whether the collision-avoiding IK was used.
+                plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width,
+                                           replace(settings.plan, ik=replace(settings.plan.ik, collision=False)),
+                                           target=target)
+                avoided = False
             sec["ik"] += time.perf_counter() - t
             if not plan.ok:
                 reasons.append(plan.reason)
@@ -160,7 +180,7 @@ def plan_arm_trajectory(
                          settings.replay)
             sec["replay"] += time.perf_counter() - t
             if rep.ok:
-                return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec)
+                return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec, ik_collision_avoidance=avoided)
             failed_step, last_rep = "replay", rep
             reasons.append(f"replay: {rep.reason}")
     n = len(reasons)

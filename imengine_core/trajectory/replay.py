@@ -62,6 +62,8 @@ class ReplayResult:
         gripper: ``(T,)`` measured jaw opening [m] (fallback model) or control value.
         final_pos_err: object's final distance to the goal [m].
         final_rot_err_deg: object's final rotation error [deg].
+        arm_penetration: deepest contact between the robot and the table, wall or anchor over the
+            recorded samples [m] (0 when they never touch).
         wall_seconds: replay wall-clock time [s].
     """
 
@@ -77,6 +79,7 @@ class ReplayResult:
     final_pos_err: float
     final_rot_err_deg: float
     wall_seconds: float
+    arm_penetration: float = 0.0
 
 
 def _pose7(T: np.ndarray) -> np.ndarray:
@@ -161,6 +164,9 @@ def replay(
     finger_bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, arm.name(b)) for b in arm.robot.finger_bodies]
     t_release = traj.waypoint_times[release_index]
     welded = False
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
+    is_robot = np.array([n.startswith(arm.name("")) for n in names])
+    pen = 0.0
     for k in range(T):
         # Step the physics up to sample k, commanding the interpolated trajectory.
         while d.time < traj.t[k] - 1e-9:
@@ -188,6 +194,11 @@ def replay(
         rec_ee[k] = _pose7(arm.tcp_pose(d))
         rec_obj[k] = np.concatenate([d.qpos[qadr:qadr + 3], d.qpos[qadr + 3:qadr + 7]])
         rec_g[k] = sum(d.qpos[a] for a in finger_qadr) if finger_qadr else d.ctrl[arm.gripper_act]
+        for c in d.contact[: d.ncon]:
+            r1, r2 = is_robot[m.geom_bodyid[c.geom1]], is_robot[m.geom_bodyid[c.geom2]]
+            other = m.geom_bodyid[c.geom2] if r1 else m.geom_bodyid[c.geom1]
+            if r1 != r2 and other != bid:
+                pen = max(pen, -float(c.dist))
         if on_sample is not None:
             on_sample(k, d)
     if welded:
@@ -200,4 +211,4 @@ def replay(
     ok = dp <= st.pos_tol and dr <= st.rot_tol_deg
     reason = "" if ok else f"object ended {dp * 1e3:.1f} mm / {dr:.1f} deg from the goal"
     return ReplayResult(ok, reason, traj.t.copy(), rec_q, rec_qd, rec_a, rec_ee, rec_obj, rec_g, dp, dr,
-                        time.perf_counter() - t_wall)
+                        time.perf_counter() - t_wall, pen)

@@ -148,3 +148,18 @@ def test_loose_tolerance_still_converges_tightly_when_reachable(arm):
     T = arm.tcp_pose(d) @ make_T(t=[0.05, 0.0, 0.03])
     res = ik.solve(T, arm.robot.home, pos_tol=0.05, rot_tol_deg=10.0)
     assert res.ok and res.pos_err <= 1e-3
+
+
+def test_carry_goes_over_the_anchor_unless_told_otherwise(arm):
+    from imengine_core.trajectory.arm import PlanSettings, cartesian_targets, over_the_top_height
+
+    T_og = make_T(np.diag([1.0, -1.0, -1.0]), [0, 0, 0.03])
+    path = vertical_insertion(T_GOAL, height=0.02, n=3)
+    z_over = over_the_top_height(arm, path[0], T_og, "target", 0.04)
+    # The held box's bottom clears the shelf top (z = 0.12) by 4 cm.
+    assert np.isclose(z_over - (path[0] @ T_og)[2, 3] + path[0][2, 3], 0.12 + 0.04, atol=1e-6)
+    carry = PHASES.index("carry")
+    for over, expect_above in ((True, True), (False, False)):
+        tg, ph = cartesian_targets(T_START, path, T_og, PlanSettings(over_the_top=over), z_over if over else None)
+        zs = [T[2, 3] for T, p in zip(tg, ph) if p == carry]
+        assert (max(zs) >= z_over - 1e-9) == expect_above
