@@ -5,6 +5,7 @@ from __future__ import annotations
 from .common import Stage, register_pipeline
 from .edit import edit
 from .evaluate import evaluate
+from .grasp import grasp_edit, grasp_evaluate, grasp_perceive, grasp_validate, grasp_write
 from .perceive import perceive
 from .render import render
 from .trajectory import trajectory
@@ -20,6 +21,13 @@ GOAL_STAGES = [
     Stage("trajectory", trajectory),
     Stage("write", write),
 ]
-GRASP_STAGES = [Stage("render", render)]
+GRASP_STAGES = [
+    Stage("render", render),
+    Stage("grasp_edit", grasp_edit, config_keys=("editor", "editor_config")),
+    Stage("grasp_perceive", grasp_perceive, config_keys=("depth_config",)),
+    Stage("grasp_validate", grasp_validate),
+    Stage("grasp_evaluate", grasp_evaluate),
+    Stage("grasp_write", grasp_write),
+]
 
 register_pipeline("default", goal=GOAL_STAGES, grasp=GRASP_STAGES)

@@ -17,7 +17,9 @@ Rollout of one candidate:
    resting, so its lift is 0 (the physics of a resting object is not stepped).
 2. Close: servo targets ramp from ``q_pre`` to ``q_post`` over ``close_s``, then hold.
 3. Lift: the wrist follows ``n_waypoints`` waypoints up to ``lift_height`` (0.2 m).
-4. ``L = C ∧ z_lift ≥ lift_min`` (0.15 m); ``K``: thumb, index and middle fingertips
+4. ``L = C ∧ z_lift ≥ lift_min`` (0.15 m) both at the end of the lift and after a
+   ``hold_s`` hold with the object's vertical speed under ``held_speed`` (a thrown
+   object does not count); ``K``: thumb, index and middle fingertips
    touch the object (contact distance ≤ ``contact_dist``) at the end of the lift.
 
 Reward (exactly the appendix):
@@ -89,6 +91,7 @@ class GraspSearchConfig:
     n_waypoints: int = 10
     waypoint_s: float = 0.06
     lift_min: float = 0.15
+    held_speed: float = 0.05
     contact_dist: float = 0.004
     penetration_tol: float = 0.002
     lambda_per: float = 0.5
@@ -346,10 +349,15 @@ class GraspSimulator:
                 a[2, 3] += cfg.lift_height * k / cfg.n_waypoints
                 b[2, 3] += cfg.lift_height * (k + 1) / cfg.n_waypoints
                 self._run(d, cfg.waypoint_s, mocap_fn=lambda s, a=a, b=b: a + s * (b - a))
+            mujoco.mj_forward(m, d)
+            z_top = float(d.xpos[self.obj_body][2]) - z0
             self._run(d, cfg.hold_s)
             mujoco.mj_forward(m, d)
             z_lift = float(d.xpos[self.obj_body][2]) - z0
-            L = z_lift >= cfg.lift_min
+            # Held, not thrown: the object is up at the end of the lift and still up, at rest
+            # (|v_z| below ``held_speed``), after the hold.
+            vz = float(d.cvel[self.obj_body][5])
+            L = min(z_top, z_lift) >= cfg.lift_min and abs(vz) <= cfg.held_speed
             T_wo = make_T(d.xmat[self.obj_body].reshape(3, 3), d.xpos[self.obj_body])
             pts_w, fing, tip_pts = self._contacts(d, cfg.contact_dist)
             T_ow = inv_T(T_wo)

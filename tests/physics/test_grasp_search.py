@@ -11,13 +11,18 @@ from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
 from imengine_core.trajectory.shadow_hand import load_shadow_hand
 
 
-def side_grasp(hand, c_w, r, gap=0.025, th4=0.8):
-    """Palm facing -x at ``gap`` from a cylinder of radius ``r`` around ``c_w``, fingers along +y, open."""
+def side_grasp(hand, c_w, r, gap=0.005, th4=0.5, th3=0.6, palm_z=0.11):
+    """Palm facing -x at ``gap`` from a cylinder of radius ``r`` around ``c_w``, fingers along +y, open.
+
+    The cylinder's axis is ``palm_z`` [m] along the palm frame's z (the finger direction) from the
+    wrist, opposite the proximal phalanges; the thumb is rotated into opposition.
+    """
     y, z = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
     R = np.stack([np.cross(y, z), y, z], 1)
-    T = make_T(R, c_w - R @ np.array([0.011, -(0.011 + r + gap), 0.05]))
+    T = make_T(R, c_w - R @ np.array([0.011, -(0.011 + r + gap), palm_z]))
     q = np.zeros(hand.nq)
     q[hand.finger_joints.index("robot0:THJ4")] = th4
+    q[hand.finger_joints.index("robot0:THJ3")] = th3
     return T, hand.couple(q)
 
 
@@ -87,7 +92,8 @@ def test_reward_terms_follow_the_appendix(setup):
 def test_search_lifts_spray_bottle(setup):
     hand, sim = setup
     T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033)
-    cfg = GraspSearchConfig(n_envs=16, n_iters=6, dq0=1.5, sigma_pos=0.015, sigma_rot=0.15, sigma_q=0.15,
-                            sigma_dq=0.2)
+    cfg = GraspSearchConfig(n_envs=16, n_iters=4, dq0=0.8)
     res = grasp_search(sim, target_for(hand, T, q), cfg)
     assert res.best is not None and res.best.z_lift >= 0.15
+    assert res.best.C and res.best.L and res.best.K
+    assert all(res.best.tip_touch[:3])  # thumb, index and middle fingertips on the bottle

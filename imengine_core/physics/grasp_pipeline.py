@@ -1,0 +1,176 @@
+"""Grasp synthesis composed: refined human hand → ShadowHand retarget → physics validation.
+
+The core of the grasp pipeline after the image edit. ``validate_grasp`` takes the
+refined 21 human joints that perception recovered (``perception.grasp.perceive_grasp``)
+and returns the validated ShadowHand grasp; ``functional_check`` scores the final
+grasp's contacts against the category's functional rule (asset annotations only).
+
+Methods (the grasp benchmark's rows, paper Table 1):
+- ``ours``: retarget, then the stochastic physics search (``grasp_search``).
+- ``direct``: the retargeted hand without the search: the single candidate the search
+  would start from (the retarget made collision-free, closing back to the retarget
+  plus the squeeze ``dq0``), rolled out once with the same hard filters.
+- ``geometric``: semantics-free (DexGraspNet-style): wrist poses sampled on a ring and
+  from above around the object's bounding box, palm facing the object centre, the
+  hand open with the thumb opposed, closing fully; the same rollout and hard filters;
+  no perception terms (the reward is collision, lift and key-fingertip contact only).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..assets.asset import Asset
+from ..evaluation.functional import FunctionalResult, contacts_from_rollout, functional_score
+from ..geometry.se3 import make_T
+from ..trajectory.retarget import TIP_IDX, HandKeypoints, RetargetResult, retarget
+from ..trajectory.shadow_hand import ShadowHand
+from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, grasp_search,
+                           initial_mean)
+
+METHODS = ("ours", "direct", "geometric")
+
+
+@dataclass
+class GraspValidation:
+    """Outcome of one method on one scene.
+
+    Attributes:
+        method: one of ``METHODS``.
+        retarget: the retarget of the human joints (``None`` for ``geometric``).
+        search: counts and banked rollouts.
+        seconds: wall time of the validation [s].
+    """
+
+    method: str
+    retarget: RetargetResult | None
+    search: GraspSearchResult
+    seconds: float
+
+    @property
+    def best(self) -> Rollout | None:
+        return self.search.best
+
+
+def _summarize(rolls: list[Rollout], dt: float, select=lambda o: o.reward) -> GraspSearchResult:
+    banked = [o for o in rolls if o.banked]
+    return GraspSearchResult(
+        best=max(banked, key=select) if banked else None, banked=banked, n_candidates=len(rolls),
+        n_collision=sum(not o.C for o in rolls), n_lift=sum(o.L for o in rolls),
+        n_lift_without_contacts=sum(o.L and not o.K for o in rolls), candidates_per_s=len(rolls) / max(dt, 1e-9),
+        mean_rewards=[float(np.mean([o.reward for o in rolls]))] if rolls else [])
+
+
+def geometric_candidates(sim: GraspSimulator, asset: Asset, T_wo: np.ndarray, n: int,
+                         rng: np.random.Generator, standoff: float = 0.02) -> np.ndarray:
+    """Semantics-free candidate vectors ``(n, 6 + 2 nq)`` around the object.
+
+    Wrist (palm) frames: palm normal (palm -y, the closing side) pointing at the object's
+    axis, fingers horizontal (side grasps at a uniform azimuth and height within the
+    object's middle 80 %) or, for one in four, from above with the fingers along a random
+    horizontal direction. The palm sits ``standoff`` [m] outside the bounding radius.
+    The hand is open with the thumb rotated into opposition; the closing delta is the
+    full range along each joint's closing direction.
+    """
+    h = sim.hand
+    V = np.concatenate([np.asarray(p.vertices) for p in asset.collision])
+    Vw = V @ T_wo[:3, :3].T + T_wo[:3, 3]
+    lo, hi = Vw.min(0), Vw.max(0)
+    c = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm((hi - lo)[:2]))
+    q_open = np.zeros(h.nq)
+    th4 = [i for i, n_ in enumerate(h.finger_joints) if n_.endswith("THJ4")]
+    q_open[th4] = 0.8 * h.q_upper[th4]
+    q_open = h.couple(q_open)
+    dq = np.where(h.closing_dir > 0, h.q_upper - q_open, np.where(h.closing_dir < 0, h.q_lower - q_open, 0.0))
+    dq[h.coupled] = 0.0
+    # Palm point in the palm frame that should face the object (front of the palm centre).
+    palm_pt = np.array([0.0, -0.01, 0.07])
+    X = []
+    for k in range(n):
+        if rng.random() < 0.25:  # from above: palm normal -y_r = -z_w
+            phi = rng.uniform(0, 2 * np.pi)
+            y_r = np.array([0.0, 0.0, 1.0])
+            z_r = np.array([np.cos(phi), np.sin(phi), 0.0])
+            target = np.array([c[0], c[1], hi[2] + standoff])
+        else:
+            phi = rng.uniform(0, 2 * np.pi)
+            out = np.array([np.cos(phi), np.sin(phi), 0.0])
+            y_r = out  # palm faces the axis: -y_r points inwards
+            tilt = rng.uniform(-0.3, 0.3)
+            up = np.array([0.0, 0.0, 1.0])
+            side = np.cross(up, out)
+            z_r = np.cos(tilt) * side + np.sin(tilt) * up  # fingers around the object
+            z_h = lo[2] + rng.uniform(0.1, 0.9) * (hi[2] - lo[2])
+            target = np.array([c[0], c[1], z_h]) + (radius + standoff) * out
+        x_r = np.cross(y_r, z_r)
+        R = np.stack([x_r, y_r, z_r], axis=1)
+        T = make_T(R, target - R @ palm_pt)
+        X.append(sim.vector(T, q_open, dq))
+    return np.array(X)
+
+
+def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: np.ndarray | None,
+                   method: str = "ours", cfg: GraspSearchConfig = GraspSearchConfig(),
+                   rng: np.random.Generator | None = None, sim: GraspSimulator | None = None) -> GraspValidation:
+    """Validates a grasp of ``asset`` at ``T_wo`` with one of ``METHODS``.
+
+    Args:
+        hand: the loaded ShadowHand.
+        asset: the object; ``T_wo`` ``(4, 4)`` its world pose.
+        joints_w: ``(21, 3)`` refined human joints [m] (not used by ``geometric``).
+        method: ``ours``, ``direct`` or ``geometric``.
+        cfg: search settings (``geometric`` uses ``n_envs * n_iters`` candidates).
+        rng: random source.
+        sim: a prebuilt simulator of this object (built when not given).
+
+    Returns:
+        ``GraspValidation``.
+
+    Raises:
+        ValueError: unknown ``method`` or missing ``joints_w``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method: unknown '{method}'; known: {', '.join(METHODS)}")
+    rng = np.random.default_rng(0) if rng is None else rng
+    sim = GraspSimulator(hand, asset, T_wo) if sim is None else sim
+    t0 = time.perf_counter()
+    if method == "geometric":
+        X = geometric_candidates(sim, asset, T_wo, cfg.n_envs * cfg.n_iters, rng)
+        # No perception target: a dummy target whose perception and contact terms are
+        # constant (the wrist/joints of each candidate, fingertips at the object centre).
+        rolls = []
+        for x in X:
+            _, T_wr, q_pre, _ = sim.clip(x)
+            tgt = GraspTarget(RetargetResult(T_wr, q_pre, np.zeros((21, 3)), np.zeros(21), np.zeros(5), 0.0),
+                              np.repeat(T_wo[None, :3, 3], 5, axis=0))
+            rolls.append(sim.rollout(x, tgt, cfg))
+        res = _summarize(rolls, time.perf_counter() - t0,
+                         select=lambda o: (o.tip_touch.sum(), o.z_lift))
+        return GraspValidation(method, None, res, time.perf_counter() - t0)
+    if joints_w is None or np.asarray(joints_w).shape != (21, 3):
+        raise ValueError("joints_w: (21, 3) human joints are needed for methods 'ours' and 'direct'")
+    J = np.asarray(joints_w, dtype=float)
+    ret = retarget(hand, HandKeypoints(J))
+    target = GraspTarget(ret, J[TIP_IDX])
+    if method == "direct":
+        o = sim.rollout(initial_mean(sim, target, cfg), target, cfg)
+        res = _summarize([o], time.perf_counter() - t0)
+    else:
+        res = grasp_search(sim, target, cfg, rng=rng)
+    return GraspValidation(method, ret, res, time.perf_counter() - t0)
+
+
+def functional_check(category: str, asset: Asset, rollout: Rollout | None) -> FunctionalResult | None:
+    """The category's functional rule on a validated rollout (``None`` without one)."""
+    if rollout is None:
+        return None
+    return functional_score(category, contacts_from_rollout(rollout), asset.annotations)
+
+
+def contact_counts(rollout: Rollout) -> np.ndarray:
+    """``(6,)`` hand-object contacts per finger (thumb..little, palm) at the end of the lift."""
+    return np.bincount(np.asarray(rollout.contact_finger, int), minlength=6)[:6]

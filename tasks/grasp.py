@@ -1,0 +1,158 @@
+"""Grasp-scene stages: grasp edit, hand perception, physics validation, functional evaluation, write.
+
+IO only: each stage reads what earlier stages left in ``OUT/scenes/<id>/`` and calls
+one core function (``SimulatedGraspEditor.edit``, ``perceive_grasp``,
+``validate_grasp``, ``functional_check``, ``write_grasp``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_bytes, atomic_write_json
+from imengine_core.dataset.grasps import GraspRow, write_grasp
+from imengine_core.dataset.scene_files import save_image
+from imengine_core.edit.config import parse_editor_config
+from imengine_core.edit.grasp_editor import SimulatedGraspEditor
+from imengine_core.edit.prompts import grasp_prompt
+from imengine_core.errors import ImEngineError
+from imengine_core.perception.depth import DepthConfig, make_depth_estimator
+from imengine_core.perception.grasp import perceive_grasp
+from imengine_core.perception.hand import SimulatedHandEstimator
+from imengine_core.physics.grasp_pipeline import contact_counts, functional_check, validate_grasp
+from imengine_core.physics.grasp_search import GraspSearchConfig
+from imengine_core.trajectory.shadow_hand import load_shadow_hand
+
+from .common import StageResult, Timer, evaluation_dir, stage_task
+from .scene_state import EDITED, SIDECAR, edited_of, layout_of, s0_of
+
+HAND_JOINTS = "hand_joints.npy"
+GRASP = "grasp.json"
+GRASP_EVAL = "grasp_evaluation.json"
+DATASET = "dataset.zarr"
+
+
+class GraspRejected(ImEngineError):
+    """No candidate passes the hard filters (collision-free, lifted, key fingertips in contact)."""
+
+
+@stage_task("grasp_edit", remote=True)
+def grasp_edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None = None,
+               editor_config: dict | None = None) -> StageResult:
+    """Draws the category's functional human grasp into ``s0.png``; writes ``edited.png`` and the sidecar.
+
+    The hand the editor depicted goes to ``OUT/evaluation/<id>/`` only.
+    """
+    with Timer() as t:
+        cfg = parse_editor_config(editor_config)
+        backend = editor or cfg.backend
+        if backend != "simulated":
+            raise ImEngineError(f"editor: grasp scenes support the 'simulated' backend only, got '{backend}'")
+        prompt = grasp_prompt(scene["grasp_category"])
+        ed = SimulatedGraspEditor(layout_of(scene), scene["grasp_category"], evaluation_dir(scene_dir))
+        out = ed.edit(s0_of(scene_dir), prompt, np.random.default_rng([int(scene["seed"]), 1]))
+        save_image(scene_dir, EDITED, out.image)
+        arts = {"edited": EDITED}
+        if out.sidecar:
+            buf = io.BytesIO()
+            np.savez_compressed(buf, **{k: np.asarray(v) for k, v in out.sidecar.items()})
+            atomic_write_bytes(Path(scene_dir) / SIDECAR, buf.getvalue())
+            arts["sidecar"] = SIDECAR
+        atomic_write_json(Path(scene_dir) / "edit.json", {"prompt": prompt, "provenance": out.provenance})
+        arts["provenance"] = "edit.json"
+    return StageResult("grasp_edit", artifacts=arts, seconds=t.seconds)
+
+
+@stage_task("grasp_perceive")
+def grasp_perceive(scene: dict, scene_dir: str, upstream: dict, depth_config: dict | None = None) -> StageResult:
+    """Hand mask, depth alignment on the visible object, hand grounding; writes ``hand_joints.npy``."""
+    folder = Path(scene_dir)
+    with Timer() as t:
+        obj = layout_of(scene).objects[0]
+        image, sidecar = edited_of(folder)
+        depth = make_depth_estimator(DepthConfig.model_validate(depth_config or {}))
+        gp = perceive_grasp(image, sidecar, s0_of(folder), obj.asset, obj.T_wo,
+                            SimulatedHandEstimator(evaluation_dir(folder)), depth,
+                            rng=np.random.default_rng([int(scene["seed"]), 2]))
+        if gp.hand_mask.sum() == 0:
+            raise ImEngineError("perceive: no hand found in the edited image")
+        save_image(folder, "hand_mask.png", gp.hand_mask.astype(np.uint8) * 255)
+        atomic_save_npy(folder / HAND_JOINTS, gp.joints_w.astype(np.float64))
+    return StageResult("grasp_perceive", artifacts={"hand_mask": "hand_mask.png", "joints": HAND_JOINTS},
+                       metrics={"hand_mask_px": float(gp.hand_mask.sum())}, seconds=t.seconds)
+
+
+@stage_task("grasp_validate")
+def grasp_validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
+    """Retarget + physics grasp search; writes ``grasp.json`` (fails the scene when nothing is banked)."""
+    folder = Path(scene_dir)
+    with Timer() as t:
+        obj = layout_of(scene).objects[0]
+        v = validate_grasp(load_shadow_hand(), obj.asset, obj.T_wo, np.load(folder / HAND_JOINTS), "ours",
+                           GraspSearchConfig(), np.random.default_rng([int(scene["seed"]), 3]))
+        s, b = v.search, v.best
+        record = {"method": v.method, "candidates": s.n_candidates, "collision": s.n_collision, "lift": s.n_lift,
+                  "lift_without_contacts": s.n_lift_without_contacts, "banked": len(s.banked),
+                  "candidates_per_s": s.candidates_per_s, "ok": b is not None}
+        if b is not None:
+            record.update(T_wr=b.T_wr.tolist(), q_pre=b.q_pre.tolist(), q_post=b.q_post.tolist(),
+                          lift_height_m=b.z_lift, reward=b.reward, tip_contacts=b.tip_touch.tolist(),
+                          contact_counts=contact_counts(b).tolist(), contact_points_o=b.contact_points_o.tolist(),
+                          contact_finger=b.contact_finger.tolist(), tip_points_o=b.tip_points_o.tolist())
+        atomic_write_json(folder / GRASP, record)
+        if b is None:
+            raise GraspRejected(f"no banked grasp among {s.n_candidates} candidates "
+                                f"({s.n_collision} collided, {s.n_lift} lifted, "
+                                f"{s.n_lift_without_contacts} lifted without thumb/index/middle contact)")
+    metrics = {"lift_height_m": b.z_lift, "candidates": float(s.n_candidates), "banked": float(len(s.banked)),
+               "candidates_per_s": s.candidates_per_s, "reward": b.reward}
+    return StageResult("grasp_validate", artifacts={"grasp": GRASP}, metrics=metrics, seconds=t.seconds)
+
+
+def _rollout_view(record: dict):
+    """The fields of a banked rollout that the functional rules read, from ``grasp.json``."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(contact_points_o=np.asarray(record["contact_points_o"], float).reshape(-1, 3),
+                           contact_finger=np.asarray(record["contact_finger"], int),
+                           tip_touch=np.asarray(record["tip_contacts"], bool),
+                           tip_points_o=np.asarray(record["tip_points_o"], float), L=True, banked=True)
+
+
+@stage_task("grasp_evaluate")
+def grasp_evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
+    """The category's functional rule on the validated grasp; writes ``grasp_evaluation.json``."""
+    folder = Path(scene_dir)
+    with Timer() as t:
+        record = json.loads((folder / GRASP).read_text())
+        obj = layout_of(scene).objects[0]
+        fs = functional_check(scene["grasp_category"], obj.asset, _rollout_view(record))
+        atomic_write_json(folder / GRASP_EVAL, {"functional": fs.functional, "reason": fs.reason,
+                                                "details": fs.details})
+    return StageResult("grasp_evaluate", artifacts={"evaluation": GRASP_EVAL},
+                       metrics={"functional": float(fs.functional)}, seconds=t.seconds)
+
+
+@stage_task("grasp_write")
+def grasp_write(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
+    """The validated grasp into ``OUT/dataset.zarr/grasps/`` (keyed by scene id, under the dataset lock)."""
+    from .write import _locked
+
+    folder = Path(scene_dir)
+    with Timer() as t:
+        g = json.loads((folder / GRASP).read_text())
+        ev = json.loads((folder / GRASP_EVAL).read_text())
+        obj = layout_of(scene).objects[0]
+        row = GraspRow(scene_id=scene["id"], category=scene["grasp_category"], object_kind=scene["target"]["asset"],
+                       object_params=dict(scene["target"].get("params") or {}), T_wo=obj.T_wo,
+                       T_wr=np.asarray(g["T_wr"]), q_pre=np.asarray(g["q_pre"]), q_post=np.asarray(g["q_post"]),
+                       lift_height=g["lift_height_m"], tip_contacts=np.asarray(g["tip_contacts"], bool),
+                       contact_counts=np.asarray(g["contact_counts"]), functional=bool(ev["functional"]),
+                       functional_reason=str(ev["reason"]), reward=g["reward"])
+        with _locked(folder.parent.parent / ".dataset.lock"):
+            write_grasp(folder.parent.parent / DATASET, row)
+    return StageResult("grasp_write", artifacts={}, metrics={}, seconds=t.seconds)
