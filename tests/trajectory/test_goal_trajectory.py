@@ -1,0 +1,26 @@
+"""Stage (d) end to end on a benchmark scene: the replayed xArm7 puts the tube in the rack."""
+
+import numpy as np
+import pytest
+
+from imengine_core.assets.relations import get_relation
+from imengine_core.dataset.scene_manifest import load_manifest
+from imengine_core.physics.goal_validation import validate_goal
+from imengine_core.sim.layout import scene_layout
+from imengine_core.sim.scene import compile_scene
+from imengine_core.trajectory.goal_trajectory import plan_goal_trajectory
+
+
+@pytest.mark.slow
+def test_tube_goal_trajectory_replays_into_the_rack():
+    scene = load_manifest("assets/manifests/goal_benchmark.yaml").scene("tube-0")
+    layout = scene_layout(scene)
+    objs = {o.name: o for o in layout.objects}
+    T = get_relation(scene.relation).sample_goal(objs["target"].asset, objs["anchor"].asset, objs["anchor"].T_wo,
+                                                 np.random.default_rng(0))
+    v = validate_goal(compile_scene(layout), "target", [T])
+    assert v.ok
+    r = plan_goal_trajectory(layout, v.T_validated)
+    assert r.ok, f"{r.failed_step}: {r.reason}"
+    assert r.replay.final_pos_err <= 0.01 and r.replay.final_rot_err_deg <= 5.0
+    assert r.ik_collision_avoidance and r.replay.arm_penetration < 0.005
