@@ -3,7 +3,8 @@
 render ``s0`` → simulated grasp edit → perception (hand mask, shared depth
 alignment on the visible object, hand grounding ``T_Δ``) → retarget of the refined
 21 joints to the ShadowHand → physics grasp search → functional score. Prints one
-JSON object (``--json``) or a short summary, and writes ``s0.png``, ``edited.png``,
+JSON object (``--json``) or a short summary; the retarget, search and functional
+score are ``imengine_core.physics.grasp_pipeline`` (shared with the build's grasp stages), and writes ``s0.png``, ``edited.png``,
 ``hand_mask.png`` and ``grasp.json`` into ``--out``. A failing stage is reported as
 ``failed_stage``/``reason``, not raised.
 """
@@ -19,28 +20,33 @@ import typer
 
 from .common import user_errors
 
-STAGES = ("render", "edit", "perceive", "retarget", "search", "functional")
+STAGES = ("render", "edit", "perceive", "search", "functional")
 
 
 def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200, height: int = 896,
-                    n_envs: int = 24, n_iters: int = 6, n_threads: int = 2, seed: int = 0) -> dict:
-    """Runs the chain for one manifest grasp scene; returns the summary dict (see the module docstring)."""
+                    n_envs: int = 24, n_iters: int = 6, n_threads: int = 2, seed: int = 0,
+                    methods: tuple[str, ...] = ("ours",)) -> dict:
+    """Runs the chain for one manifest grasp scene; returns the summary dict (see the module docstring).
+
+    The top-level result fields are those of ``methods[0]``; ``summary["methods"][m]`` holds each
+    method's (``ours``, ``direct``, ``geometric``: ``physics.grasp_pipeline.METHODS``) on the same
+    edit and perception.
+    """
     import imengine_core  # noqa: F401  (headless GL before mujoco)
     import cv2
     from imengine_core.dataset.atomic import atomic_write_json
     from imengine_core.dataset.scene_manifest import load_manifest
     from imengine_core.edit.grasp_editor import SimulatedGraspEditor
     from imengine_core.edit.prompts import grasp_prompt
-    from imengine_core.evaluation.functional import contacts_from_rollout, functional_score
     from imengine_core.perception.depth import SimulatedDepth
     from imengine_core.perception.grasp import perceive_grasp
     from imengine_core.perception.hand import SimulatedHandEstimator
-    from imengine_core.physics.grasp_search import GraspSearchConfig, GraspSimulator, GraspTarget, grasp_search
+    from imengine_core.physics.grasp_pipeline import contact_counts, functional_check, validate_grasp
+    from imengine_core.physics.grasp_search import GraspSearchConfig
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.render import SceneRenderer
     from imengine_core.sim.scene import build_spec, compile_scene
     from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
-    from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
     from imengine_core.trajectory.shadow_hand import load_shadow_hand
 
     t_start = time.perf_counter()
@@ -49,7 +55,7 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
     scene = load_manifest(manifest).scene(scene_id)
     summary = {"scene": scene_id, "category": scene.grasp_category, "lifted": False, "functional": False,
                "lift_height_m": 0.0, "contacts": {}, "failed_stage": None, "reason": "", "candidates": 0,
-               "seconds": 0.0, "timings_s": {}}
+               "seconds": 0.0, "timings_s": {}, "methods": {}}
     if scene.task != "grasp":
         summary.update(failed_stage="render", reason=f"scene '{scene_id}' is a {scene.task} scene, not grasp")
         return summary
@@ -90,35 +96,37 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
             raise RuntimeError("no hand found in the edited image")
         tick(stage)
 
-        stage = "retarget"
         hand = load_shadow_hand()
-        ret = retarget(hand, HandKeypoints(gp.joints_w))
-        tick(stage)
-
-        stage = "search"
-        gsim = GraspSimulator(hand, obj.asset, obj.T_wo)
-        cfg = GraspSearchConfig(n_envs=n_envs, n_iters=n_iters, n_threads=n_threads)
-        res = grasp_search(gsim, GraspTarget(ret, gp.joints_w[TIP_IDX]), cfg, rng=rng)
-        summary["candidates"] = res.n_candidates
-        summary["candidates_per_s"] = round(res.candidates_per_s, 2)
-        summary["search_counts"] = {"collision": res.n_collision, "lift": res.n_lift,
-                                    "lift_without_contacts": res.n_lift_without_contacts, "banked": len(res.banked)}
-        tick(stage)
-
-        stage = "functional"
-        if res.best is None:
-            summary.update(failed_stage="search", reason=f"no banked grasp among {res.n_candidates} candidates "
-                           f"({res.n_collision} collided, {res.n_lift} lifted)")
-        else:
-            best = res.best
-            fs = functional_score(scene.grasp_category, contacts_from_rollout(best), obj.asset.annotations)
-            names = ("thumb", "index", "middle", "ring", "little", "palm")
-            summary.update(lifted=bool(best.L), functional=bool(fs.functional), lift_height_m=round(best.z_lift, 4),
-                           contacts={names[f]: int((best.contact_finger == f).sum())
-                                     for f in np.unique(best.contact_finger)},
+        names = ("thumb", "index", "middle", "ring", "little", "palm")
+        for k, method in enumerate(methods):
+            stage = "search"
+            tm = time.perf_counter()
+            v = validate_grasp(hand, obj.asset, obj.T_wo, gp.joints_w, method,
+                               GraspSearchConfig(n_envs=n_envs, n_iters=n_iters, n_threads=n_threads),
+                               np.random.default_rng([scene.seed + seed, k]))
+            res = v.search
+            row = {"lifted": False, "functional": False, "lift_height_m": 0.0, "contacts": {},
+                   "candidates": res.n_candidates, "candidates_per_s": round(res.candidates_per_s, 2),
+                   "search_counts": {"collision": res.n_collision, "lift": res.n_lift,
+                                     "lift_without_contacts": res.n_lift_without_contacts,
+                                     "banked": len(res.banked)}, "failed_stage": None, "reason": ""}
+            stage = "functional"
+            if res.best is None:
+                row.update(failed_stage="search", reason=f"no banked grasp among {res.n_candidates} candidates "
+                           f"({res.n_collision} collided, {res.n_lift} lifted, {res.n_lift_without_contacts} "
+                           "without thumb/index/middle fingertip contact)")
+            else:
+                best = res.best
+                fs = functional_check(scene.grasp_category, obj.asset, best)
+                row.update(lifted=bool(best.L), functional=bool(fs.functional), lift_height_m=round(best.z_lift, 4),
+                           contacts={names[f]: int(c) for f, c in enumerate(contact_counts(best)) if c},
                            reason=fs.reason, T_wr=best.T_wr.tolist(), q_post=best.q_post.tolist(),
                            reward=round(best.reward, 4))
-        tick(stage)
+            row["seconds"] = round(time.perf_counter() - tm, 3)
+            summary["methods"][method] = row
+            if k == 0:
+                summary.update({kk: vv for kk, vv in row.items() if kk != "seconds"})
+        tick("search")
     except Exception as e:  # a scene's failure is data: name the stage and go on
         summary.update(failed_stage=stage, reason=f"{type(e).__name__}: {e}")
     summary["seconds"] = round(time.perf_counter() - t_start, 2)
