@@ -71,6 +71,13 @@ class PoseConfig:
         geo_icp_iters: ICP iterations per Hopf rotation (``geometric``).
         geo_silhouette_weight: weight of the silhouette IoU against the depth fit in the score.
         geo_refine_k: best coarse hypotheses of ``geometric`` refined further.
+        rc_candidates: distinct coarse hypotheses expanded by the render-and-compare search
+            (0 turns render-and-compare off).
+        rc_step_deg: angle step [deg] of the turns about the object's principal axes tried per candidate.
+        rc_icp: best distinct render-scored turns refined by ICP and scored again.
+        rc_rounds: search rounds; later rounds expand the best pose so far.
+        rc_final: best of those whose translation is refined to the silhouette.
+        rc_appearance_weight: weight of the grey-level NCC in the render score.
     """
 
     n_sphere: int = 6
@@ -93,6 +100,12 @@ class PoseConfig:
     geo_icp_iters: int = 25
     geo_silhouette_weight: float = 1.0
     geo_refine_k: int = 4
+    rc_candidates: int = 3
+    rc_step_deg: float = 30.0
+    rc_icp: int = 6
+    rc_rounds: int = 1
+    rc_final: int = 2
+    rc_appearance_weight: float = 1.0
 
 
 @dataclass
@@ -491,7 +504,7 @@ def estimate_pose(
     tim["goal_cloud"] = time.perf_counter() - t0
 
     if config.provider == "geometric":
-        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, [], tim, t0)
+        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, [], tim, t0, image, depth)
     t = time.perf_counter()
     radius = float(asset.mesh.bounding_sphere.primitive.radius)
     c_c = transform_points(camera.T_cw, cloud)
@@ -541,7 +554,7 @@ def estimate_pose(
         inits.sort(key=lambda x: -x[0])
         tim["matching"] = time.perf_counter() - t
         return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed,
-                                 [T for _, T in inits[: config.top_k]], tim, t0)
+                                 [T for _, T in inits[: config.top_k]], tim, t0, image, depth)
     scored = []
     for m, A, B, n_goal in cands:
         fit, inl = ransac_kabsch(A, B, config.inlier_threshold, config.ransac_iters, rng)
@@ -698,7 +711,106 @@ def geometric_hypotheses(
     return coarse
 
 
-def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, initial, tim, t0) -> PoseResult:
+def _distinct(hyps: list, min_deg: float = 20.0, min_dist: float = 0.02) -> list:
+    """Hypotheses (best first) with pairwise rotation or translation differences above the limits."""
+    out = []
+    for h in hyps:
+        T = h[1][1]
+        if all(np.linalg.norm(T[:3, 3] - o[1][1][:3, 3]) > min_dist
+               or np.degrees(np.arccos(np.clip((np.trace(T[:3, :3].T @ o[1][1][:3, :3]) - 1) / 2, -1, 1))) > min_deg
+               for o in out):
+            out.append(h)
+    return out
+
+
+def principal_axes(asset: Asset) -> tuple[np.ndarray, np.ndarray]:
+    """``(centre (3,), axes (3, 3) columns)``: mean and principal directions of the target's surface (object frame)."""
+    p = asset.sample_surface(4000, seed=0)
+    _, v = np.linalg.eigh(np.cov(p.T))
+    return p.mean(axis=0), v
+
+
+def render_compare_search(
+    hyps: list,
+    image: np.ndarray,
+    mask: np.ndarray,
+    depth: np.ndarray,
+    cloud_w: np.ndarray,
+    camera: Camera,
+    asset: Asset,
+    config: PoseConfig,
+    scene_depth: np.ndarray | None,
+    seed: int = 0,
+) -> list[tuple[float, np.ndarray, float]]:
+    """Render-and-compare search round the best geometric hypotheses.
+
+    The ICP hypotheses fit the depth, but poses related by a (near-)symmetry of the
+    shape fit it equally (a mug turned about its body axis, flipped end over end, a
+    bottle reversed). For each of the ``rc_candidates`` best distinct hypotheses the
+    turns by multiples of ``rc_step_deg`` about the three principal axes of the mesh
+    (through its centre) are rendered and scored on silhouette, depth and grey-level
+    appearance (``render_compare.HypothesisRenderer``); the ``rc_final`` best are
+    refined by ICP, then their translation by the silhouette (thin targets' depth is
+    biased by edge bleeding), and scored again.
+
+    Returns:
+        ``(render score, T_wo, silhouette IoU)`` best first.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from .render_compare import HypothesisRenderer
+
+    c_o, axes_o = principal_axes(asset)
+    angles = np.radians(np.arange(config.rc_step_deg, 360.0 - 1e-6, config.rc_step_deg))
+    turns = [np.eye(3)] + [Rotation.from_rotvec(a * axes_o[:, k]).as_matrix() for k in range(3) for a in angles]
+    pts = asset.sample_surface(config.geo_points, seed=seed)
+    cam_pos = camera.T_wc[:3, 3]
+    tgt = _o3d_cloud(cloud_w)
+    centroid = cloud_w.mean(axis=0)
+    with HypothesisRenderer(asset, camera, image, mask, depth, scene_depth,
+                            appearance_weight=config.rc_appearance_weight) as hr:
+        def expand(starts: list[np.ndarray], recentre: bool) -> list[tuple[float, np.ndarray]]:
+            cands = []
+            for T in starts:
+                for Rt in turns:
+                    # Turn about the object's principal axis through its centre: T · [Rt | c - Rt c].
+                    Tt = T @ make_T(Rt, c_o - Rt @ c_o)
+                    # Re-centre (first round, whose starts may be far off): the turned object's
+                    # camera-facing points on the goal cloud's centroid.
+                    vis = visible_points(pts, Tt, cam_pos) if recentre else []
+                    if len(vis):
+                        Tt[:3, 3] += centroid - transform_points(Tt, vis).mean(axis=0)
+                    cands.append((hr.score(Tt).total, Tt))
+            cands.sort(key=lambda x: -x[0])
+            refined = []
+            for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:
+                T = h[1][1]
+                for dist in (2 * config.icp_distance, config.icp_distance):
+                    vis = visible_points(pts, T, cam_pos)
+                    if len(vis) < 10:
+                        break
+                    r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
+                                              _reg.ICPConvergenceCriteria(max_iteration=config.geo_icp_iters))
+                    T = np.asarray(r.transformation).copy()
+                refined.append((hr.score(T).total, T))
+            return refined
+
+        refined = expand([h[1][1] for h in _distinct(hyps)[: config.rc_candidates]], True)
+        for _ in range(config.rc_rounds - 1):
+            best = max(refined, key=lambda x: x[0])
+            refined = [best] + expand([best[1]], False)
+        refined.sort(key=lambda x: -x[0])
+        out = []
+        for _, T in refined[: config.rc_final]:
+            T, _ = hr.refine_translation(T)
+            T, sc = hr.refine_rotation(T, c_o, axes_o)
+            out.append((sc.total, T, sc.silhouette))
+    out.sort(key=lambda x: -x[0])
+    return out
+
+
+def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, initial, tim, t0,
+                      image=None, depth=None) -> PoseResult:
     t = time.perf_counter()
     hyps = geometric_hypotheses(cloud, mask, camera, asset, config, scene_depth, seed, initial)
     n_grid = config.n_sphere * config.n_inplane
@@ -706,5 +818,12 @@ def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, ini
            for i_start, (sc, T, rmse, fit, iou) in hyps]
     out.sort(key=lambda h: -h.score)
     tim["geometric"] = time.perf_counter() - t
+    if image is not None and depth is not None and config.rc_candidates > 0:
+        t = time.perf_counter()
+        rc = render_compare_search(hyps, image, mask, depth, cloud, camera, asset, config, scene_depth, seed)
+        # Render scores rank first; the geometric ones follow as fallbacks.
+        out = [PoseHypothesis(T, 10.0 + sc, float("nan"), iou, "render_compare", -1, 0, float("nan"))
+               for sc, T, iou in rc] + out
+        tim["render_compare"] = time.perf_counter() - t
     tim["total"] = time.perf_counter() - t0
     return PoseResult(out[: config.top_k], out[0].provider, tim, len(cloud))

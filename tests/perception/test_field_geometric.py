@@ -83,3 +83,33 @@ def test_symmetric_rotation_error():
     assert abs(symmetric_rotation_error_deg(R, R @ Rz, a, 4) - np.degrees(abs(1.2 - np.pi / 2))) < 1e-6
     tilt = rot_x(0.1)[:3, :3] if np.asarray(rot_x(0.1)).shape == (4, 4) else rot_x(0.1)
     assert abs(symmetric_rotation_error_deg(R, R @ tilt @ Rz, a, 0) - np.degrees(0.1)) < 1e-6
+
+
+def test_geometric_provider_recovers_synthetic_pose(goal_scene):
+    """Perfect depth: ICP from the Hopf grid, then render-and-compare (texture breaks the mug's flip symmetry)."""
+    from imengine_core.geometry.se3 import pose_error
+    from imengine_core.perception.pose import PoseConfig, estimate_pose
+
+    g = goal_scene
+    res = estimate_pose(g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.camera, g.target,
+                        PoseConfig(provider="geometric"), scene_depth=g.s0.depth)
+    dt, dr = pose_error(res.best.T_wo, g.T_wo_goal)
+    assert res.best.provider == "render_compare"
+    assert dt < 0.003 and dr < 2.0, (dt, dr)
+
+
+def test_render_score_prefers_true_pose_over_flip(goal_scene):
+    """The test mug's shape is symmetric under a half turn about its x axis through the centre; texture is not."""
+    from imengine_core.perception.render_compare import HypothesisRenderer
+
+    g = goal_scene
+    flip = g.T_wo_goal @ make_T(rot_x(np.pi), [0.0, 0.0, 0.10])  # body spans z in [0, 0.10]
+    with HypothesisRenderer(g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth) as hr:
+        good, bad = hr.score(g.T_wo_goal), hr.score(flip)
+        assert good.silhouette > 0.95 and good.depth > 0.95 and good.appearance > 0.9
+        assert bad.silhouette > 0.85  # the geometry hardly tells them apart …
+        assert good.total > bad.total + 0.3  # … the texture does
+        T_off = make_T(t=[0.0, 0.0, 0.0])
+        T_off[:3, 3] = 0.02 * (g.T_wo_goal[:3, 3] - g.camera.T_wc[:3, 3]) / np.linalg.norm(g.T_wo_goal[:3, 3] - g.camera.T_wc[:3, 3])
+        T_ref, _ = hr.refine_translation(T_off @ g.T_wo_goal)
+        assert np.linalg.norm(T_ref[:3, 3] - g.T_wo_goal[:3, 3]) < 0.004

@@ -1,0 +1,209 @@
+"""Render-and-compare scoring of goal-pose hypotheses.
+
+A hypothesis ``T_wo`` is rendered (MuJoCo, the target alone, the goal camera cropped
+round the target mask) and compared with the observation on three cues:
+
+* silhouette: IoU of the rendered mask with the observed mask, occlusion-aware: a
+  rendered pixel outside the observed mask only counts against the pose where the
+  rendered surface lies in front of the static scene (behind the anchor the target may
+  be hidden);
+* depth: fraction of the overlap whose rendered depth agrees with the aligned depth;
+* appearance: zero-mean normalised cross-correlation of the grey levels on the overlap
+  (texture tells apart poses that the geometry cannot, e.g. an object flipped about a
+  geometric symmetry that its texture or a handle breaks).
+
+It also refines the translation of a hypothesis along the viewing ray and in the image
+plane to the silhouette, which the depth of thin objects (edge bleeding) biases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import mujoco
+import numpy as np
+
+from ..assets.asset import Asset
+from ..geometry.camera import Camera
+from ..sim.render import SceneRenderer
+from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
+
+
+@dataclass(frozen=True)
+class RenderScore:
+    """Cues of one hypothesis (all in [0, 1] but ``appearance`` in [-1, 1]).
+
+    Attributes:
+        silhouette: occlusion-aware silhouette IoU.
+        depth: fraction of overlap pixels with rendered depth within tolerance of the goal depth.
+        appearance: grey-level NCC on the overlap.
+        total: combined score (higher is better).
+    """
+
+    silhouette: float
+    depth: float
+    appearance: float
+    total: float
+
+
+class HypothesisRenderer:
+    """Renders the target alone in a crop of the goal camera and scores poses against the observation.
+
+    Args:
+        asset: the target asset.
+        camera: the goal view.
+        image: ``(H, W, 3) uint8`` edited image.
+        mask: ``(H, W)`` bool observed target mask.
+        depth: ``(H, W)`` aligned goal depth [m].
+        scene_depth: ``(H, W)`` z-depth [m] of the original render (occluders), or ``None``.
+        pad: crop margin round the mask bounding box, as a fraction of its larger side.
+        depth_tolerance: depth agreement threshold [m].
+        occlusion_tolerance: margin [m] of the occlusion test against ``scene_depth``.
+        appearance_weight: weight of the appearance cue in ``total``.
+    """
+
+    def __init__(self, asset: Asset, camera: Camera, image: np.ndarray, mask: np.ndarray, depth: np.ndarray,
+                 scene_depth: np.ndarray | None = None, pad: float = 0.6, depth_tolerance: float = 0.01,
+                 occlusion_tolerance: float = 0.01, appearance_weight: float = 1.0):
+        H, W = mask.shape
+        ys, xs = np.nonzero(mask)
+        side = max(ys.max() - ys.min(), xs.max() - xs.min()) + 1
+        p = int(np.ceil(pad * side)) + 8
+        self.y0, self.y1 = max(ys.min() - p, 0), min(ys.max() + p + 1, H)
+        self.x0, self.x1 = max(xs.min() - p, 0), min(xs.max() + p + 1, W)
+        w, h = self.x1 - self.x0, self.y1 - self.y0
+        K = np.asarray(camera.K, float).copy()
+        K[0, 2] -= self.x0
+        K[1, 2] -= self.y0
+        self.camera = Camera(K=K, T_cw=camera.T_cw, width=w, height=h)
+        sl = (slice(self.y0, self.y1), slice(self.x0, self.x1))
+        self.mask = np.asarray(mask, bool)[sl]
+        self.depth = np.asarray(depth, float)[sl]
+        self.scene_depth = None if scene_depth is None else np.asarray(scene_depth, float)[sl]
+        g = cv2.cvtColor(np.ascontiguousarray(image[sl]), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        self.gray = g
+        self.depth_tolerance = depth_tolerance
+        self.occlusion_tolerance = occlusion_tolerance
+        self.appearance_weight = appearance_weight
+        layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))], table=None)
+        spec = build_spec(layout, offscreen=(w, h))
+        spec.visual.quality.shadowsize = 256
+        self.sim = compile_scene(layout, spec)
+        self.renderer = SceneRenderer(self.sim)
+        self.tid = self.sim.object_ids["target"]
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> "HypothesisRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def render(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(gray (h, w) float32, depth (h, w) [m], mask (h, w) bool)`` of the target at ``T_wo`` in the crop."""
+        self.sim.set_object_pose("target", T_wo)
+        mujoco.mj_forward(self.sim.model, self.sim.data)
+        v = self.renderer.render(self.camera)
+        m = v.seg == self.tid
+        return cv2.cvtColor(v.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32), v.depth, m
+
+    def score(self, T_wo: np.ndarray) -> RenderScore:
+        """Silhouette, depth and appearance agreement of the pose ``T_wo``."""
+        g_r, d_r, m_r = self.render(T_wo)
+        m_o = self.mask
+        if self.scene_depth is None:
+            seen = m_r
+        else:
+            sd = self.scene_depth
+            seen = m_r & ((sd <= 0) | (d_r < sd - self.occlusion_tolerance))
+        inter = m_r & m_o
+        union = int(m_o.sum()) + int((seen & ~m_o).sum())
+        sil = float(inter.sum() / union) if union else 0.0
+        ov = inter & (self.depth > 0)
+        dep = float((np.abs(d_r[ov] - self.depth[ov]) < self.depth_tolerance).mean()) if ov.sum() > 10 else 0.0
+        app = _ncc(g_r[inter], self.gray[inter]) if inter.sum() > 20 else 0.0
+        total = sil * (0.5 + 0.5 * dep) * (1.0 + self.appearance_weight * max(app, 0.0))
+        return RenderScore(sil, dep, app, float(total))
+
+    def refine_translation(self, T_wo: np.ndarray, ray_range: float = 0.05, ray_steps: int = 11,
+                           rounds: int = 2) -> tuple[np.ndarray, RenderScore]:
+        """Moves ``T_wo`` along the viewing ray and in the image plane to maximise the score.
+
+        A coordinate search: ``ray_steps`` offsets along the ray through the object origin
+        within ``±ray_range`` [m], then image-plane shifts of ±1..2 px equivalents; the step
+        halves each round. The rotation is kept.
+
+        Returns:
+            ``(T_wo (4, 4), RenderScore)`` of the best pose found (the input if nothing beats it).
+        """
+        T_best = np.asarray(T_wo, float).copy()
+        s_best = self.score(T_best)
+        R_wc = self.camera.T_wc[:3, :3]
+        cam_pos = self.camera.T_wc[:3, 3]
+        f = float(self.camera.K[0, 0])
+        for k in range(rounds):
+            ray = T_best[:3, 3] - cam_pos
+            dist = float(np.linalg.norm(ray))
+            ray /= dist
+            span = ray_range / (3.0 ** k)
+            T_ray, s_ray = T_best, s_best
+            for s in np.linspace(-span, span, ray_steps):
+                T = T_best.copy()
+                T[:3, 3] = T_best[:3, 3] + s * ray
+                sc = self.score(T)
+                if sc.total > s_ray.total + 1e-6:
+                    T_ray, s_ray = T, sc
+            T_best, s_best = T_ray, s_ray
+            px = dist / f  # metres per pixel at the object
+            for step in (2.0 * px / (2 ** k), 1.0 * px / (2 ** k)):
+                improved = True
+                while improved:
+                    improved = False
+                    for axis in (0, 1):
+                        for sign in (-1.0, 1.0):
+                            T = T_best.copy()
+                            T[:3, 3] = T_best[:3, 3] + sign * step * R_wc[:, axis]
+                            sc = self.score(T)
+                            if sc.total > s_best.total + 1e-6:
+                                T_best, s_best, improved = T, sc, True
+        return T_best, s_best
+
+
+    def refine_rotation(self, T_wo: np.ndarray, centre_o: np.ndarray, axes_o: np.ndarray,
+                        steps_deg: tuple[float, ...] = (4.0, 2.0, 1.0)) -> tuple[np.ndarray, RenderScore]:
+        """Coordinate search over small turns about ``axes_o`` (columns, object frame) through ``centre_o``.
+
+        Texture fixes the turn about an axis of geometric symmetry, which the depth fit leaves free.
+
+        Returns:
+            ``(T_wo (4, 4), RenderScore)`` of the best pose found.
+        """
+        from scipy.spatial.transform import Rotation
+
+        T_best = np.asarray(T_wo, float).copy()
+        s_best = self.score(T_best)
+        for step in steps_deg:
+            improved = True
+            while improved:
+                improved = False
+                for k in range(3):
+                    for sign in (-1.0, 1.0):
+                        R = Rotation.from_rotvec(np.radians(sign * step) * axes_o[:, k]).as_matrix()
+                        D = np.eye(4)
+                        D[:3, :3] = R
+                        D[:3, 3] = centre_o - R @ centre_o
+                        T = T_best @ D
+                        sc = self.score(T)
+                        if sc.total > s_best.total + 1e-6:
+                            T_best, s_best, improved = T, sc, True
+        return T_best, s_best
+
+
+def _ncc(a: np.ndarray, b: np.ndarray) -> float:
+    a = a - a.mean()
+    b = b - b.mean()
+    den = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum() / den) if den > 1e-9 else 0.0
