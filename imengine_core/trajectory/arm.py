@@ -13,6 +13,7 @@ is left out of the collision pairs; its own path is the collision-free escape pa
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -429,7 +430,7 @@ def cartesian_targets(
         legs = [T_lift, T_up, T_over, T_in0]
     else:
         legs = [T_lift, T_in0]
-    for Ta, Tb in zip(legs[:-1], legs[1:]):
+    for Ta, Tb in itertools.pairwise(legs):
         add(_interp(Ta, Tb, st.step, st.step_rot_deg), "carry")
     if len(insertion) > 1:
         add(_resample(np.stack([T @ T_og for T in insertion]), st.step, st.step_rot_deg), "insert")

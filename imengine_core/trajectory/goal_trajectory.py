@@ -17,7 +17,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..sim.scene import SceneLayout, compile_scene
-from .arm import PHASES, PlanSettings, build_arm_scene, candidate_base_poses, plan_pick_and_place
+from .arm import (
+    PHASES,
+    PlanSettings,
+    build_arm_scene,
+    candidate_base_poses,
+    plan_pick_and_place,
+)
 from .escape import EscapeSettings, plan_escape
 from .grasp_pose import sample_grasps
 from .insertion import InsertionSettings, insert
@@ -96,8 +102,6 @@ def plan_goal_trajectory(
         accept: optional ``f(settled_T, touching) -> bool`` relation check for the forward MPC.
     """
     sec: dict[str, float] = {}
-    objs = {o.name: o for o in layout.objects}
-    T_start = objs[target].T_wo
     t = time.perf_counter()
     esc = plan_escape(compile_scene(layout), target, T_goal, anchor, settings.escape)
     sec["escape"] = time.perf_counter() - t

@@ -151,7 +151,11 @@ def test_loose_tolerance_still_converges_tightly_when_reachable(arm):
 
 
 def test_carry_goes_over_the_anchor_unless_told_otherwise(arm):
-    from imengine_core.trajectory.arm import PlanSettings, cartesian_targets, over_the_top_height
+    from imengine_core.trajectory.arm import (
+        PlanSettings,
+        cartesian_targets,
+        over_the_top_height,
+    )
 
     T_og = make_T(np.diag([1.0, -1.0, -1.0]), [0, 0, 0.03])
     path = vertical_insertion(T_GOAL, height=0.02, n=3)

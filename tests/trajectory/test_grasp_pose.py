@@ -7,7 +7,11 @@ from imengine_core.assets import primitives as P
 from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
 from imengine_core.assets.registry import AssetParams, build_asset, register, registry
 from imengine_core.geometry.se3 import make_T, rot_x, transform_points
-from imengine_core.trajectory.grasp_pose import GripperProxy, antipodal_pairs, sample_grasps
+from imengine_core.trajectory.grasp_pose import (
+    GripperProxy,
+    antipodal_pairs,
+    sample_grasps,
+)
 
 
 class _Empty(AssetParams):
@@ -34,7 +38,7 @@ def rod(cache_dir):
 
 
 def test_pairs_span_the_rod(rod):
-    centres, d = antipodal_pairs(rod, 400, 0.085)
+    _, d = antipodal_pairs(rod, 400, 0.085)
     w = np.linalg.norm(d, axis=1)
     assert len(w) > 20
     # Across the rod the width is its diameter.
