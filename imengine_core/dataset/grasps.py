@@ -69,7 +69,7 @@ def read_grasps(root: str | os.PathLike) -> dict[str, np.ndarray]:
     g = zarr.open_group(str(path), mode="r")
     out = {k: np.asarray(g[k][:]) for k in (*_STR_KEYS, *_FLOAT_KEYS, *_BOOL_KEYS, *_INT_KEYS)}
     for k in _STR_KEYS:
-        out[k] = out[k].astype(str)
+        out[k] = np.array([str(v) for v in out[k]], dtype=str)
     return out
 
 

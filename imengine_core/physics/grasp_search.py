@@ -69,6 +69,7 @@ HAND_PREFIX = "hand/"
 OBJECT_NAME = "object"
 TIP_WEIGHTS = np.array([3.0, 3.0, 1.0, 1.0, 1.0])
 KEY_FINGERS = (0, 1, 2)  # thumb, index, middle
+THUMB = 0
 PALM = 5  # finger id of palm / wrist / forearm contacts
 
 
@@ -421,11 +422,18 @@ def pregrasp_penetration(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray) -
 
 
 def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> tuple[set[int], bool]:
-    """Fingers (0 thumb .. 4 little, 5 palm) deeper than ``tol`` [m] in the object, and whether
-    any hand geom is deeper than ``tol`` in the table."""
+    """Fingers (0 thumb .. 4 little, 5 palm) deeper than ``tol`` [m] in the object (or, for the
+    thumb, in another finger), and whether any hand geom is deeper than ``tol`` in the table."""
     out, table = set(), False
     for c in d.contact[:d.ncon]:
         h1, h2 = sim.geom_hand[c.geom1], sim.geom_hand[c.geom2]
+        if h1 and h2 and -c.dist > tol:
+            # The thumb inside another finger (a human thumb meeting the fingers round a thin
+            # handle): it would close onto that finger, not the object; open it too.
+            f1, f2 = sim.geom_finger[c.geom1], sim.geom_finger[c.geom2]
+            if THUMB in (f1, f2) and f1 != f2:
+                out.add(THUMB)
+            continue
         if h1 != h2 and -c.dist > tol:
             other = c.geom2 if h1 else c.geom1
             if sim.geom_object[other]:
@@ -435,8 +443,32 @@ def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> t
     return out, table
 
 
+# Point of the palm frame the hand pivots about when its forearm is tilted off the table [m]:
+# in front of the palm centre, where the fingers close.
+PALM_PIVOT_R = np.array([0.0, -0.02, 0.08])
+
+
+def _tilt_up(T_wr: np.ndarray, angle: float) -> np.ndarray:
+    """``T_wr`` rotated by ``angle`` [rad] about ``PALM_PIVOT_R`` so that the wrist (forearm) rises."""
+    pivot = T_wr[:3, :3] @ PALM_PIVOT_R + T_wr[:3, 3]
+    fwd = T_wr[:3, 2]  # wrist -> fingers
+    axis = np.cross(fwd, [0.0, 0.0, 1.0])
+    if np.linalg.norm(axis) < 1e-6:  # fingers vertical: nothing to tilt
+        return T_wr
+    R = Rotation.from_rotvec(-angle * axis / np.linalg.norm(axis)).as_matrix()
+    out = T_wr.copy()
+    out[:3, :3] = R @ T_wr[:3, :3]
+    out[:3, 3] = R @ (T_wr[:3, 3] - pivot) + pivot
+    if out[2, 3] < T_wr[2, 3]:  # the other way round raises the wrist
+        R = R.T
+        out[:3, :3] = R @ T_wr[:3, :3]
+        out[:3, 3] = R @ (T_wr[:3, 3] - pivot) + pivot
+    return out
+
+
 def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray, tol: float,
-                            step_q: float = 0.1, step_back: float = 0.003, max_steps: int = 40
+                            step_q: float = 0.1, step_back: float = 0.003, max_steps: int = 40,
+                            step_tilt: float = np.radians(2.0), max_tilt: float = np.radians(30.0)
                             ) -> tuple[np.ndarray, np.ndarray]:
     """The retargeted grasp opened finger by finger until it no longer penetrates.
 
@@ -446,7 +478,9 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     [rad] against its joints' closing directions, a penetrating palm (or a finger
     that cannot open further) moves the wrist back by ``step_back`` [m] along the palm
     normal (the palm frame's +y; the fingers close towards -y), and a hand geom in the
-    table (the forearm, under a low grasp) raises the wrist by ``step_back``. Fingers that do not
+    table (the forearm, under a low grasp) tilts the hand by ``step_tilt`` [rad] about a
+    point in front of the palm so the forearm rises (the fingers stay where they grasp), up
+    to ``max_tilt``, then raises the wrist by ``step_back``. Fingers that do not
     penetrate keep their retargeted angles, so they still close onto their contacts.
 
     Returns:
@@ -456,13 +490,17 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     m, d = sim.model, sim._data()
     T = np.array(T_wr, dtype=float)
     q = h.couple(q)
+    tilted = 0.0
     for _ in range(max_steps):
         pregrasp_penetration(sim, T, q)
         bad, table = _penetrating_fingers(sim, d, tol)
         if not bad and not table:
             break
-        if table:  # the forearm or a finger in the table: raise the wrist
-            T[2, 3] += step_back
+        if table:
+            T = _tilt_up(T, step_tilt) if tilted < max_tilt else T
+            if tilted >= max_tilt:
+                T[2, 3] += step_back
+            tilted += step_tilt
         back = PALM in bad
         for f in bad - {PALM}:
             js = (h.finger_of_joint == f) & (h.closing_dir != 0) & ~h.coupled
