@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+import imengine_core  # noqa: F401
+import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
+from imengine_core.assets.registry import build_asset
+from imengine_core.geometry.se3 import make_T
+from imengine_core.physics.grasp_pipeline import (contact_counts, functional_check, geometric_candidates,
+                                                  validate_grasp)
+from imengine_core.physics.grasp_search import GraspSearchConfig, GraspSimulator, pregrasp_penetration
+from imengine_core.trajectory.shadow_hand import load_shadow_hand
+
+from .test_grasp_search import side_grasp
+
+
+@pytest.fixture(scope="module")
+def setup(cache_dir):
+    hand = load_shadow_hand()
+    asset = build_asset("spray_bottle", None, cache_dir)
+    T_wo = make_T(asset.rest_rotation, np.zeros(3))
+    return hand, asset, T_wo, GraspSimulator(hand, asset, T_wo)
+
+
+def test_unknown_method_and_missing_joints_are_errors(setup):
+    hand, asset, T_wo, sim = setup
+    with pytest.raises(ValueError, match="method"):
+        validate_grasp(hand, asset, T_wo, np.zeros((21, 3)), "teleport", sim=sim)
+    with pytest.raises(ValueError, match="joints_w"):
+        validate_grasp(hand, asset, T_wo, None, "direct", sim=sim)
+
+
+def test_direct_is_one_rollout_of_the_retarget(setup):
+    hand, asset, T_wo, sim = setup
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033)
+    v = validate_grasp(hand, asset, T_wo, hand.keypoints_w(T, q), "direct", GraspSearchConfig(dq0=0.8), sim=sim)
+    assert v.search.n_candidates == 1 and v.retarget is not None
+    assert v.retarget.tip_errors.max() < 1e-3
+    if v.best is not None:  # banked: lifted with thumb, index and middle fingertips on the bottle
+        assert v.best.z_lift >= 0.15 and all(v.best.tip_touch[:3])
+        assert contact_counts(v.best).sum() == len(v.best.contact_finger)
+        assert functional_check("spray_bottle", asset, v.best).category == "spray_bottle"
+
+
+def test_geometric_candidates_face_the_object(setup):
+    hand, asset, T_wo, sim = setup
+    X = geometric_candidates(sim, asset, T_wo, 12, np.random.default_rng(0))
+    assert X.shape == (12, 6 + 2 * hand.nq)
+    c = T_wo[:3, 3] + np.array([0, 0, 0.5 * asset.bounds[1, 2]])
+    for x in X:
+        _, T_wr, q_pre, q_post = sim.clip(x)
+        palm = T_wr[:3, :3] @ np.array([0.0, -0.01, 0.07]) + T_wr[:3, 3]
+        to_obj = c - palm
+        to_obj[2] = 0.0 if abs(T_wr[2, 1]) < 0.9 else to_obj[2]  # side grasps: horizontal direction
+        # The palm's closing side (-y of the palm frame) points at the object.
+        assert -T_wr[:3, 1] @ to_obj > 0
+        assert np.all((q_post - q_pre) * hand.closing_dir >= -1e-9)
+    pens = [pregrasp_penetration(sim, *sim.clip(x)[1:3]) for x in X]
+    assert np.median(pens) < 0.01  # sampled outside the bounding radius: mostly free
+
+
+def test_geometric_method_counts_all_candidates(setup):
+    hand, asset, T_wo, sim = setup
+    v = validate_grasp(hand, asset, T_wo, None, "geometric", GraspSearchConfig(n_envs=4, n_iters=1), sim=sim)
+    assert v.method == "geometric" and v.retarget is None
+    assert v.search.n_candidates == 4 and v.search.candidates_per_s > 0
+    assert all(o.banked for o in v.search.banked)
