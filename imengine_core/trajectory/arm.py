@@ -109,9 +109,33 @@ def default_base_pose(layout: SceneLayout, offset: float = 0.4) -> np.ndarray:
     return make_T(rot_z(-np.pi / 2), [float(np.mean(xs)), max(ys) + offset, 0.0])
 
 
+def _midpoint_bases(layout: SceneLayout, reach: np.ndarray, distance: float = 0.35,
+                    keep_out: float = 0.12) -> list[np.ndarray]:
+    """Bases ``distance`` [m] to either side of the midpoint of two points to reach, facing it,
+    left out where they would stand within ``keep_out`` [m] of an object's footprint."""
+    a, b = np.asarray(reach, float)[:2, :2]
+    mid, u = (a + b) / 2, b - a
+    n = np.array([-u[1], u[0]]) / max(np.linalg.norm(u), 1e-9)
+    out = []
+    for side in (1, -1):
+        p = mid + side * distance * n
+        blocked = False
+        for o in layout.objects:
+            c = transform_points(o.T_wo, o.asset.mesh.vertices)[:, :2]
+            if np.all(p > c.min(axis=0) - keep_out) and np.all(p < c.max(axis=0) + keep_out):
+                blocked = True
+        if not blocked:
+            yaw = np.arctan2(*(mid - p)[::-1])
+            out.append(make_T(rot_z(yaw), [p[0], p[1], 0.0]))
+    return out
+
+
 def candidate_base_poses(layout: SceneLayout, offsets: tuple = (0.4, 0.25), shifts: tuple = (0.0, 0.15, -0.15),
-                         sides: tuple = (1, -1)) -> list[np.ndarray]:
+                         sides: tuple = (1, -1), reach: np.ndarray | None = None) -> list[np.ndarray]:
     """Robot base placements to try, the default (``default_base_pose``) first, then alternating sides.
+
+    With ``reach`` (``(2, 3)`` world points, e.g. the grasp at the start and the goal), bases
+    beside their midpoint facing it come right after the default (``_midpoint_bases``).
 
     On each side (``+1``: +y facing -y, ``-1``: -y facing +y), ``offsets`` [m] past the
     objects' extent on that side and ``shifts`` [m] along x from their mean x.
@@ -129,6 +153,8 @@ def candidate_base_poses(layout: SceneLayout, offsets: tuple = (0.4, 0.25), shif
             for side in sides:
                 y = max(ys_hi) + off if side > 0 else min(ys_lo) - off
                 out.append(make_T(rot_z(-side * np.pi / 2), [x0 + dx, y, 0.0]))
+    if reach is not None:
+        out[1:1] = _midpoint_bases(layout, reach)
     return out
 
 

@@ -151,7 +151,8 @@ def plan_arm_trajectory(
     reasons: list[str] = []
     failed_step = "ik"
     last_rep = None
-    for T_wb in candidate_base_poses(layout)[: settings.max_bases]:
+    reach = np.stack([(T_start @ grasps[0].T_og)[:3, 3], T_goal[:3, 3]])
+    for T_wb in candidate_base_poses(layout, reach=reach)[: settings.max_bases]:
         t = time.perf_counter()
         arm = build_arm_scene(layout, robot, T_wb)
         sec["ik"] += time.perf_counter() - t

@@ -167,3 +167,16 @@ def test_carry_goes_over_the_anchor_unless_told_otherwise(arm):
         tg, ph = cartesian_targets(T_START, path, T_og, PlanSettings(over_the_top=over), z_over if over else None)
         zs = [T[2, 3] for T, p in zip(tg, ph) if p == carry]
         assert (max(zs) >= z_over - 1e-9) == expect_above
+
+
+def test_midpoint_bases_face_the_points_to_reach(arm):
+    from imengine_core.trajectory.arm import candidate_base_poses
+
+    layout = arm.scene.layout
+    reach = np.array([[0.8, 0.0, 0.0], [0.8, 0.4, 0.1]])  # both bases clear of the shelf and the box
+    bases = candidate_base_poses(layout, reach=reach)
+    mid = reach[:, :2].mean(axis=0)
+    near = [T for T in bases[1:3] if np.isclose(np.linalg.norm(T[:2, 3] - mid), 0.35)]
+    assert len(near) == 2
+    for T in near:
+        assert T[:2, 0] @ (mid - T[:2, 3]) / 0.35 > 0.99
