@@ -443,6 +443,30 @@ def visible_points(points_o: np.ndarray, T_wo: np.ndarray, camera_pos_w: np.ndar
     return points_o[np.asarray(idx, dtype=int)]
 
 
+def unoccluded_points(points_o: np.ndarray, T_wo: np.ndarray, camera: Camera, scene_depth: np.ndarray | None,
+                      tolerance: float = 0.01) -> np.ndarray:
+    """Object-frame points ``(N, 3)`` that face the camera and lie in front of the static scene.
+
+    Hidden-point removal handles self-occlusion; a point that projects where the
+    original render (``scene_depth``) has a surface nearer than the point by more than
+    ``tolerance`` [m] is hidden by the scene (a bottle's body inside its rack cell) and has
+    no partner in the goal cloud. Points outside the image are dropped.
+    """
+    vis = visible_points(points_o, T_wo, camera.T_wc[:3, 3])
+    if scene_depth is None or len(vis) == 0:
+        return vis
+    pc = transform_points(camera.T_cw @ T_wo, vis)
+    z = np.maximum(pc[:, 2], 1e-6)
+    u = np.round(camera.K[0, 0] * pc[:, 0] / z + camera.K[0, 2]).astype(int)
+    v = np.round(camera.K[1, 1] * pc[:, 1] / z + camera.K[1, 2]).astype(int)
+    H, W = scene_depth.shape
+    inside = (pc[:, 2] > 1e-3) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    keep = np.zeros(len(vis), bool)
+    sd = scene_depth[v[inside], u[inside]]
+    keep[inside] = (sd <= 0) | (pc[inside, 2] < sd + tolerance)
+    return vis[keep]
+
+
 @dataclass
 class PoseResult:
     """Output of ``estimate_pose``: hypotheses best-first plus diagnostics."""
@@ -683,13 +707,15 @@ def geometric_hypotheses(
     def run(T0: np.ndarray, coarse: bool) -> tuple[float, np.ndarray, float, float, float]:
         T = T0
         for dist, iters in ((3 * config.icp_distance, config.geo_icp_iters), (config.icp_distance, config.geo_icp_iters)):
-            vis = visible_points(pts, T, cam_pos)
+            vis = unoccluded_points(pts, T, camera, scene_depth)
             if len(vis) < 10:
                 return 0.0, T, np.inf, 0.0, 0.0
             r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
                                       _reg.ICPConvergenceCriteria(max_iteration=iters))
             T = np.asarray(r.transformation).copy()
-        vis_w = transform_points(T, visible_points(pts, T, cam_pos))
+        vis_w = transform_points(T, unoccluded_points(pts, T, camera, scene_depth))
+        if len(vis_w) < 10:
+            return 0.0, T, np.inf, 0.0, 0.0
         d_model = np.asarray(_o3d_cloud(vis_w).compute_point_cloud_distance(tgt))
         d_goal = np.asarray(tgt.compute_point_cloud_distance(_o3d_cloud(vis_w)))
         f_m, f_g = float((d_model < d_in).mean()), float((d_goal < d_in).mean())
@@ -703,7 +729,10 @@ def geometric_hypotheses(
     for R_co in hopf_grid(config.n_sphere, config.n_inplane):
         R_wo = R_wc @ R_co
         T = make_T(R_wo, np.zeros(3))
-        T[:3, 3] = centroid - R_wo @ visible_points(pts, make_T(R_wo, centroid), cam_pos).mean(axis=0)
+        vis = unoccluded_points(pts, make_T(R_wo, centroid), camera, scene_depth)
+        if len(vis) < 10:
+            vis = visible_points(pts, make_T(R_wo, centroid), cam_pos)
+        T[:3, 3] = centroid - R_wo @ vis.mean(axis=0)
         starts.append(T)
     starts += list(initial or [])
     coarse = [(i, run(T0, True)) for i, T0 in enumerate(starts)]
@@ -777,7 +806,7 @@ def render_compare_search(
                     Tt = T @ make_T(Rt, c_o - Rt @ c_o)
                     # Re-centre (first round, whose starts may be far off): the turned object's
                     # camera-facing points on the goal cloud's centroid.
-                    vis = visible_points(pts, Tt, cam_pos) if recentre else []
+                    vis = unoccluded_points(pts, Tt, camera, scene_depth) if recentre else []
                     if len(vis):
                         Tt[:3, 3] += centroid - transform_points(Tt, vis).mean(axis=0)
                     cands.append((hr.score(Tt).total, Tt))
@@ -786,7 +815,7 @@ def render_compare_search(
             for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:
                 T = h[1][1]
                 for dist in (2 * config.icp_distance, config.icp_distance):
-                    vis = visible_points(pts, T, cam_pos)
+                    vis = unoccluded_points(pts, T, camera, scene_depth)
                     if len(vis) < 10:
                         break
                     r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
