@@ -11,7 +11,8 @@ closing direction; zero on joints with no closing direction and on tendon-couple
 joints, which follow their driving joint). ``q_post = q_pre + Δq``.
 
 Rollout of one candidate:
-1. Teleport the hand (mocap wrist, joint positions and servo targets = ``q_pre``).
+1. Teleport the hand (wrist = a free root welded to a mocap target, see
+   ``weld_driven_hand_spec``; joint positions and servo targets = ``q_pre``).
    If any hand geom penetrates the object or the table by more than
    ``penetration_tol``, ``C = 0`` and the hand is teleported away: the object is left
    resting, so its lift is 0 (the physics of a resting object is not stepped).

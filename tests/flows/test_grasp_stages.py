@@ -1,0 +1,50 @@
+"""The grasp stages on a benchmark scene, called as plain functions (``.fn``): edit, perception,
+physics validation, functional evaluation and the ``dataset.zarr/grasps`` row."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from imengine_core.dataset.grasps import read_grasps
+from imengine_core.dataset.scene_manifest import load_manifest
+from tasks.common import evaluation_dir, scene_dir
+from tasks.grasp import GRASP, GraspRejected, grasp_edit, grasp_evaluate, grasp_perceive, grasp_validate, grasp_write
+from tasks.pipeline import GRASP_STAGES
+from tasks.render import render
+
+MANIFEST = Path(__file__).resolve().parents[2] / "assets" / "manifests" / "grasp_benchmark.yaml"
+
+
+def test_grasp_stages_in_the_default_pipeline():
+    names = [s.name for s in GRASP_STAGES]
+    assert names[0] == "render"
+    assert names == ["render", "grasp_edit", "grasp_perceive", "grasp_validate", "grasp_evaluate", "grasp_write"]
+
+
+@pytest.mark.slow
+def test_trigger_sprayer_grasp_into_the_dataset(tmp_path):
+    sid = "trigger_sprayer-0"
+    scene = load_manifest(MANIFEST).scene(sid).model_dump(mode="json")
+    folder = scene_dir(tmp_path, sid)
+    folder.mkdir(parents=True)
+    kw = dict(scene=scene, scene_dir=str(folder), upstream={})
+    render.fn(**kw)
+    grasp_edit.fn(**kw, editor="simulated")
+    assert (evaluation_dir(folder) / "grasp_record.json").exists()
+    grasp_perceive.fn(**kw)
+    try:
+        res = grasp_validate.fn(**kw)
+    except GraspRejected as e:  # the rejection is data, with the counts
+        rec = json.loads((folder / GRASP).read_text())
+        pytest.fail(f"no banked grasp: {e}; {rec}")
+    assert res.metrics["lift_height_m"] >= 0.15
+    g = json.loads((folder / GRASP).read_text())
+    assert all(g["tip_contacts"][:3])
+    grasp_evaluate.fn(**kw)
+    grasp_write.fn(**kw)
+    rows = read_grasps(tmp_path / "dataset.zarr")
+    assert rows["scene_id"].tolist() == [sid]
+    assert rows["lift_height"][0] >= 0.15 and rows["tip_contacts"][0][:3].all()
+    assert np.allclose(rows["T_wr"][0], g["T_wr"]) and rows["q_post"].shape == (1, 22)
