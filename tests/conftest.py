@@ -9,6 +9,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="imengine-prefect-"))
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+# The embedded server logs its shutdown at exit, after pytest has closed the streams.
+os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 # Convex decompositions are content-addressed, so a cache shared by all tests (and
 # kept between local runs) is always correct and saves CoACD time.
 os.environ.setdefault("IMENGINE_CACHE", str(Path(__file__).resolve().parents[1] / ".cache" / "imengine"))
