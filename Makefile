@@ -21,9 +21,11 @@ $(STAMP): pyproject.toml scripts/system_deps.sh
 	$(PY) -m pip install -q -e '.[dev]'
 	@touch $@
 
+# A failed scene is data (see data/demo/manifest.parquet), so the report is written either way.
 demo: $(STAMP)
-	$(VENV)/bin/imengine build --manifest assets/manifests/demo.yaml --out data/demo
+	-$(VENV)/bin/imengine build --manifest assets/manifests/demo.yaml --out data/demo
 	$(VENV)/bin/imengine report data/demo
+	@echo "Prefect UI: $(VENV)/bin/imengine ui   (then open the URL it prints; runs made with PREFECT_API_URL set show up there)"
 
 test: $(STAMP)
 	$(VENV)/bin/pytest -q $(PYTEST_ARGS)
