@@ -96,15 +96,15 @@ class PoseConfig:
     template_margin: float = 1.15
     voxel: float = 0.004
     dino_path: str | None = None
-    geo_points: int = 1500
-    geo_icp_iters: int = 25
+    geo_points: int = 1000
+    geo_icp_iters: int = 15
     geo_silhouette_weight: float = 1.0
     geo_refine_k: int = 4
-    rc_candidates: int = 3
+    rc_candidates: int = 2
     rc_step_deg: float = 30.0
     rc_icp: int = 6
-    rc_rounds: int = 1
-    rc_final: int = 2
+    rc_rounds: int = 2
+    rc_final: int = 1
     rc_appearance_weight: float = 1.0
 
 
@@ -759,6 +759,24 @@ def principal_axes(asset: Asset) -> tuple[np.ndarray, np.ndarray]:
     return p.mean(axis=0), v
 
 
+def turn_axes(asset: Asset, min_deg: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(centres (3, K), axes (3, K))`` columns: the object frame's axes (through its origin) and the
+    surface's principal axes (through the surface centre).
+
+    Asset frames put axes of (near-)symmetry on x, y or z through the origin (a mug's cup
+    axis), but not always: the principal axes add the shape's own. A principal axis within ``min_deg``
+    of one already taken is left out.
+    """
+    c, v = principal_axes(asset)
+    axes = [np.eye(3)[:, k] for k in range(3)]
+    centres = [np.zeros(3)] * 3
+    for k in range(3):
+        if all(abs(float(v[:, k] @ a)) < np.cos(np.radians(min_deg)) for a in axes):
+            axes.append(v[:, k])
+            centres.append(c)
+    return np.stack(centres, axis=1), np.stack(axes, axis=1)
+
+
 def render_compare_search(
     hyps: list,
     image: np.ndarray,
@@ -789,9 +807,11 @@ def render_compare_search(
 
     from .render_compare import HypothesisRenderer
 
-    c_o, axes_o = principal_axes(asset)
+    c_o, axes_o = turn_axes(asset)
     angles = np.radians(np.arange(config.rc_step_deg, 360.0 - 1e-6, config.rc_step_deg))
-    turns = [np.eye(3)] + [Rotation.from_rotvec(a * axes_o[:, k]).as_matrix() for k in range(3) for a in angles]
+    turns = [make_T()] + [make_T(R, c_o[:, k] - R @ c_o[:, k])
+                          for k in range(axes_o.shape[1]) for a in angles
+                          for R in [Rotation.from_rotvec(a * axes_o[:, k]).as_matrix()]]
     pts = asset.sample_surface(config.geo_points, seed=seed)
     cam_pos = camera.T_wc[:3, 3]
     tgt = _o3d_cloud(cloud_w)
@@ -801,9 +821,9 @@ def render_compare_search(
         def expand(starts: list[np.ndarray], recentre: bool) -> list[tuple[float, np.ndarray]]:
             cands = []
             for T in starts:
-                for Rt in turns:
-                    # Turn about the object's principal axis through its centre: T · [Rt | c - Rt c].
-                    Tt = T @ make_T(Rt, c_o - Rt @ c_o)
+                for D in turns:
+                    # Turn about an axis through a point c: T · [R | c - R c].
+                    Tt = T @ D
                     # Re-centre (first round, whose starts may be far off): the turned object's
                     # camera-facing points on the goal cloud's centroid.
                     vis = unoccluded_points(pts, Tt, camera, scene_depth) if recentre else []
@@ -827,7 +847,7 @@ def render_compare_search(
         refined = expand([h[1][1] for h in _distinct(hyps)[: config.rc_candidates]], True)
         for _ in range(config.rc_rounds - 1):
             best = max(refined, key=lambda x: x[0])
-            refined = [best] + expand([best[1]], False)
+            refined = [best] + expand([best[1]], True)
         refined.sort(key=lambda x: -x[0])
         out = []
         for _, T in refined[: config.rc_final]:

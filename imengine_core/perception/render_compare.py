@@ -61,28 +61,39 @@ class HypothesisRenderer:
         depth_tolerance: depth agreement threshold [m].
         occlusion_tolerance: margin [m] of the occlusion test against ``scene_depth``.
         appearance_weight: weight of the appearance cue in ``total``.
+        max_side: crops larger than this [px] are rendered scaled down to it.
     """
 
     def __init__(self, asset: Asset, camera: Camera, image: np.ndarray, mask: np.ndarray, depth: np.ndarray,
                  scene_depth: np.ndarray | None = None, pad: float = 0.6, depth_tolerance: float = 0.01,
-                 occlusion_tolerance: float = 0.01, appearance_weight: float = 1.0):
+                 occlusion_tolerance: float = 0.01, appearance_weight: float = 1.0, max_side: int = 320):
         H, W = mask.shape
         ys, xs = np.nonzero(mask)
         side = max(ys.max() - ys.min(), xs.max() - xs.min()) + 1
         p = int(np.ceil(pad * side)) + 8
         self.y0, self.y1 = max(ys.min() - p, 0), min(ys.max() + p + 1, H)
         self.x0, self.x1 = max(xs.min() - p, 0), min(xs.max() + p + 1, W)
-        w, h = self.x1 - self.x0, self.y1 - self.y0
+        w0, h0 = self.x1 - self.x0, self.y1 - self.y0
+        # Large crops are rendered and compared at a reduced scale (cost grows with the pixel count).
+        self.scale = min(1.0, max_side / max(w0, h0))
+        w, h = max(int(round(w0 * self.scale)), 8), max(int(round(h0 * self.scale)), 8)
         K = np.asarray(camera.K, float).copy()
         K[0, 2] -= self.x0
         K[1, 2] -= self.y0
+        K[:2] *= np.array([[w / w0], [h / h0]])
+        K[1, 1] = K[0, 0]  # square pixels (w / w0 and h / h0 differ by rounding only)
         self.camera = Camera(K=K, T_cw=camera.T_cw, width=w, height=h)
         sl = (slice(self.y0, self.y1), slice(self.x0, self.x1))
-        self.mask = np.asarray(mask, bool)[sl]
-        self.depth = np.asarray(depth, float)[sl]
-        self.scene_depth = None if scene_depth is None else np.asarray(scene_depth, float)[sl]
-        g = cv2.cvtColor(np.ascontiguousarray(image[sl]), cv2.COLOR_RGB2GRAY).astype(np.float32)
-        self.gray = g
+
+        def crop(a: np.ndarray, interp: int) -> np.ndarray:
+            a = np.ascontiguousarray(a[sl])
+            return a if (w, h) == (w0, h0) else cv2.resize(a, (w, h), interpolation=interp)
+
+        self.mask = crop(np.asarray(mask, np.uint8), cv2.INTER_NEAREST).astype(bool)
+        self.depth = crop(np.asarray(depth, np.float32), cv2.INTER_NEAREST).astype(float)
+        self.scene_depth = None if scene_depth is None else crop(np.asarray(scene_depth, np.float32),
+                                                                 cv2.INTER_NEAREST).astype(float)
+        self.gray = crop(cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY), cv2.INTER_AREA).astype(np.float32)
         self.depth_tolerance = depth_tolerance
         self.occlusion_tolerance = occlusion_tolerance
         self.appearance_weight = appearance_weight
@@ -157,7 +168,7 @@ class HypothesisRenderer:
                 if sc.total > s_ray.total + 1e-6:
                     T_ray, s_ray = T, sc
             T_best, s_best = T_ray, s_ray
-            px = dist / f  # metres per pixel at the object
+            px = dist / (f / self.scale)  # metres per full-resolution pixel at the object
             for step in (2.0 * px / (2 ** k), 1.0 * px / (2 ** k)):
                 improved = True
                 while improved:
@@ -173,8 +184,8 @@ class HypothesisRenderer:
 
 
     def refine_rotation(self, T_wo: np.ndarray, centre_o: np.ndarray, axes_o: np.ndarray,
-                        steps_deg: tuple[float, ...] = (4.0, 2.0, 1.0)) -> tuple[np.ndarray, RenderScore]:
-        """Coordinate search over small turns about ``axes_o`` (columns, object frame) through ``centre_o``.
+                        steps_deg: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0)) -> tuple[np.ndarray, RenderScore]:
+        """Coordinate search over small turns about ``axes_o`` through ``centre_o`` (``(3, K)`` columns, object frame).
 
         Texture fixes the turn about an axis of geometric symmetry, which the depth fit leaves free.
 
@@ -189,12 +200,12 @@ class HypothesisRenderer:
             improved = True
             while improved:
                 improved = False
-                for k in range(3):
+                for k in range(axes_o.shape[1]):
                     for sign in (-1.0, 1.0):
                         R = Rotation.from_rotvec(np.radians(sign * step) * axes_o[:, k]).as_matrix()
                         D = np.eye(4)
                         D[:3, :3] = R
-                        D[:3, 3] = centre_o - R @ centre_o
+                        D[:3, 3] = centre_o[:, k] - R @ centre_o[:, k]
                         T = T_best @ D
                         sc = self.score(T)
                         if sc.total > s_best.total + 1e-6:

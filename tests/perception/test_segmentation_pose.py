@@ -61,7 +61,7 @@ def test_pose_from_simulated_aligned_depth(goal_scene, edited):
     res = estimate_pose(edited, fg, al.apply(dm), g.camera, g.target, PoseConfig())
     elapsed = time.perf_counter() - t0
     print(f"pose: {elapsed:.2f} s {res.timings}")
-    assert res.provider == "sift"
+    assert res.provider == "render_compare"  # SIFT poses start the search; render-and-compare ranks
     assert 1 <= len(res.hypotheses) <= 3
     assert all(a.score >= b.score for a, b in zip(res.hypotheses, res.hypotheses[1:]))
     dt, dr = pose_error(res.best.T_wo, g.T_wo_goal)
