@@ -73,7 +73,7 @@ class PoseConfig:
         geo_refine_k: best coarse hypotheses of ``geometric`` refined further.
         rc_candidates: distinct coarse hypotheses expanded by the render-and-compare search
             (0 turns render-and-compare off).
-        rc_step_deg: angle step [deg] of the turns about the object's principal axes tried per candidate.
+        rc_step_deg: angle step [deg] of the turns about the ``turn_axes`` tried per candidate.
         rc_icp: best distinct render-scored turns refined by ICP and scored again.
         rc_rounds: search rounds; later rounds expand the best pose so far.
         rc_final: best of those whose translation is refined to the silhouette.
@@ -794,11 +794,17 @@ def render_compare_search(
     The ICP hypotheses fit the depth, but poses related by a (near-)symmetry of the
     shape fit it equally (a mug turned about its body axis, flipped end over end, a
     bottle reversed). For each of the ``rc_candidates`` best distinct hypotheses the
-    turns by multiples of ``rc_step_deg`` about the three principal axes of the mesh
-    (through its centre) are rendered and scored on silhouette, depth and grey-level
-    appearance (``render_compare.HypothesisRenderer``); the ``rc_final`` best are
-    refined by ICP, then their translation by the silhouette (thin targets' depth is
-    biased by edge bleeding), and scored again.
+    turns by multiples of ``rc_step_deg`` about the ``turn_axes`` are re-centred on the
+    goal cloud, rendered and scored on silhouette, depth and grey-level appearance
+    (``render_compare.HypothesisRenderer``); the ``rc_icp`` best distinct ones are
+    refined by ICP and scored again. Later rounds (``rc_rounds``) expand the best pose
+    so far the same way. The ``rc_final`` best get their translation refined to the
+    silhouette (thin targets' depth is biased by edge bleeding) and a small turn search
+    (texture fixes the angle about a symmetry axis).
+
+    Deviation from the paper: the paper ranks template matches and refines one pose by
+    ICP; this adds a render-and-compare stage, since with simulated depth the plain
+    ICP score cannot tell apart the shape's symmetric poses.
 
     Returns:
         ``(render score, T_wo, silhouette IoU)`` best first.
@@ -818,15 +824,14 @@ def render_compare_search(
     centroid = cloud_w.mean(axis=0)
     with HypothesisRenderer(asset, camera, image, mask, depth, scene_depth,
                             appearance_weight=config.rc_appearance_weight) as hr:
-        def expand(starts: list[np.ndarray], recentre: bool) -> list[tuple[float, np.ndarray]]:
+        def expand(starts: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
             cands = []
             for T in starts:
                 for D in turns:
                     # Turn about an axis through a point c: T · [R | c - R c].
                     Tt = T @ D
-                    # Re-centre (first round, whose starts may be far off): the turned object's
-                    # camera-facing points on the goal cloud's centroid.
-                    vis = unoccluded_points(pts, Tt, camera, scene_depth) if recentre else []
+                    # Re-centre: the turned object's unoccluded points on the goal cloud's centroid.
+                    vis = unoccluded_points(pts, Tt, camera, scene_depth)
                     if len(vis):
                         Tt[:3, 3] += centroid - transform_points(Tt, vis).mean(axis=0)
                     cands.append((hr.score(Tt).total, Tt))
@@ -844,10 +849,10 @@ def render_compare_search(
                 refined.append((hr.score(T).total, T))
             return refined
 
-        refined = expand([h[1][1] for h in _distinct(hyps)[: config.rc_candidates]], True)
+        refined = expand([h[1][1] for h in _distinct(hyps)[: config.rc_candidates]])
         for _ in range(config.rc_rounds - 1):
             best = max(refined, key=lambda x: x[0])
-            refined = [best] + expand([best[1]], True)
+            refined = [best] + expand([best[1]])
         refined.sort(key=lambda x: -x[0])
         out = []
         for _, T in refined[: config.rc_final]:

@@ -144,8 +144,8 @@ class HypothesisRenderer:
         """Moves ``T_wo`` along the viewing ray and in the image plane to maximise the score.
 
         A coordinate search: ``ray_steps`` offsets along the ray through the object origin
-        within ``±ray_range`` [m], then image-plane shifts of ±1..2 px equivalents; the step
-        halves each round. The rotation is kept.
+        within ``±ray_range`` [m], then image-plane shifts of 2 and 1 full-resolution pixels;
+        each round the ray span shrinks threefold and the shifts halve. The rotation is kept.
 
         Returns:
             ``(T_wo (4, 4), RenderScore)`` of the best pose found (the input if nothing beats it).
