@@ -32,8 +32,10 @@ def evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
             pose = json.loads((folder / "pose.json").read_text())
             _, sidecar = edited_of(folder)
             mask = load_image(folder / "mask_target.png") > 0
+            target = next(o.asset for o in layout_of(scene).objects if o.name == "target")
             metrics = goal_perception_metrics(record, np.asarray(pose["T_wo"]), mask,
-                                              np.load(folder / "depth_aligned.npy"), sidecar.get("depth"))
+                                              np.load(folder / "depth_aligned.npy"), sidecar.get("depth"),
+                                              target.annotations)
         if not (folder / VALIDATION).exists():  # perception-only runs (``imengine bench perception``)
             atomic_write_json(folder / "evaluation.json", metrics)
             return StageResult("evaluate", artifacts={"evaluation": "evaluation.json"}, metrics=metrics,
