@@ -34,12 +34,12 @@ scenes:
     params: {}
   relation: tube_in_rack
   seed: 0
-- id: spray_bottle-0
+- id: trigger_sprayer-0
   task: grasp
-  description: a right hand grasping the bottle with the index finger pressing the pump button
+  description: a right hand grasping the sprayer with the index finger pulling the trigger
   target:
-    asset: spray_bottle
+    asset: trigger_sprayer
     params: {}
-  grasp_category: spray_bottle
-  split: test
+  grasp_category: trigger_sprayer
+  split: train
   seed: 0

@@ -100,7 +100,7 @@ def demo() -> dict:
     """A few goal scenes and one grasp scene: what ``make demo`` builds."""
     by_name = {t.name: t for t in GOAL_TASKS}
     goal = [goal_scene(by_name[n], 0) for n in ("mug", "dish1", "tube")]
-    return {"name": "demo", "scenes": [*goal, grasp_scene("spray_bottle", 0, "test")]}
+    return {"name": "demo", "scenes": [*goal, grasp_scene("trigger_sprayer", 0, "train")]}
 
 
 def hash_name(name: str) -> int:
