@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import io
-from pathlib import Path
 
 import numpy as np
 
-from imengine_core.dataset.atomic import atomic_write_bytes, atomic_write_json
-from imengine_core.dataset.scene_files import save_image
 from imengine_core.edit.config import parse_editor_config
 from imengine_core.edit.prompts import goal_prompt
 from imengine_core.edit.protocol import make_editor
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
-from .scene_state import EDITED, SIDECAR, layout_of, s0_of
+from .scene_state import layout_of, s0_of, save_edit
 
 
 def editor_settings(editor: str | None, editor_config: dict | None):
@@ -37,13 +33,5 @@ def edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None = None,
         ed = make_editor(cfg, layout=layout_of(scene), relation=scene.get("relation"),
                          record_dir=evaluation_dir(scene_dir))
         out = ed.edit(s0, prompt, np.random.default_rng([int(scene["seed"]), 1]))
-        save_image(scene_dir, EDITED, out.image)
-        arts = {"edited": EDITED}
-        if out.sidecar:
-            buf = io.BytesIO()
-            np.savez_compressed(buf, **{k: np.asarray(v) for k, v in out.sidecar.items()})
-            atomic_write_bytes(Path(scene_dir) / SIDECAR, buf.getvalue())
-            arts["sidecar"] = SIDECAR
-        atomic_write_json(Path(scene_dir) / "edit.json", {"prompt": prompt, "provenance": out.provenance})
-        arts["provenance"] = "edit.json"
+        arts = save_edit(scene_dir, out, prompt)
     return StageResult("edit", artifacts=arts, seconds=t.seconds)

@@ -7,13 +7,12 @@ one core function (``SimulatedGraspEditor.edit``, ``perceive_grasp``,
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
-from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_bytes, atomic_write_json
+from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_json
 from imengine_core.dataset.grasps import GraspRow, write_grasp
 from imengine_core.dataset.scene_files import save_image
 from imengine_core.edit.config import parse_editor_config
@@ -28,7 +27,7 @@ from imengine_core.physics.grasp_search import GraspSearchConfig
 from imengine_core.trajectory.shadow_hand import load_shadow_hand
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
-from .scene_state import EDITED, SIDECAR, edited_of, layout_of, s0_of
+from .scene_state import edited_of, layout_of, s0_of, save_edit
 
 HAND_JOINTS = "hand_joints.npy"
 GRASP = "grasp.json"
@@ -55,15 +54,7 @@ def grasp_edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None =
         prompt = grasp_prompt(scene["grasp_category"])
         ed = SimulatedGraspEditor(layout_of(scene), scene["grasp_category"], evaluation_dir(scene_dir))
         out = ed.edit(s0_of(scene_dir), prompt, np.random.default_rng([int(scene["seed"]), 1]))
-        save_image(scene_dir, EDITED, out.image)
-        arts = {"edited": EDITED}
-        if out.sidecar:
-            buf = io.BytesIO()
-            np.savez_compressed(buf, **{k: np.asarray(v) for k, v in out.sidecar.items()})
-            atomic_write_bytes(Path(scene_dir) / SIDECAR, buf.getvalue())
-            arts["sidecar"] = SIDECAR
-        atomic_write_json(Path(scene_dir) / "edit.json", {"prompt": prompt, "provenance": out.provenance})
-        arts["provenance"] = "edit.json"
+        arts = save_edit(scene_dir, out, prompt)
     return StageResult("grasp_edit", artifacts=arts, seconds=t.seconds)
 
 

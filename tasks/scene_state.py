@@ -41,3 +41,23 @@ def edited_of(scene_dir: str | Path) -> tuple[np.ndarray, dict]:
 def pose_hypotheses_of(scene_dir: str | Path) -> list[np.ndarray]:
     d = json.loads((Path(scene_dir) / POSE).read_text())
     return [np.asarray(h["T_wo"], float) for h in d["hypotheses"]]
+
+
+def save_edit(scene_dir: str | Path, edited, prompt: str) -> dict[str, str]:
+    """Writes an ``EditedImage``: ``edited.png``, its sidecar (when the backend has one), ``edit.json``."""
+    import io
+
+    from imengine_core.dataset.atomic import atomic_write_bytes, atomic_write_json
+    from imengine_core.dataset.scene_files import save_image
+
+    folder = Path(scene_dir)
+    save_image(folder, EDITED, edited.image)
+    arts = {"edited": EDITED}
+    if edited.sidecar:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **{k: np.asarray(v) for k, v in edited.sidecar.items()})
+        atomic_write_bytes(folder / SIDECAR, buf.getvalue())
+        arts["sidecar"] = SIDECAR
+    atomic_write_json(folder / "edit.json", {"prompt": prompt, "provenance": edited.provenance})
+    arts["provenance"] = "edit.json"
+    return arts

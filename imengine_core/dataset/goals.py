@@ -10,12 +10,12 @@ scene id again replaces its row.
 from __future__ import annotations
 
 import os
-import shutil
-import uuid
 from pathlib import Path
 
 import numpy as np
 import zarr
+
+from .zarr_groups import replace_group
 
 GROUP = "goals"
 _FLOAT_KEYS = ("T_wo", "T_wa", "translation_drift", "rotation_drift")
@@ -29,16 +29,14 @@ def read_goals(root: str | os.PathLike) -> dict[str, np.ndarray]:
                 "T_wa": np.zeros((0, 4, 4)), "translation_drift": np.zeros(0), "rotation_drift": np.zeros(0)}
     g = zarr.open_group(str(path), mode="r")
     out = {k: np.asarray(g[k][:]) for k in (*_STR_KEYS, *_FLOAT_KEYS)}
-    out["scene_id"] = out["scene_id"].astype(str)
-    out["relation"] = out["relation"].astype(str)
+    for k in _STR_KEYS:  # zarr returns numpy's variable-width StringDType
+        out[k] = np.array([str(v) for v in out[k]], dtype=str)
     return out
 
 
 def write_goal(root: str | os.PathLike, scene_id: str, relation: str, T_wo: np.ndarray, T_wa: np.ndarray,
                translation_drift: float, rotation_drift: float) -> None:
     """Adds or replaces the goal of ``scene_id``."""
-    root = Path(root)
-    zarr.open_group(str(root), mode="a")
     old = read_goals(root)
     keep = old["scene_id"] != scene_id
     rows = {k: list(v[keep]) for k, v in old.items()}
@@ -46,19 +44,12 @@ def write_goal(root: str | os.PathLike, scene_id: str, relation: str, T_wo: np.n
                  ("T_wa", np.asarray(T_wa, float)), ("translation_drift", float(translation_drift)),
                  ("rotation_drift", float(rotation_drift))):
         rows[k].append(v)
-    tmp = root / f".{GROUP}-{uuid.uuid4().hex}"
-    try:
-        g = zarr.open_group(str(tmp), mode="w")
+    def build(g) -> None:
         n = len(rows["scene_id"])
         for k in _STR_KEYS:
             a = g.create_array(k, shape=(n,), dtype=str, chunks=(max(1, n),))
             a[:] = np.array(rows[k], dtype=object)
         for k in _FLOAT_KEYS:
             g.create_array(k, data=np.asarray(rows[k], dtype=np.float64))
-        final, trash = root / GROUP, root / f".{GROUP}-old-{uuid.uuid4().hex}"
-        if final.exists():
-            os.replace(final, trash)
-        os.replace(tmp, final)
-        shutil.rmtree(trash, ignore_errors=True)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+
+    replace_group(root, GROUP, build)

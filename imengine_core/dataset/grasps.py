@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import zarr
+
+from .zarr_groups import replace_group
 
 GROUP = "grasps"
 _STR_KEYS = ("scene_id", "category", "object_kind", "object_params", "functional_reason")
@@ -75,8 +75,6 @@ def read_grasps(root: str | os.PathLike) -> dict[str, np.ndarray]:
 
 def write_grasp(root: str | os.PathLike, row: GraspRow) -> None:
     """Adds or replaces the grasp of ``row.scene_id``."""
-    root = Path(root)
-    zarr.open_group(str(root), mode="a")
     old = read_grasps(root)
     keep = old["scene_id"] != row.scene_id
     rows = {k: list(v[keep]) for k, v in old.items()}
@@ -93,9 +91,7 @@ def write_grasp(root: str | os.PathLike, row: GraspRow) -> None:
         raise ValueError(f"GraspRow.q_pre: {len(new['q_pre'])} joints, the dataset has {len(rows['q_pre'][0])}")
     for k, v in new.items():
         rows[k].append(v)
-    tmp = root / f".{GROUP}-{uuid.uuid4().hex}"
-    try:
-        g = zarr.open_group(str(tmp), mode="w")
+    def build(g) -> None:
         n = len(rows["scene_id"])
         for k in _STR_KEYS:
             a = g.create_array(k, shape=(n,), dtype=str, chunks=(max(1, n),))
@@ -103,10 +99,5 @@ def write_grasp(root: str | os.PathLike, row: GraspRow) -> None:
         for k, dt in [(k, np.float64) for k in _FLOAT_KEYS] + [(k, bool) for k in _BOOL_KEYS] + \
                 [(k, np.int64) for k in _INT_KEYS]:
             g.create_array(k, data=np.asarray(rows[k], dtype=dt))
-        final, trash = root / GROUP, root / f".{GROUP}-old-{uuid.uuid4().hex}"
-        if final.exists():
-            os.replace(final, trash)
-        os.replace(tmp, final)
-        shutil.rmtree(trash, ignore_errors=True)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+
+    replace_group(root, GROUP, build)

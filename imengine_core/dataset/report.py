@@ -10,7 +10,6 @@ stage timings. Pictures are thumbnails written next to the report
 from __future__ import annotations
 
 import html
-import json
 from pathlib import Path
 
 import numpy as np
