@@ -28,11 +28,16 @@ def die(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def bench_group(app: typer.Typer) -> typer.Typer:
-    """The ``bench`` group: the one already on ``app`` (another command module may add it), else a new one."""
+def command_group(app: typer.Typer, name: str, help: str) -> typer.Typer:
+    """The sub-command group ``name`` of ``app``: the registered one, else a new one (several modules add to a group)."""
     for g in app.registered_groups:
-        if g.name == "bench" and g.typer_instance is not None:
+        if g.name == name and g.typer_instance is not None:
             return g.typer_instance
-    bench = typer.Typer(help="Benchmarks: commands that print figures.", no_args_is_help=True)
-    app.add_typer(bench, name="bench")
-    return bench
+    group = typer.Typer(help=help, no_args_is_help=True)
+    app.add_typer(group, name=name)
+    return group
+
+
+def bench_group(app: typer.Typer) -> typer.Typer:
+    """The ``bench`` group."""
+    return command_group(app, "bench", "Benchmarks: commands that print figures.")

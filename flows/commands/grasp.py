@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from .common import user_errors
+from .common import command_group, user_errors
 
 STAGES = ("render", "edit", "perceive", "search", "functional")
 
@@ -134,17 +134,8 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
     return summary
 
 
-def _grasp_group(app: typer.Typer) -> typer.Typer:
-    for g in app.registered_groups:
-        if g.name == "grasp" and g.typer_instance is not None:
-            return g.typer_instance
-    grp = typer.Typer(help="Grasp synthesis on single scenes.", no_args_is_help=True)
-    app.add_typer(grp, name="grasp")
-    return grp
-
-
 def register(app: typer.Typer) -> None:
-    grp = _grasp_group(app)
+    grp = command_group(app, "grasp", "Grasp synthesis on single scenes.")
 
     @grp.command("run")
     def run(
