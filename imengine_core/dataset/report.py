@@ -18,14 +18,15 @@ import pandas as pd
 from .atomic import atomic_save_png, atomic_write_text
 from .run_manifest import read_run_manifest
 
-# The pictures a scene folder may hold, in the order of the figure's columns.
+# The pictures a scene folder may hold, in the order of the figure's columns: the first
+# file present of each tuple (goal scenes, then grasp scenes).
 FIGURE_COLUMNS = (
-    ("original", "s0.png"),
-    ("edited", "edited.png"),
-    ("estimate", "estimate.png"),
-    ("validated", "validated.png"),
+    ("original", ("s0.png",)),
+    ("edited", ("edited.png",)),
+    ("estimate", ("estimate.png", "hand_mask.png")),
+    ("validated", ("validated.png", "grasp.png")),
 )
-CLOUD_VIEW = "cloud_on_anchor.png"
+CLOUD_VIEW = ("cloud_on_anchor.png",)
 REPORT_NAME = "report.html"
 FILES_DIR = "report_files"
 THUMB_WIDTH = 280
@@ -159,9 +160,9 @@ def write_report(out: str | Path) -> Path:
             parts.append(f"<p>failed at <b>{html.escape(str(rec['failed_stage']))}</b>: "
                          f"{html.escape(str(rec.get('reason', '')))}</p>")
         figs = []
-        for label, name in (*FIGURE_COLUMNS, ("cloud on anchor", CLOUD_VIEW)):
-            src = folder / name
-            dst = files / f"{sid}__{name}"
+        for label, names in (*FIGURE_COLUMNS, ("cloud on anchor", CLOUD_VIEW)):
+            src = next((folder / n for n in names if (folder / n).exists()), folder / names[0])
+            dst = files / f"{sid}__{src.name}"
             if src.exists() and _thumb(src, dst):
                 figs.append(f"<figure><a href='{html.escape(str(src.resolve()))}'><img src='{FILES_DIR}/{dst.name}' "
                             f"alt='{label}'></a><figcaption>{label}</figcaption></figure>")
