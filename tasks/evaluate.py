@@ -26,26 +26,23 @@ from .validate import VALIDATION
 def evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     folder = Path(scene_dir)
     with Timer() as t:
+        objs = {o.name: o for o in layout_of(scene).objects}
         metrics: dict[str, float] = {}
         if (evaluation_dir(folder) / RECORD_FILE).exists():  # real editors leave no ground truth
             record = read_record(evaluation_dir(folder))
             pose = json.loads((folder / "pose.json").read_text())
             _, sidecar = edited_of(folder)
             mask = load_image(folder / "mask_target.png") > 0
-            target = next(o.asset for o in layout_of(scene).objects if o.name == "target")
             metrics = goal_perception_metrics(record, np.asarray(pose["T_wo"]), mask,
                                               np.load(folder / "depth_aligned.npy"), sidecar.get("depth"),
-                                              target.annotations)
-        if not (folder / VALIDATION).exists():  # perception-only runs (``imengine bench perception``)
-            atomic_write_json(folder / "evaluation.json", metrics)
-            return StageResult("evaluate", artifacts={"evaluation": "evaluation.json"}, metrics=metrics,
-                               seconds=t.seconds)
-        val = json.loads((folder / VALIDATION).read_text())
-        layout = layout_of(scene)
-        objs = {o.name: o for o in layout.objects}
-        rel = check_relation(scene["relation"], objs["target"].asset, objs["anchor"].asset,
-                             RelationState(np.asarray(val["T_validated"]), objs["anchor"].T_wo,
-                                           frozenset(val["touching"])))
-        metrics["relation_ok"] = float(rel.ok)
-        atomic_write_json(folder / "evaluation.json", {**metrics, "relation_reason": rel.reason})
+                                              objs["target"].asset.annotations)
+        reason = ""
+        if (folder / VALIDATION).exists():  # absent in perception-only runs (``imengine bench perception``)
+            val = json.loads((folder / VALIDATION).read_text())
+            rel = check_relation(scene["relation"], objs["target"].asset, objs["anchor"].asset,
+                                 RelationState(np.asarray(val["T_validated"]), objs["anchor"].T_wo,
+                                               frozenset(val["touching"])))
+            metrics["relation_ok"] = float(rel.ok)
+            reason = rel.reason
+        atomic_write_json(folder / "evaluation.json", {**metrics, "relation_reason": reason})
     return StageResult("evaluate", artifacts={"evaluation": "evaluation.json"}, metrics=metrics, seconds=t.seconds)
