@@ -2,41 +2,19 @@
 
 import numpy as np
 import pytest
-from pydantic import Field
 
-from imengine_core.assets import primitives as P
-from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
-from imengine_core.assets.registry import AssetParams, build_asset, register, registry
+from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
 from imengine_core.sim.scene import SceneLayout, SceneObject, compile_scene
+from tests.trajectory.peg_socket import PEG, SOCKET
 from imengine_core.trajectory.escape import EscapeSettings, path_collision_free, plan_escape
-
-
-class _Empty(AssetParams):
-    pass
-
-
-if "_escape_socket" not in registry():
-    @register("_escape_socket", _Empty)
-    def _socket(p) -> AssetDesign:
-        # Four walls around a 3 cm square hole, 6 cm deep, on a base plate.
-        w, h, t = 0.03, 0.06, 0.01
-        parts = [P.box([0.07, 0.07, 0.01], center=(0, 0, 0.005))]
-        for sx, sy, ex in [(1, 0, (t, w + 2 * t, h)), (-1, 0, (t, w + 2 * t, h)), (0, 1, (w, t, h)), (0, -1, (w, t, h))]:
-            parts.append(P.box(ex, center=(sx * (w + t) / 2, sy * (w + t) / 2, 0.01 + h / 2)))
-        return AssetDesign([VisualPart(m) for m in parts], [CollisionPart(m, convex=True) for m in parts], mass=1.0)
-
-    @register("_escape_peg", _Empty)
-    def _peg(p) -> AssetDesign:
-        m = P.box([0.026, 0.026, 0.08], center=(0, 0, 0.04))
-        return AssetDesign([VisualPart(m)], [CollisionPart(m, convex=True)], mass=0.1)
 
 
 @pytest.fixture(scope="module")
 def scene(cache_dir):
     layout = SceneLayout([
-        SceneObject("anchor", build_asset("_escape_socket", {}, cache_dir), make_T(), fixed=True),
-        SceneObject("target", build_asset("_escape_peg", {}, cache_dir), make_T(t=[0.3, 0, 0])),
+        SceneObject("anchor", build_asset(SOCKET, {}, cache_dir), make_T(), fixed=True),
+        SceneObject("target", build_asset(PEG, {}, cache_dir), make_T(t=[0.3, 0, 0])),
     ])
     return compile_scene(layout)
 
