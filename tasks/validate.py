@@ -32,7 +32,7 @@ def validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
             "ok": res.ok, "T_validated": res.T_validated, "T_start": res.T_start,
             "translation_drift_m": res.translation_drift, "rotation_drift_deg": res.rotation_drift,
             "rejections": res.rejections, "accepted": res.accepted, "candidates": res.n_candidates,
-            "touching": sorted(res.touching), "candidates_per_s": res.candidates_per_s,
+            "rounds": res.rounds, "touching": sorted(res.touching), "candidates_per_s": res.candidates_per_s,
         })
         if not res.ok:
             raise PhysicsRejected(res.reason)
@@ -42,6 +42,6 @@ def validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
                                                          colour=(40, 120, 255), alpha=0.25))
     metrics = {"translation_drift_mm": res.translation_drift * 1000.0, "rotation_drift_deg": res.rotation_drift,
                "accepted": float(res.accepted), "candidates": float(res.n_candidates),
-               "candidates_per_s": res.candidates_per_s}
+               "rounds": float(res.rounds), "candidates_per_s": res.candidates_per_s}
     return StageResult("validate", artifacts={"validation": VALIDATION, "validated": "validated.png"},
                        metrics=metrics, seconds=t.seconds)

@@ -324,9 +324,11 @@ def select_grid(ctx: SceneContext, proposals: list[np.ndarray], settings: GridSe
     Raises:
         ImEngineError: no placement is stable.
     """
-    # Each placement is checked as it is (no perturbations): n_candidates = number of placements.
+    # Each placement is checked as it is (no perturbations, no refinement rounds): one candidate per
+    # placement; the chosen one then goes through the same refinement as every method's proposals.
     check = validate_goal(ctx.sim, "target", proposals,
-                          GoalValidationSettings(**{**asdict(validation), "n_candidates": len(proposals)}))
+                          GoalValidationSettings(**{**asdict(validation), "n_candidates": len(proposals),
+                                                    "refine_rounds": 0}))
     stable = [i for i, r in enumerate(check.per_candidate["reason"]) if r == ""]
     if not stable:
         raise ImEngineError(f"no grid placement is stable ({check.reason})")

@@ -7,6 +7,14 @@ candidates that start in collision, rolls the rest out under gravity and
 contact for ``seconds`` in parallel with ``mujoco.rollout`` (threads), and
 accepts those whose drift stays under the thresholds. The accepted candidate
 nearest the estimate wins.
+
+Deliberate extension of the paper's single round of local sampling: when no
+candidate of a round is accepted, ``refine_rounds`` further rounds sample
+around the round's best candidates (least over a threshold: shallowest initial
+penetration, smallest drift) with the spread shrunk by 0.7 each round. An edit that
+depicts the target a few millimetres off a tight rack slot (the editor's
+depiction error alone is σ = 5 mm per axis) otherwise starts in collision in
+all 64 candidates, although a valid pose lies within a centimetre.
 """
 
 from __future__ import annotations
@@ -41,6 +49,9 @@ class GoalValidationSettings:
         fell_off_drop: a candidate whose height drops more than this fell off [m].
         threads: rollout threads.
         seed: perturbation seed.
+        refine_rounds: further sampling rounds when a round accepts nothing (0: the paper's single round).
+        refine_elites: candidates of a round the next round samples around.
+        refine_shrink: factor on both spreads from one round to the next.
     """
 
     n_candidates: int = 64
@@ -53,6 +64,9 @@ class GoalValidationSettings:
     fell_off_drop: float = 0.03
     threads: int = 2
     seed: int = 0
+    refine_rounds: int = 3
+    refine_elites: int = 4
+    refine_shrink: float = 0.7
 
 
 @dataclass
@@ -77,10 +91,11 @@ class GoalValidationResult:
         T_start: start pose of the chosen candidate.
         translation_drift: of the chosen candidate [m].
         rotation_drift: of the chosen candidate [deg].
-        rejections: counts per reason (``initial_collision``, ``unstable``, ``fell_off``).
+        rejections: counts per reason (``initial_collision``, ``unstable``, ``fell_off``), all rounds.
         accepted: number of accepted candidates.
-        n_candidates: number simulated or rejected.
-        chosen: index of the chosen candidate (or -1).
+        n_candidates: number simulated or rejected, all rounds.
+        chosen: index of the chosen candidate (or -1) in ``per_candidate`` (all rounds, in order).
+        rounds: sampling rounds run (1 when the first round accepted a candidate).
         touching: what the chosen settled target touches.
         seconds: wall time [s]; ``candidates_per_s`` throughput.
     """
@@ -98,6 +113,7 @@ class GoalValidationResult:
     seconds: float = 0.0
     candidates_per_s: float = 0.0
     per_candidate: dict = field(default_factory=dict)
+    rounds: int = 1
 
     @property
     def reason(self) -> str:
@@ -105,6 +121,23 @@ class GoalValidationResult:
             return ""
         parts = ", ".join(f"{k}={v}" for k, v in self.rejections.items())
         return f"no candidate survived physics validation ({parts})"
+
+
+def _perturb(centres: np.ndarray, n: int, sigma_t: float, sigma_r_deg: float,
+             rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` Gaussian perturbations of ``centres`` ``(H, 4, 4)``, round-robin; returns poses and centre index."""
+    out, src = np.empty((n, 4, 4)), np.arange(n) % len(centres)
+    for k in range(n):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = np.radians(rng.normal(0.0, sigma_r_deg))
+        dR = Rotation.from_rotvec(axis * angle).as_matrix()
+        T = centres[src[k]].copy()
+        # Rotate about the object's own origin, then translate in the world.
+        T[:3, :3] = dR @ T[:3, :3]
+        T[:3, 3] += rng.normal(0.0, sigma_t, size=3)
+        out[k] = T
+    return out, src
 
 
 def build_goal_validation(
@@ -117,23 +150,10 @@ def build_goal_validation(
     est = np.asarray(estimates, dtype=float).reshape(-1, 4, 4)
     rng = np.random.default_rng(settings.seed)
     n = max(settings.n_candidates, len(est))
-    cands, src = [e for e in est], list(range(len(est)))
-    i = 0
-    while len(cands) < n:
-        h = i % len(est)
-        i += 1
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        angle = np.radians(rng.normal(0.0, settings.sigma_rotation_deg))
-        dR = Rotation.from_rotvec(axis * angle).as_matrix()
-        dt = rng.normal(0.0, settings.sigma_translation, size=3)
-        T = est[h].copy()
-        # Rotate about the object's own origin, then translate in the world.
-        T[:3, :3] = dR @ est[h][:3, :3]
-        T[:3, 3] = est[h][:3, 3] + dt
-        cands.append(T)
-        src.append(h)
-    return GoalValidationProblem(scene, target, est, np.stack(cands), np.asarray(src), settings)
+    pert, src = _perturb(est, n - len(est), settings.sigma_translation, settings.sigma_rotation_deg, rng)
+    cands = np.concatenate([est, pert]) if len(pert) else est.copy()
+    return GoalValidationProblem(scene, target, est, cands,
+                                 np.concatenate([np.arange(len(est)), src]).astype(int), settings)
 
 
 def _free_qpos_adr(scene: SimScene, name: str) -> int:
@@ -141,32 +161,44 @@ def _free_qpos_adr(scene: SimScene, name: str) -> int:
     return int(scene.model.jnt_qposadr[scene.model.body_jntadr[bid]])
 
 
-def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResult:
-    """Rejects initial collisions, rolls out the rest in parallel, accepts low-drift candidates."""
-    t0 = time.perf_counter()
-    s, sc, st = problem.scene, problem.scene, problem.settings
-    m, d = sc.model, sc.data
-    qadr = _free_qpos_adr(sc, problem.target)
-    n = len(problem.candidates)
+@dataclass
+class _Round:
+    """Per-candidate outcome of one batch."""
 
-    # 1. initial collision
+    penetration: np.ndarray  # (n,) [m]
+    end_T: np.ndarray  # (n, 4, 4) settled poses (NaN where not simulated)
+    t_drift: np.ndarray  # (n,) [m] (inf where not simulated)
+    r_drift: np.ndarray  # (n,) [deg]
+    reason: np.ndarray  # (n,) "" when accepted
+
+    def cost(self, st: GoalValidationSettings) -> np.ndarray:
+        """How far over its threshold each candidate is (<= 1: accepted); colliding ones by depth."""
+        sim = np.isfinite(self.t_drift)
+        over = np.where(sim, np.maximum(self.t_drift / st.max_translation_drift,
+                                        self.r_drift / st.max_rotation_drift_deg),
+                        self.penetration / max(st.max_initial_penetration, 1e-6))
+        return np.where(np.isfinite(over), over, np.inf)
+
+
+def _simulate(sc: SimScene, target: str, candidates: np.ndarray, st: GoalValidationSettings) -> _Round:
+    """Initial-collision check, then the batched settle rollouts of the free candidates."""
+    m, d = sc.model, sc.data
+    qadr = _free_qpos_adr(sc, target)
+    n = len(candidates)
     mujoco.mj_resetData(m, d)
     penetration = np.zeros(n)
-    for i, T in enumerate(problem.candidates):
-        sc.set_object_pose(problem.target, T)
-        penetration[i] = max_penetration(sc, problem.target)
-    free = penetration <= st.max_initial_penetration
+    for i, T in enumerate(candidates):
+        sc.set_object_pose(target, T)
+        penetration[i] = max_penetration(sc, target)
+    idx = np.flatnonzero(penetration <= st.max_initial_penetration)
 
-    # 2. batched settle rollouts from rest
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    nstate = mujoco.mj_stateSize(m, spec)
-    idx = np.flatnonzero(free)
     end_T = np.full((n, 4, 4), np.nan)
     if len(idx):
-        states = np.empty((len(idx), nstate))
+        states = np.empty((len(idx), mujoco.mj_stateSize(m, spec)))
         for k, i in enumerate(idx):
             mujoco.mj_resetData(m, d)
-            sc.set_object_pose(problem.target, problem.candidates[i])
+            sc.set_object_pose(target, candidates[i])
             mujoco.mj_getState(m, d, states[k], spec)
         nstep = int(round(st.seconds / m.opt.timestep))
         datas = [mujoco.MjData(m) for _ in range(max(1, st.threads))]
@@ -177,41 +209,81 @@ def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResul
             q = final[k, 1 + qadr: 1 + qadr + 7]
             end_T[i] = make_T(R_from_quat_wxyz(q[3:] / np.linalg.norm(q[3:])), q[:3])
 
-    # 3. classify
     t_drift = np.full(n, np.inf)
     r_drift = np.full(n, np.inf)
     reason = np.array(["initial_collision"] * n, dtype=object)
     for i in idx:
-        t_drift[i], r_drift[i] = pose_error(problem.candidates[i], end_T[i])
-        drop = problem.candidates[i][2, 3] - end_T[i][2, 3]
+        t_drift[i], r_drift[i] = pose_error(candidates[i], end_T[i])
+        drop = candidates[i][2, 3] - end_T[i][2, 3]
         if t_drift[i] < st.max_translation_drift and r_drift[i] < st.max_rotation_drift_deg:
             reason[i] = ""
         elif drop > st.fell_off_drop or not np.all(np.isfinite(end_T[i])):
             reason[i] = "fell_off"
         else:
             reason[i] = "unstable"
+    return _Round(penetration, end_T, t_drift, r_drift, reason)
+
+
+def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResult:
+    """Rejects initial collisions, rolls out the rest in parallel, accepts low-drift candidates.
+
+    When a round accepts nothing, up to ``settings.refine_rounds`` more rounds of
+    ``n_candidates`` sample around that round's ``refine_elites`` best candidates.
+    """
+    t0 = time.perf_counter()
+    sc, st = problem.scene, problem.settings
+    m, d = sc.model, sc.data
+    rng = np.random.default_rng(st.seed + 1)
+    cands, src = problem.candidates, problem.source
+    all_c, all_src, rounds = [], [], []
+    sig_t, sig_r = st.sigma_translation, st.sigma_rotation_deg
+    for r in range(1 + max(0, st.refine_rounds)):
+        res = _simulate(sc, problem.target, cands, st)
+        all_c.append(cands)
+        all_src.append(src)
+        rounds.append(res)
+        if np.any(res.reason == "") or r == st.refine_rounds:
+            break
+        cost = res.cost(st)
+        elite = np.argsort(cost, kind="stable")[: max(1, st.refine_elites)]
+        elite = elite[np.isfinite(cost[elite])]
+        if len(elite) == 0:
+            break
+        sig_t, sig_r = sig_t * st.refine_shrink, sig_r * st.refine_shrink
+        cands, k = _perturb(cands[elite], st.n_candidates, sig_t, sig_r, rng)
+        src = src[elite][k]
+
+    C = np.concatenate(all_c)
+    source = np.concatenate(all_src)
+    reason = np.concatenate([x.reason for x in rounds])
+    t_drift = np.concatenate([x.t_drift for x in rounds])
+    r_drift = np.concatenate([x.r_drift for x in rounds])
+    end_T = np.concatenate([x.end_T for x in rounds])
+    n = len(C)
     accepted = np.flatnonzero(reason == "")
-    rejections = {r: int(np.sum(reason == r)) for r in REJECT_REASONS}
+    rejections = {k: int(np.sum(reason == k)) for k in REJECT_REASONS}
     elapsed = time.perf_counter() - t0
-    per = {"penetration": penetration, "translation_drift": t_drift, "rotation_drift": r_drift,
-           "reason": reason.tolist(), "source": problem.source}
+    per = {"penetration": np.concatenate([x.penetration for x in rounds]), "translation_drift": t_drift,
+           "rotation_drift": r_drift, "reason": reason.tolist(), "source": source,
+           "round": np.concatenate([np.full(len(c), i) for i, c in enumerate(all_c)])}
     if len(accepted) == 0:
         return GoalValidationResult(False, None, None, float("nan"), float("nan"), rejections, 0, n, -1,
-                                    seconds=elapsed, candidates_per_s=n / elapsed, per_candidate=per)
+                                    seconds=elapsed, candidates_per_s=n / elapsed, per_candidate=per,
+                                    rounds=len(rounds))
 
     # 4. nearest accepted candidate to the (first) estimate, in σ-normalised pose distance
     ref = problem.estimates[0]
     dist = []
     for i in accepted:
-        dt, dr = pose_error(ref, problem.candidates[i])
+        dt, dr = pose_error(ref, C[i])
         dist.append(dt / st.sigma_translation + dr / st.sigma_rotation_deg)
     best = int(accepted[int(np.argmin(dist))])
     mujoco.mj_resetData(m, d)
     sc.set_object_pose(problem.target, end_T[best])
     return GoalValidationResult(
-        True, end_T[best], problem.candidates[best].copy(), float(t_drift[best]), float(r_drift[best]),
+        True, end_T[best], C[best].copy(), float(t_drift[best]), float(r_drift[best]),
         rejections, int(len(accepted)), n, best, touching(sc, problem.target),
-        seconds=elapsed, candidates_per_s=n / elapsed, per_candidate=per,
+        seconds=elapsed, candidates_per_s=n / elapsed, per_candidate=per, rounds=len(rounds),
     )
 
 

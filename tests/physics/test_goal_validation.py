@@ -51,7 +51,9 @@ def test_floating_goal_falls_off(scene):
     goal = make_T(t=[0.2, 0.0, 0.25])  # beside the shelf, 25 cm up: drops to the table
     res = solve_goal_validation(build_goal_validation(scene, "target", [goal], SETTINGS))
     assert not res.ok
-    assert res.rejections["fell_off"] == SETTINGS.n_candidates
+    assert res.rejections["fell_off"] == res.n_candidates
+    assert res.rounds == 1 + SETTINGS.refine_rounds  # every refinement round tried, none accepted
+    assert res.n_candidates == SETTINGS.n_candidates * res.rounds
     assert "fell_off" in res.reason
 
 
@@ -59,14 +61,14 @@ def test_penetrating_goal_is_initial_collision(scene):
     goal = make_T(t=[0.0, 0.0, 0.06])  # half inside the shelf
     res = solve_goal_validation(build_goal_validation(scene, "target", [goal], SETTINGS))
     assert not res.ok
-    assert res.rejections["initial_collision"] == SETTINGS.n_candidates
+    assert res.rejections["initial_collision"] == res.n_candidates
 
 
 def test_tilted_goal_on_edge_is_unstable(scene):
     goal = make_T(rot_x(np.radians(40)), [0.0, 0.09, 0.13])  # tipped over the shelf edge
     res = solve_goal_validation(build_goal_validation(scene, "target", [goal],
                                 GoalValidationSettings(n_candidates=4, sigma_translation=1e-4, sigma_rotation_deg=0.1)))
-    assert res.rejections["unstable"] + res.rejections["fell_off"] + res.rejections["initial_collision"] == 4
+    assert res.rejections["unstable"] + res.rejections["fell_off"] + res.rejections["initial_collision"] == res.n_candidates
     assert not res.ok
 
 
@@ -78,3 +80,15 @@ def test_estimates_are_included_and_alternatives_used(scene):
     np.testing.assert_allclose(prob.candidates[1], good)
     res = solve_goal_validation(prob)
     assert res.ok and prob.source[res.chosen] == 1
+
+
+def test_refinement_rounds_recover_a_shallowly_penetrating_goal(scene):
+    goal = make_T(t=[0.02, 0.0, 0.1 - 0.009])  # 9 mm into the shelf top: 3 sigma of the first round
+    single = solve_goal_validation(build_goal_validation(
+        scene, "target", [goal], GoalValidationSettings(**{**SETTINGS.__dict__, "refine_rounds": 0})))
+    assert not single.ok and single.rejections["initial_collision"] == SETTINGS.n_candidates
+    res = solve_goal_validation(build_goal_validation(scene, "target", [goal], SETTINGS))
+    assert res.ok and res.rounds > 1
+    assert res.per_candidate["round"][res.chosen] == res.rounds - 1
+    assert abs(res.T_validated[2, 3] - 0.1) < 0.002  # settled on the shelf top
+    assert np.linalg.norm(res.T_validated[:2, 3] - goal[:2, 3]) < 0.02  # and near the estimate
