@@ -22,6 +22,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
 
 from ..assets.asset import Asset
 from ..evaluation.functional import FunctionalResult, contacts_from_rollout, functional_score
@@ -32,6 +34,66 @@ from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator,
                            initial_mean)
 
 METHODS = ("ours", "direct", "geometric")
+
+# Fingertip contact regions that the paper's grasp descriptions name (``edit.prompts.GRASP_DESCRIPTIONS``:
+# the proposer's "contact region"), finger 0 thumb .. 4 little -> region names of the asset's annotations.
+# Only what the text says: "index finger on the trigger", "index finger pressing the pump button",
+# "thumb on one side, the index and middle fingers around the opposite side" of the stem, "all four
+# fingers wrapping around the cup body, and the thumb on the opposite side", "the other fingers around
+# the grip". Fingers not named touch the object where the perceived human fingertip is nearest.
+DESCRIBED_CONTACTS: dict[str, dict[int, tuple[str, ...]]] = {
+    "power_drill": {1: ("trigger",), 2: ("handle",), 3: ("handle",), 4: ("handle",)},
+    "trigger_sprayer": {1: ("trigger",)},
+    "spray_bottle": {1: ("pump_button",)},
+    "wine_glass": {0: ("stem",), 1: ("stem",), 2: ("stem",)},
+    "paper_cup": {0: ("body",), 1: ("body",), 2: ("body",), 3: ("body",), 4: ("body",)},
+}
+# A named region is used only when its surface is within this of the perceived fingertip [m].
+SNAP_MAX = 0.04
+# Surface samples of the object used for contact prediction.
+N_SURFACE = 20000
+REGION_TOL = 0.001
+
+
+def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray,
+                       category: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Fingertip contact points and outward normals on the object's surface (world frame).
+
+    Each perceived human fingertip is projected onto the object's surface (nearest of
+    ``N_SURFACE`` area-uniform samples of the visual mesh, with its face normal); a
+    finger whose contact region the category's grasp description names
+    (``DESCRIBED_CONTACTS``) is projected onto that region's part of the surface instead,
+    when it lies within ``SNAP_MAX`` of the fingertip.
+
+    Args:
+        asset: the object (visual meshes and annotations in its frame).
+        T_wo: ``(4, 4)`` object pose.
+        tips_w: ``(5, 3)`` human fingertips [m], thumb..little.
+        category: grasp category, or ``None`` for geometry only.
+
+    Returns:
+        ``(contacts_w (5, 3) [m], normals_w (5, 3))``.
+    """
+    mesh = trimesh.util.concatenate([p.mesh for p in asset.visual])
+    pts, face = trimesh.sample.sample_surface(mesh, N_SURFACE, seed=0)
+    nrm = mesh.face_normals[face]
+    tips_o = (np.asarray(tips_w, float) - T_wo[:3, 3]) @ T_wo[:3, :3]
+    _, idx = cKDTree(pts).query(tips_o)
+    c_o, n_o = pts[idx].copy(), nrm[idx].copy()
+    named = DESCRIBED_CONTACTS.get(category or "", {})
+    for f, regions in named.items():
+        regions = [r for r in regions if r in asset.annotations.regions]
+        if not regions:
+            continue
+        on = np.min([asset.annotations.regions[r].distance(pts) for r in regions], axis=0) <= REGION_TOL
+        if not on.any():
+            continue
+        cand = np.flatnonzero(on)
+        dist = np.linalg.norm(pts[cand] - tips_o[f], axis=1)
+        k = int(np.argmin(dist))
+        if dist[k] <= SNAP_MAX:
+            c_o[f], n_o[f] = pts[cand[k]], nrm[cand[k]]
+    return c_o @ T_wo[:3, :3].T + T_wo[:3, 3], n_o @ T_wo[:3, :3].T
 
 
 @dataclass
@@ -115,7 +177,8 @@ def geometric_candidates(sim: GraspSimulator, asset: Asset, T_wo: np.ndarray, n:
 
 def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: np.ndarray | None,
                    method: str = "ours", cfg: GraspSearchConfig = GraspSearchConfig(),
-                   rng: np.random.Generator | None = None, sim: GraspSimulator | None = None) -> GraspValidation:
+                   rng: np.random.Generator | None = None, sim: GraspSimulator | None = None,
+                   category: str | None = None) -> GraspValidation:
     """Validates a grasp of ``asset`` at ``T_wo`` with one of ``METHODS``.
 
     Args:
@@ -126,6 +189,8 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
         cfg: search settings (``geometric`` uses ``n_envs * n_iters`` candidates).
         rng: random source.
         sim: a prebuilt simulator of this object (built when not given).
+        category: grasp category; its described contact regions steer the fingertip
+            contact targets (``predicted_contacts``) of ``ours`` and ``direct``.
 
     Returns:
         ``GraspValidation``.
@@ -155,7 +220,8 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
         raise ValueError("joints_w: (21, 3) human joints are needed for methods 'ours' and 'direct'")
     J = np.asarray(joints_w, dtype=float)
     ret = retarget(hand, HandKeypoints(J))
-    target = GraspTarget(ret, J[TIP_IDX])
+    contacts_w, normals_w = predicted_contacts(asset, T_wo, J[TIP_IDX], category)
+    target = GraspTarget(ret, J[TIP_IDX], contacts_w=contacts_w, contact_normals_w=normals_w)
     if method == "direct":
         o = sim.rollout(initial_mean(sim, target, cfg), target, cfg)
         res = _summarize([o], time.perf_counter() - t0)

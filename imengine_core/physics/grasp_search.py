@@ -63,7 +63,7 @@ from ..assets.asset import Asset
 from ..geometry.camera import Camera
 from ..geometry.se3 import inv_T, make_T, rotation_angle
 from ..sim.scene import SceneLayout, SceneObject, Table, build_spec
-from ..trajectory.retarget import TIP_IDX, RetargetResult
+from ..trajectory.retarget import TIP_IDX, RetargetResult, fingertip_ik
 from ..trajectory.shadow_hand import ShadowHand, set_wrist
 
 HAND_PREFIX = "hand/"
@@ -87,6 +87,10 @@ class GraspSearchConfig:
     sigma_dq: float = 0.1
     anneal: float = 0.8
     dq0: float = 0.35
+    pre_gap: float = 0.012
+    seek_rate: float = 3.0
+    seek_max: float = 1.2
+    squeeze_depth: float = 0.015
     close_s: float = 0.4
     hold_s: float = 0.15
     lift_height: float = 0.2
@@ -111,6 +115,9 @@ class GraspTarget:
         retarget: the retargeted wrist pose and joints.
         human_tips_w: ``(5, 3)`` human fingertips [m], thumb..little.
         contacts_w: optional ``(5, 3)`` predicted fingertip contact points [m].
+        contact_normals_w: optional ``(5, 3)`` outward unit surface normals at ``contacts_w``;
+            with them the search starts from fingertip-targeted pre-grasp and closing joints
+            (``initial_mean``).
         camera: optional camera for ``r_2D``.
         tips_2d: optional ``(5, 2)`` 2D fingertip keypoints [px] for ``r_2D``.
     """
@@ -118,6 +125,7 @@ class GraspTarget:
     retarget: RetargetResult
     human_tips_w: np.ndarray
     contacts_w: np.ndarray | None = None
+    contact_normals_w: np.ndarray | None = None
     camera: Camera | None = None
     tips_2d: np.ndarray | None = None
 
@@ -246,6 +254,10 @@ class GraspSimulator:
         tip_bodies = [m.body(HAND_PREFIX + b).id for b in hand.tip_bodies]
         self.geom_tip = np.array([tip_bodies.index(m.geom_bodyid[g]) if m.geom_bodyid[g] in tip_bodies else -1
                                   for g in range(m.ngeom)])
+        # Finger links that move with the finger's joints (not the palm-fixed metacarpal or base).
+        links = ("knuckle", "proximal", "middle", "distal", "hub")
+        self.geom_outer = np.array([n.startswith(p) and fmap.get(n[len(p):len(p) + 2], PALM) != PALM
+                                    and n[len(p) + 2:] in links for n in body_names])
         self.tip_site = np.array([m.site(f"{p}kp{i:02d}").id for i in TIP_IDX])
         self._local = threading.local()
 
@@ -322,6 +334,49 @@ class GraspSimulator:
 
     hand_chunk = 10
 
+    def _tips_touching(self, d: mujoco.MjData, tol: float) -> np.ndarray:
+        """``(5,)`` bool: fingertip (distal) geoms within ``tol`` [m] of the object."""
+        out = np.zeros(5, bool)
+        for c in d.contact[:d.ncon]:
+            if c.dist > tol:
+                continue
+            g1, g2 = c.geom1, c.geom2
+            if self.geom_object[g1]:
+                g1, g2 = g2, g1
+            if self.geom_object[g2] and self.geom_tip[g1] >= 0:
+                out[self.geom_tip[g1]] = True
+        return out
+
+    def _close(self, d: mujoco.MjData, q_pre: np.ndarray, q_post: np.ndarray, cfg: GraspSearchConfig) -> np.ndarray:
+        """Closes the hand: servo targets ramp ``q_pre → q_post`` over ``close_s``, then hold ``hold_s``.
+
+        Guarded closing: a finger whose fingertip does not touch the object keeps closing
+        beyond ``q_post`` along its closing directions at ``seek_rate`` [rad/s] (up to
+        ``seek_max`` [rad] and the joint limits) until the tip touches, then holds; fingers
+        already touching are not changed. This is how a position-controlled hand closes until
+        contact; it differs from the paper's fixed ``Δq`` rollout, which leaves a fingertip
+        that the perturbed ``Δq`` stops short of the surface without contact.
+
+        Returns:
+            The final servo targets ``(nq,)`` [rad] (the grasp's ``q_post``).
+        """
+        h, m = self.hand, self.model
+        dt = m.opt.timestep * self.hand_chunk
+        n_close = max(1, int(round(cfg.close_s / dt)))
+        n_hold = max(1, int(round(cfg.hold_s / dt)))
+        extra = np.zeros(5)
+        js = (h.closing_dir != 0) & ~h.coupled
+        target = q_post
+        for k in range(n_close + n_hold):
+            base = q_pre + min(1.0, (k + 1) / n_close) * (q_post - q_pre)
+            if cfg.seek_rate > 0 and k >= n_close // 2:
+                touch = self._tips_touching(d, cfg.contact_dist)
+                extra = np.where(touch, extra, np.minimum(extra + cfg.seek_rate * dt, cfg.seek_max))
+            target = h.couple(base + np.where(js, h.closing_dir * extra[h.finger_of_joint], 0.0))
+            self._set_ctrl(d, target)
+            mujoco.mj_step(m, d, nstep=self.hand_chunk)
+        return target
+
     def rollout(self, x: np.ndarray, target: GraspTarget, cfg: GraspSearchConfig) -> Rollout:
         """Simulates one candidate and scores it (see the module docstring)."""
         m, d, h = self.model, self._data(), self.hand
@@ -342,8 +397,7 @@ class GraspSimulator:
         pts, fing = np.zeros((0, 3)), np.zeros(0, int)
         T_wo = self.T_wo0.copy()
         if C:
-            self._run(d, cfg.close_s, ctrl_fn=lambda s: q_pre + s * (q_post - q_pre))
-            self._run(d, cfg.hold_s, ctrl_fn=lambda s: q_post)
+            q_post = self._close(d, q_pre, q_post, cfg)
             tips_w = d.site_xpos[self.tip_site].copy()
             for k in range(cfg.n_waypoints):
                 a = T_root.copy()
@@ -514,18 +568,114 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     return T, q
 
 
+def _pregrasp_conflicts(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> tuple[set[int], bool, bool]:
+    """What penetrates deeper than ``tol`` [m] with the hand teleported: ``(fingers, back, table)``.
+
+    ``fingers``: fingers (0 thumb .. 4 little) with a moving link (``geom_outer``) in the
+    object, plus the thumb when it is inside another finger; ``back``: the palm, a metacarpal
+    or the thumb base is in the object (backing a fingertip off cannot free it);
+    ``table``: a hand geom is in the table.
+    """
+    fingers, back, table = set(), False, False
+    for c in d.contact[:d.ncon]:
+        if -c.dist <= tol:
+            continue
+        g1, g2 = int(c.geom1), int(c.geom2)
+        h1, h2 = sim.geom_hand[g1], sim.geom_hand[g2]
+        if h1 and h2:
+            f1, f2 = sim.geom_finger[g1], sim.geom_finger[g2]
+            if THUMB in (f1, f2) and f1 != f2:
+                fingers.add(THUMB)
+            continue
+        if h1 == h2:
+            continue
+        g, other = (g1, g2) if h1 else (g2, g1)
+        if not sim.geom_object[other]:
+            table = True
+        elif sim.geom_outer[g]:
+            fingers.add(int(sim.geom_finger[g]))
+        else:
+            back = True
+    return fingers, back, table
+
+
+def contact_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q0: np.ndarray, contacts_w: np.ndarray,
+                     normals_w: np.ndarray, gap: float, tol: float, tip_weights: np.ndarray,
+                     step_gap: float = 0.004, max_gap: float = 0.05, step_back: float = 0.004,
+                     max_steps: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """A collision-free pre-grasp with every fingertip in front of its contact point.
+
+    Each fingertip is placed (``fingertip_ik`` at the wrist pose) ``gap_f`` [m] outside its
+    contact along the surface normal, ``gap_f = gap`` to start with. While a finger's moving
+    links penetrate the object deeper than ``tol`` [m] (or the thumb another finger), its
+    gap grows by ``step_gap`` (up to ``max_gap``) and the fingers are solved again, so a
+    finger backs off along its approach line rather than opening towards the back of the
+    hand; a penetrating palm, metacarpal or thumb base (or a finger already at ``max_gap``) moves
+    the wrist back by ``step_back`` along the palm normal; a hand geom in the table raises
+    the wrist by ``step_back``.
+
+    Returns:
+        ``(T_wr_pre, q_pre)``: the first collision-free pre-grasp, or the last one tried.
+    """
+    h = sim.hand
+    d = sim._data()
+    T = np.array(T_wr, dtype=float)
+    gaps = np.full(5, gap)
+    q = h.couple(q0)
+    for _ in range(max_steps):
+        q = fingertip_ik(h, T, contacts_w + gaps[:, None] * normals_w, q, tip_weights=tip_weights)
+        pregrasp_penetration(sim, T, q)
+        fingers, back, table = _pregrasp_conflicts(sim, d, tol)
+        if not fingers and not back and not table:
+            break
+        for f in fingers:
+            back |= gaps[f] >= max_gap
+            gaps[f] = min(gaps[f] + step_gap, max_gap)
+        if back:
+            T[:3, 3] += step_back * T[:3, 1]
+        if table:
+            T[2, 3] += step_back
+    return T, q
+
+
+PREGRASP_MODE = 'joint'
+
+
 def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig) -> np.ndarray:
     """Search mean from the retarget.
 
-    The pre-grasp is the retargeted grasp made collision-free
-    (``collision_free_pregrasp``); the closing delta takes every closing joint back
-    to its retargeted angle and ``dq0`` [rad] beyond it (the squeeze that holds the
-    object once the fingers meet it).
+    With predicted contacts and their normals (``GraspTarget.contact_normals_w``), each
+    finger is placed and closed onto its own contact point: the pre-grasp joints put the
+    fingertips ``pre_gap`` [m] outside their contacts along the surface normals at the
+    retargeted wrist, made collision-free by backing fingers off along their normals
+    (``contact_pregrasp``); the closed joints put the fingertips ``squeeze_depth``
+    [m] inside the surface (the squeeze that holds the object once the pads meet it) with
+    the sideways joints (abduction, thumb rotation) held, so closing moves every
+    fingertip along its contact normal rather than towards the palm. The thumb is placed
+    like the other fingers, so it opposes them where the human thumb did.
+
+    Without contacts: the retargeted grasp made collision-free, closing every closing
+    joint back to its retargeted angle and ``dq0`` [rad] beyond it.
     """
-    ret = target.retarget
+    ret, h = target.retarget, sim.hand
+    if target.contacts_w is not None and target.contact_normals_w is not None:
+        c = np.asarray(target.contacts_w, float)
+        n = np.asarray(target.contact_normals_w, float)
+        w = np.asarray(cfg.tip_weights, float)
+        if PREGRASP_MODE == "contact":
+            T_pre, q_pre = contact_pregrasp(sim, ret.T_wr, ret.q, c, n, cfg.pre_gap, cfg.penetration_tol, w)
+        else:
+            q_open = fingertip_ik(h, ret.T_wr, c + cfg.pre_gap * n, ret.q, tip_weights=w)
+            T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, q_open, cfg.penetration_tol)
+        q_start = np.where(h.closing_dir != 0, ret.q, q_pre)
+        q_close = fingertip_ik(h, T_pre, c - cfg.squeeze_depth * n, q_start, movable=h.closing_dir != 0,
+                               tip_weights=w)
+        dq = np.where(h.closing_dir != 0, q_close - q_pre, 0.0)
+        dq[h.coupled] = 0.0
+        return sim.vector(T_pre, q_pre, dq)
     T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, ret.q, cfg.penetration_tol)
-    dq = np.where(sim.hand.closing_dir != 0, sim.hand.closing_dir * cfg.dq0 + (ret.q - q_pre), 0.0)
-    dq[sim.hand.coupled] = 0.0
+    dq = np.where(h.closing_dir != 0, h.closing_dir * cfg.dq0 + (ret.q - q_pre), 0.0)
+    dq[h.coupled] = 0.0
     return sim.vector(T_pre, q_pre, dq)
 
 

@@ -144,3 +144,47 @@ def retarget(hand: ShadowHand, kp: HandKeypoints, reg: float = 1e-3, q0: np.ndar
     kw = hand.keypoints_w(T_wr, q)
     err = np.linalg.norm(kw - J, axis=1)
     return RetargetResult(T_wr=T_wr, q=q, keypoints_w=kw, errors=err, tip_errors=err[TIP_IDX], cost=float(sol.cost))
+
+
+def fingertip_ik(hand: ShadowHand, T_wr: np.ndarray, tips_w: np.ndarray, q0: np.ndarray,
+                 movable: np.ndarray | None = None, tip_weights: np.ndarray | None = None,
+                 reg: float = 2e-3) -> np.ndarray:
+    """Joints that put the five fingertips on targets with the wrist held at ``T_wr``.
+
+    ``scipy.optimize.least_squares`` over the movable, non-coupled joints (box bounds =
+    joint limits) on the weighted fingertip errors, with a small pull (``reg`` [m/rad])
+    towards ``q0``; the fingers are independent kinematic chains, so one solve places
+    every finger.
+
+    Args:
+        hand: the robot hand.
+        T_wr: ``(4, 4)`` wrist (palm) pose in the world.
+        tips_w: ``(5, 3)`` fingertip targets [m], thumb..little.
+        q0: ``(nq,)`` initial joints [rad]; joints not movable keep their value.
+        movable: ``(nq,)`` bool, the joints the solve may change (default: all).
+        tip_weights: ``(5,)`` weights of the fingertip errors (default 1).
+
+    Returns:
+        ``(nq,)`` joints [rad] within limits, tendon-coupled joints following their source.
+    """
+    tips_w = np.asarray(tips_w, dtype=float)
+    if tips_w.shape != (5, 3):
+        raise ValueError(f"tips_w must be (5, 3), got {tips_w.shape}")
+    q0 = hand.couple(q0)
+    free = ~hand.coupled & (np.ones(hand.nq, bool) if movable is None else np.asarray(movable, bool))
+    w = np.sqrt(np.ones(5) if tip_weights is None else np.asarray(tip_weights, float))[:, None]
+    tips_r = (tips_w - T_wr[:3, 3]) @ T_wr[:3, :3]
+
+    def full(x):
+        q = q0.copy()
+        q[free] = x
+        return hand.couple(q)
+
+    def residual(x):
+        q = full(x)
+        return np.concatenate([((hand.keypoints_r(q)[TIP_IDX] - tips_r) * w).ravel(), reg * (q[free] - q0[free])])
+
+    lo, hi = hand.q_lower[free], hand.q_upper[free]
+    x0 = np.clip(q0[free], lo + 1e-9, hi - 1e-9)
+    sol = least_squares(residual, x0, bounds=(lo, hi), x_scale=1.0, max_nfev=200)
+    return full(sol.x)
