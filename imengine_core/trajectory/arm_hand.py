@@ -1,0 +1,811 @@
+"""xArm7 with the ShadowHand mounted: arm-hand grasp rollouts (grasp synthesis, stage (d)).
+
+A validated grasp of the floating hand (wrist/palm pose ``T_wr``, joints ``q_pre`` and
+``q_post``, ``physics.grasp_search``) becomes an executed arm-hand trajectory:
+
+1. Scene (``build_arm_hand_scene``): the object on the table, the xArm7 (``robots.load_xarm7``)
+   at a base pose ``T_wb`` with its parallel gripper removed, and the ShadowHand attached at
+   the flange with ``MjSpec.attach``. The hand's mocap wrist is dropped: its root body
+   (``hand mount``, the forearm's base) becomes a child of ``link7`` at the fixed mount
+   transform ``T_FLANGE_ROOT`` (identity: the forearm's axis is the flange's z axis, its base
+   on the flange face, so the palm frame sits 0.29 m past the flange). The two wrist hinges
+   stay locked at zero by the hand model's joint equalities (their servos are held at 0).
+2. Plan (``plan_arm_hand``): mink differential IK (QP solver daqp) of the palm frame along
+   home -> stand-off (``standoff`` [m] back along the palm normal, the approach direction)
+   -> pre-grasp ``T_wr`` -> 0.2 m straight lift, chain-seeded, under joint limits
+   (``mink.ConfigurationLimit``) and collision avoidance (``mink.CollisionAvoidanceLimit``):
+   arm links against table and object everywhere; the whole hand against table and object
+   on the way to the stand-off; forearm and wrist against the table on the final approach
+   (the pre-grasp is by construction within millimetres of the object); only the arm joints
+   move (``mink.DofFreezingTask`` on every other dof).
+3. Timing: ``timing.time_parameterize`` (Ruckig, rest to rest per waypoint, a fraction
+   ``speed`` of the xArm7's velocity/acceleration/jerk limits); Ruckig's
+   ``intermediate_positions`` is never used.
+4. Replay (``replay_arm_hand``) in MuJoCo with the arm's position actuators tracking the
+   trajectory and the hand's position servos driven: an opened pre-shape during the approach
+   (``preshape_open`` [rad] against each joint's closing direction), ``q_pre`` at the
+   pre-grasp, a ramp to ``q_post`` (close), hold, lift, hold. Reported: the object's lift
+   height, and whether the approach disturbed it before the fingers closed (object moved more
+   than ``disturb_pos_tol`` / ``disturb_rot_tol_deg`` by the time the close starts).
+
+``plan_arm_hand_grasp`` tries base placements behind the forearm (``candidate_bases``) until
+one plans and lifts. Deliberate difference from the paper: it falls back to another base
+placement, not to cuRobo, when the IK approach fails or disturbs the object (cuRobo needs a
+CUDA GPU).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import mink
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from ..assets.asset import Asset
+from ..errors import AssetError, ImEngineError
+from ..geometry.se3 import inv_T, make_T, quat_wxyz_from_R, rot_z
+from ..sim.scene import SceneLayout, SceneObject, SimScene, Table, build_spec, compile_scene
+from .robots import RobotModel, load_xarm7
+from .shadow_hand import ShadowHand, load_shadow_hand
+from .timing import TimedTrajectory, time_parameterize
+
+ROBOT_PREFIX = "robot/"
+HAND_PREFIX = "hand/"
+OBJECT = "object"
+PALM_SITE = "grasp_palm"
+FLANGE_BODY = "link7"
+# Hand root (forearm base) in the flange frame: forearm axis = flange z, base on the flange face.
+T_FLANGE_ROOT = np.eye(4)
+# Bodies of the hand that touch the arm's last links by construction of the mount.
+_MOUNT_BODIES = ("hand mount", "forearm", "wrist")
+_MOUNT_ARM_LINKS = ("link5", "link6", "link7")
+# Hand bodies checked against the table on the final approach (see the module docstring).
+_FOREARM_BODIES = ("forearm", "wrist")
+# Arm home with the hand mounted: upper arm raised, forearm and hand pointing forward and
+# down at about 45 deg, the palm ~0.4 m above the table (the gripper home of ``robots`` would
+# put the 0.4 m long hand into the table).
+ARM_HAND_HOME = np.array([0.0, -0.6, 0.0, 1.2, 0.0, 0.9, 0.0])
+PHASES = ("home", "free", "approach", "grasp", "lift")
+# Stiffness factor of the arm's position servos in this scene (damping scaled by its square
+# root). Deliberate change to the robot model's gains, which are sized for the light gripper:
+# with the ShadowHand squeezing an object 0.3 m past the flange they let the palm yield by
+# ~13 mm during the close (measured on the spray bottle: the object then slipped out at
+# 0.03 m lift, while 3x and 10x stiffer servos lifted it 0.22 m like the floating hand).
+ARM_SERVO_SCALE = 5.0
+
+
+@dataclass(frozen=True)
+class HandGrasp:
+    """A validated floating-hand grasp.
+
+    Attributes:
+        T_wr: ``(4, 4)`` wrist (palm) frame of the pre-grasp in the world (``ShadowHand`` frame ``r``).
+        q_pre: ``(nq,)`` pre-grasp hand joints [rad].
+        q_post: ``(nq,)`` closed hand joints [rad].
+    """
+
+    T_wr: np.ndarray
+    q_pre: np.ndarray
+    q_post: np.ndarray
+
+    @classmethod
+    def from_rollout(cls, rollout) -> "HandGrasp":
+        """From a ``physics.grasp_search.Rollout`` (or anything with ``T_wr``, ``q_pre``, ``q_post``)."""
+        return cls(np.asarray(rollout.T_wr, float), np.asarray(rollout.q_pre, float),
+                   np.asarray(rollout.q_post, float))
+
+
+@dataclass(frozen=True)
+class ArmHandSettings:
+    """Plan, timing and replay knobs (lengths [m], angles [deg] unless noted, times [s]).
+
+    Attributes:
+        standoff: stand-off distance back along the palm normal before the final approach.
+        free_step, free_step_rot_deg: waypoint spacing from home to the stand-off.
+        step, step_rot_deg: waypoint spacing of the final approach.
+        lift: straight lift height; lift_waypoints: its number of waypoints.
+        pos_tol, rot_tol_deg: IK tolerance of the approach, pre-grasp and lift waypoints.
+        free_pos_tol, free_rot_tol_deg: IK tolerance of the waypoints before the stand-off.
+        max_iters: IK iterations per waypoint.
+        ik_dt: integration step of each IK velocity.
+        arm_min_distance: closest allowed distance between arm links and table/object.
+        hand_min_distance: closest allowed distance between hand and table/object before the stand-off.
+        detection_distance: distance at which the collision limits become active.
+        speed: fraction of the arm's velocity, acceleration and jerk limits used by Ruckig.
+        dt: trajectory sampling period.
+        preshape_open: [rad] the fingers' opening against their closing direction while approaching.
+        preshape_s: time to go from the approach pre-shape to ``q_pre`` at the pre-grasp.
+        close_s: time of the ramp ``q_pre -> q_post``; hold_s: hold before lifting.
+        final_hold_s: hold at the top of the lift before the lift is measured.
+        lift_min: the lift threshold.
+        disturb_pos_tol, disturb_rot_tol_deg: object motion by the start of the close that counts as
+            disturbed.
+        base_distances: horizontal distances of candidate bases behind the flange.
+        base_yaws_deg: turns of the base direction about the flange (0 first).
+        max_bases: base placements tried.
+    """
+
+    standoff: float = 0.12
+    free_step: float = 0.04
+    free_step_rot_deg: float = 10.0
+    step: float = 0.01
+    step_rot_deg: float = 3.0
+    lift: float = 0.2
+    lift_waypoints: int = 10
+    pos_tol: float = 2e-3
+    rot_tol_deg: float = 2.0
+    free_pos_tol: float = 0.02
+    free_rot_tol_deg: float = 10.0
+    max_iters: int = 200
+    ik_dt: float = 0.2
+    arm_min_distance: float = 0.01
+    hand_min_distance: float = 0.005
+    detection_distance: float = 0.05
+    speed: float = 0.5
+    dt: float = 0.02
+    preshape_open: float = 0.3
+    preshape_s: float = 0.3
+    close_s: float = 0.4
+    hold_s: float = 0.3
+    final_hold_s: float = 0.5
+    lift_min: float = 0.15
+    disturb_pos_tol: float = 0.005
+    disturb_rot_tol_deg: float = 5.0
+    base_distances: tuple = (0.3, 0.4, 0.2)
+    base_yaws_deg: tuple = (0.0, 30.0, -30.0)
+    max_bases: int = 4
+
+
+# ----------------------------------------------------------------------------- scene
+
+
+@dataclass
+class ArmHandScene:
+    """The compiled scene with the arm and hand, and the indices the planner and replay need.
+
+    Attributes:
+        scene: the compiled scene.
+        robot, hand: the models.
+        T_wb: ``(4, 4)`` arm base pose.
+        arm_qadr, arm_dofadr, arm_act: ``(7,)`` arm joint qpos/dof addresses and actuator ids.
+        hand_qadr, hand_dofadr: ``(nq,)`` addresses of the hand's grasp joints (``hand.finger_joints``).
+        hand_act: ``(na,)`` the hand's actuator ids; hand_act_q: ``(na,)`` index into ``q`` of each
+            actuator's joint, -1 for the locked wrist hinges (held at 0).
+        palm_site: the site at the palm (wrist) frame ``r``.
+        obj_body, obj_qadr: the object's body id and free-joint qpos address.
+        geoms: collision geom ids by group: ``arm``, ``hand``, ``forearm``, ``table``, ``object``.
+        T_flange_r: ``(4, 4)`` palm frame in the flange frame.
+    """
+
+    scene: SimScene
+    robot: RobotModel
+    hand: ShadowHand
+    T_wb: np.ndarray
+    arm_qadr: np.ndarray
+    arm_dofadr: np.ndarray
+    arm_act: np.ndarray
+    hand_qadr: np.ndarray
+    hand_dofadr: np.ndarray
+    hand_act: np.ndarray
+    hand_act_q: np.ndarray
+    palm_site: int
+    obj_body: int
+    obj_qadr: int
+    geoms: dict[str, list[int]]
+    T_flange_r: np.ndarray
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.scene.model
+
+    def hand_ctrl(self, q: np.ndarray) -> np.ndarray:
+        """``(na,)`` hand servo targets for hand joints ``q (nq,)`` (wrist hinges 0)."""
+        return np.where(self.hand_act_q >= 0, np.asarray(q)[np.maximum(self.hand_act_q, 0)], 0.0)
+
+    def palm_pose(self, data: mujoco.MjData) -> np.ndarray:
+        """``T_wr`` of the palm site in ``data`` (after kinematics)."""
+        return make_T(data.site_xmat[self.palm_site].reshape(3, 3), data.site_xpos[self.palm_site])
+
+    def set_state(self, data: mujoco.MjData, q_arm: np.ndarray, q_hand: np.ndarray,
+                  T_wo: np.ndarray | None = None) -> None:
+        """Arm and hand joints (and their servo targets), optionally the object pose, at rest; ``mj_forward``."""
+        data.qpos[self.arm_qadr] = q_arm
+        data.qvel[self.arm_dofadr] = 0.0
+        data.ctrl[self.arm_act] = q_arm
+        data.qpos[self.hand_qadr] = q_hand
+        data.qvel[self.hand_dofadr] = 0.0
+        data.ctrl[self.hand_act] = self.hand_ctrl(q_hand)
+        if T_wo is not None:
+            data.qpos[self.obj_qadr:self.obj_qadr + 3] = T_wo[:3, 3]
+            data.qpos[self.obj_qadr + 3:self.obj_qadr + 7] = quat_wxyz_from_R(T_wo[:3, :3])
+        mujoco.mj_forward(self.model, data)
+
+
+def _arm_spec_without_gripper(robot: RobotModel) -> mujoco.MjSpec:
+    """The robot's ``MjSpec`` with its gripper removed (the ShadowHand replaces it).
+
+    Menagerie ships the arm alone as ``xarm7_nohand.xml`` next to ``xarm7.xml``; the fallback
+    model's gripper (finger bodies, palm box, gripper actuator) is deleted from the spec.
+    """
+    if robot.source == "menagerie":
+        bare = robot.xml_path.parent / "xarm7_nohand.xml"
+        if not bare.is_file():
+            raise AssetError(f"Menagerie xArm7 at {robot.xml_path.parent} has no xarm7_nohand.xml")
+        return mujoco.MjSpec.from_file(str(bare))
+    spec = robot.spec()
+    for a in list(spec.actuators):
+        if a.name == robot.gripper_actuator:
+            spec.delete(a)
+    for b in robot.finger_bodies:
+        spec.delete(spec.body(b))
+    for g in list(spec.body(FLANGE_BODY).geoms):
+        if g.name == "palm_col":
+            spec.delete(g)
+    return spec
+
+
+def build_arm_hand_scene(
+    asset: Asset, T_wo: np.ndarray, T_wb: np.ndarray, robot: RobotModel | None = None,
+    hand: ShadowHand | None = None, timestep: float = 0.002, servo_scale: float = ARM_SERVO_SCALE,
+) -> ArmHandScene:
+    """Compiles the object at ``T_wo`` on the table with the xArm7 at ``T_wb`` and the hand at its flange.
+
+    Args:
+        asset: the object (named ``object`` in the scene).
+        T_wo: ``(4, 4)`` object pose.
+        T_wb: ``(4, 4)`` arm base pose (on the table top, z = 0).
+        robot: the arm (default ``load_xarm7()``).
+        hand: the hand (default ``load_shadow_hand()``).
+        timestep: physics step [s] (the grasp search's).
+        servo_scale: stiffness factor of the arm's position servos (see ``ARM_SERVO_SCALE``).
+
+    Returns:
+        The ``ArmHandScene``; its data has the arm at ``ARM_HAND_HOME``, the hand at zero.
+    """
+    robot = load_xarm7() if robot is None else robot
+    hand = load_shadow_hand() if hand is None else hand
+    T_wo, T_wb = np.asarray(T_wo, float), np.asarray(T_wb, float)
+    layout = SceneLayout(objects=[SceneObject(OBJECT, asset, T_wo)], table=Table(), timestep=timestep)
+    spec = build_spec(layout, offscreen=(640, 480))
+    frame = spec.worldbody.add_frame(pos=T_wb[:3, 3].tolist(), quat=quat_wxyz_from_R(T_wb[:3, :3]).tolist())
+    spec.attach(_arm_spec_without_gripper(robot), prefix=ROBOT_PREFIX, frame=frame)
+    arm_acts = {ROBOT_PREFIX + a for a in robot.arm_actuators}
+    for a in spec.actuators:
+        if a.name in arm_acts:
+            a.gainprm[0] *= servo_scale
+            a.biasprm[1] *= servo_scale
+            a.biasprm[2] *= np.sqrt(servo_scale)
+    hspec = hand.spec.copy()
+    root = hspec.body(hand.root_body)
+    root.mocap = False
+    root.pos, root.quat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
+    T_root_r = hand.T_root_r
+    hspec.body(hand.palm_body).add_site(name=hand.prefix + PALM_SITE, pos=[0.0, 0.0, 0.0], size=[0.005, 0, 0],
+                                        group=5)
+    flange = spec.body(ROBOT_PREFIX + FLANGE_BODY)
+    mount = flange.add_frame(pos=T_FLANGE_ROOT[:3, 3].tolist(), quat=quat_wxyz_from_R(T_FLANGE_ROOT[:3, :3]).tolist())
+    with warnings.catch_warnings():
+        # The gym MJCF sets solver sizes (njmax, nuser_*…) the scene keeps at its own values.
+        warnings.simplefilter("ignore", UserWarning)
+        spec.attach(hspec, prefix=HAND_PREFIX, frame=mount)
+    for hb in _MOUNT_BODIES:
+        for ab in _MOUNT_ARM_LINKS:
+            spec.add_exclude(bodyname1=ROBOT_PREFIX + ab, bodyname2=HAND_PREFIX + hand.prefix + hb)
+    sc = compile_scene(layout, spec)
+    m = sc.model
+
+    def jid(n):
+        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+        if j < 0:
+            raise ImEngineError(f"joint '{n}' missing after attaching the arm and hand")
+        return j
+
+    arm_j = [jid(ROBOT_PREFIX + j) for j in robot.arm_joints]
+    arm_a = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, ROBOT_PREFIX + a) for a in robot.arm_actuators]
+    if min(arm_a) < 0:
+        raise ImEngineError(f"arm actuators {robot.arm_actuators} missing after attaching {robot.xml_path}")
+    hand_j = [jid(HAND_PREFIX + j) for j in hand.finger_joints]
+    hand_a, hand_aq = [], []
+    for a in range(m.nu):
+        jn = m.joint(m.actuator_trnid[a, 0]).name
+        if jn.startswith(HAND_PREFIX):
+            hand_a.append(a)
+            short = jn[len(HAND_PREFIX):]
+            hand_aq.append(hand.finger_joints.index(short) if short in hand.finger_joints else -1)
+    body_names = [m.body(m.geom_bodyid[g]).name for g in range(m.ngeom)]
+    collides = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+    hp = HAND_PREFIX + hand.prefix
+    geoms: dict[str, list[int]] = {k: [] for k in ("arm", "hand", "forearm", "table", "object")}
+    for g in range(m.ngeom):
+        if not collides[g]:
+            continue
+        n, b = m.geom(g).name, body_names[g]
+        if b.startswith(HAND_PREFIX):
+            geoms["hand"].append(g)
+            if b[len(hp):] in _FOREARM_BODIES:
+                geoms["forearm"].append(g)
+        elif b.startswith(ROBOT_PREFIX):
+            geoms["arm"].append(g)
+        elif b == OBJECT:
+            geoms["object"].append(g)
+        elif n in ("table", "wall"):
+            geoms["table"].append(g)
+    obj = sc.body_id(OBJECT)
+    out = ArmHandScene(
+        scene=sc, robot=robot, hand=hand, T_wb=T_wb, arm_qadr=m.jnt_qposadr[arm_j].astype(int),
+        arm_dofadr=m.jnt_dofadr[arm_j].astype(int), arm_act=np.array(arm_a), hand_qadr=m.jnt_qposadr[hand_j].astype(int),
+        hand_dofadr=m.jnt_dofadr[hand_j].astype(int), hand_act=np.array(hand_a), hand_act_q=np.array(hand_aq),
+        palm_site=m.site(hp + PALM_SITE).id, obj_body=obj, obj_qadr=int(m.jnt_qposadr[m.body_jntadr[obj]]),
+        geoms=geoms, T_flange_r=T_FLANGE_ROOT @ T_root_r,
+    )
+    out.set_state(sc.data, ARM_HAND_HOME, np.zeros(hand.nq))
+    return out
+
+
+def candidate_bases(grasp: HandGrasp, T_flange_r: np.ndarray, table: Table = Table(),
+                    settings: ArmHandSettings = ArmHandSettings(), keep_out: np.ndarray | None = None,
+                    keep_out_radius: float = 0.15) -> list[np.ndarray]:
+    """Arm base poses behind the flange at the pre-grasp, facing it, on the table.
+
+    The base stands ``base_distances`` [m] from the flange's horizontal position, along the
+    horizontal part of the forearm's direction pointing away from the fingers (the palm
+    normal's back-off direction when the forearm is near vertical), turned by
+    ``base_yaws_deg`` about the flange; bases off the table's top (10 cm margin) or within
+    ``keep_out_radius`` [m] of ``keep_out`` (the object's position) are left out.
+    """
+    T_wf = grasp.T_wr @ inv_T(T_flange_r)
+    p = T_wf[:2, 3]
+    back = -grasp.T_wr[:2, 2]  # fingers -> forearm, horizontal part
+    if np.linalg.norm(back) < 0.3:
+        back = grasp.T_wr[:2, 1]  # palm normal's back-off
+    back = back / max(np.linalg.norm(back), 1e-9)
+    out = []
+    for d in settings.base_distances:
+        for yaw in settings.base_yaws_deg:
+            c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
+            u = np.array([c * back[0] - s * back[1], s * back[0] + c * back[1]])
+            b = p + d * u
+            if abs(b[0] - table.x) > table.size_x / 2 - 0.1 or abs(b[1] - table.y) > table.size_y / 2 - 0.1:
+                continue
+            if keep_out is not None and np.linalg.norm(b - np.asarray(keep_out)[:2]) < keep_out_radius:
+                continue
+            facing = np.arctan2(*(p - b)[::-1])
+            out.append(make_T(rot_z(facing), [b[0], b[1], 0.0]))
+    return out
+
+
+# ----------------------------------------------------------------------------- IK
+
+
+@dataclass
+class IKStep:
+    """One IK solve: ``ok`` when within tolerance; ``q`` the last iterate either way."""
+
+    ok: bool
+    q: np.ndarray
+    pos_err: float
+    rot_err_deg: float
+    reason: str = ""
+
+
+def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """Position [m] and rotation [deg] distance between two poses."""
+    dp = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+    dr = float(np.degrees(Rotation.from_matrix(T_a[:3, :3].T @ T_b[:3, :3]).magnitude()))
+    return dp, dr
+
+
+class ArmHandIK:
+    """mink IK of the palm site; only the arm joints move. Collision pairs per ``mode``:
+
+    ``free``: arm links and the whole hand against table and object; ``approach``: arm links
+    against table and object, forearm/wrist against the table; ``lift``: arm links and forearm
+    against the table (the object is held).
+    """
+
+    def __init__(self, sc: ArmHandScene, settings: ArmHandSettings = ArmHandSettings()):
+        self.sc, self.st = sc, settings
+        m = sc.model
+        self.config = mink.Configuration(m)
+        self.task = mink.FrameTask(m.site(sc.palm_site).name, "site", position_cost=1.0, orientation_cost=0.5,
+                                   lm_damping=1e-3)
+        self.posture = mink.PostureTask(m, cost=1e-3)
+        frozen = sorted(set(range(m.nv)) - set(sc.arm_dofadr.tolist()))
+        self.freeze = mink.DofFreezingTask(m, frozen)
+        g = sc.geoms
+        env = g["table"] + g["object"]
+
+        def cal(pairs, dmin):
+            pairs = [(a, b) for a, b in pairs if a and b]
+            return mink.CollisionAvoidanceLimit(m, pairs, minimum_distance_from_collisions=dmin,
+                                                collision_detection_distance=settings.detection_distance)
+
+        cfg_lim = mink.ConfigurationLimit(m)
+        self.limits = {
+            "free": [cfg_lim, cal([(g["arm"], env)], settings.arm_min_distance),
+                     cal([(g["hand"], env)], settings.hand_min_distance)],
+            "approach": [cfg_lim, cal([(g["arm"], env), (g["forearm"], g["table"])], settings.arm_min_distance)],
+            "lift": [cfg_lim, cal([(g["arm"], g["table"]), (g["forearm"], g["table"])], settings.arm_min_distance)],
+        }
+        self.q_full = sc.scene.data.qpos.copy()
+
+    def solve(self, T_wr: np.ndarray, q_seed: np.ndarray, q_hand: np.ndarray, mode: str,
+              pos_tol: float, rot_tol_deg: float) -> IKStep:
+        """Moves the arm from ``q_seed`` until the palm is at ``T_wr`` within tolerance, or stalls.
+
+        Args:
+            T_wr: ``(4, 4)`` palm target.
+            q_seed: ``(7,)`` arm start [rad].
+            q_hand: ``(nq,)`` hand joints held during the solve (they shape the collision geometry).
+            mode: ``free``, ``approach`` or ``lift`` (collision pairs, see the class docstring).
+            pos_tol: [m]; rot_tol_deg: [deg].
+        """
+        sc, st = self.sc, self.st
+        q = self.q_full.copy()
+        q[sc.arm_qadr] = q_seed
+        q[sc.hand_qadr] = q_hand
+        self.config.update(q)
+        self.task.set_target(mink.SE3.from_matrix(np.asarray(T_wr, float)))
+        self.posture.set_target(q)
+        name = self.sc.model.site(sc.palm_site).name
+        dp = dr = np.inf
+        for it in range(st.max_iters + 1):
+            T = self.config.get_transform_frame_to_world(name, "site").as_matrix()
+            dp, dr = pose_errors(T, T_wr)
+            if dp <= min(pos_tol, 1e-3) and dr <= min(rot_tol_deg, 0.5):
+                break
+            if it == st.max_iters:
+                break
+            try:
+                v = mink.solve_ik(self.config, [self.task, self.posture], st.ik_dt, "daqp", damping=1e-4,
+                                  limits=self.limits[mode], constraints=[self.freeze])
+            except mink.NoSolutionFound as e:
+                return IKStep(False, self.config.q[sc.arm_qadr].copy(), dp, dr, f"QP failed: {e}")
+            if np.linalg.norm(v) * st.ik_dt < 1e-7:
+                break  # stalled at a joint or collision limit, or out of reach
+            self.config.integrate_inplace(v, st.ik_dt)
+        qa = self.config.q[sc.arm_qadr].copy()
+        if dp <= pos_tol and dr <= rot_tol_deg:
+            return IKStep(True, qa, dp, dr)
+        return IKStep(False, qa, dp, dr, f"not reached: {dp * 1e3:.1f} mm / {dr:.1f} deg off")
+
+
+# ----------------------------------------------------------------------------- plan
+
+
+@dataclass
+class ArmHandPlan:
+    """Joint waypoints of the arm.
+
+    Attributes:
+        ok: every waypoint solved within tolerance.
+        reason: why not (names the waypoint and phase), else ``""``.
+        q: ``(N, 7)`` arm waypoints [rad] (the solved prefix when not ok).
+        T_wr: ``(N, 4, 4)`` palm targets.
+        phase: ``(N,)`` index into ``PHASES``.
+        grasp_index: the pre-grasp waypoint (fingers pre-shape, close and hold there).
+        q_approach: ``(nq,)`` the hand's opened pre-shape while approaching [rad].
+        pos_err: ``(N,)`` [m]; rot_err_deg: ``(N,)`` [deg] residuals.
+    """
+
+    ok: bool
+    reason: str
+    q: np.ndarray
+    T_wr: np.ndarray
+    phase: np.ndarray
+    grasp_index: int
+    q_approach: np.ndarray
+    pos_err: np.ndarray
+    rot_err_deg: np.ndarray
+
+
+def _interp(T0: np.ndarray, T1: np.ndarray, step: float, step_rot_deg: float) -> list[np.ndarray]:
+    """Poses from ``T0`` (excluded) to ``T1`` (included), linear in position, slerp in rotation."""
+    dp, dr = pose_errors(T0, T1)
+    n = max(1, int(np.ceil(max(dp / step, dr / step_rot_deg))))
+    sl = Slerp([0, 1], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+    return [make_T(sl([s]).as_matrix()[0], (1 - s) * T0[:3, 3] + s * T1[:3, 3]) for s in np.linspace(0, 1, n + 1)[1:]]
+
+
+def approach_preshape(hand: ShadowHand, q_pre: np.ndarray, opening: float) -> np.ndarray:
+    """``q_pre`` opened by ``opening`` [rad] against each joint's closing direction (clipped, coupled)."""
+    return hand.couple(np.asarray(q_pre, float) - opening * hand.closing_dir)
+
+
+def standoff_pose(T_wr: np.ndarray, distance: float) -> np.ndarray:
+    """The palm ``distance`` [m] back along its normal (palm frame +y; the fingers close towards -y).
+
+    When that direction points down (a grasp from below the palm's height), its vertical part
+    is dropped so the stand-off is not lower than the pre-grasp.
+    """
+    back = T_wr[:3, 1].copy()
+    if back[2] < 0:
+        back[2] = 0.0
+        back /= max(np.linalg.norm(back), 1e-9)
+    out = np.array(T_wr, float)
+    out[:3, 3] += distance * back
+    return out
+
+
+def plan_arm_hand(sc: ArmHandScene, grasp: HandGrasp, settings: ArmHandSettings = ArmHandSettings(),
+                  q_home: np.ndarray | None = None) -> ArmHandPlan:
+    """Arm waypoints home -> stand-off -> pre-grasp ``grasp.T_wr`` -> lift (see the module docstring)."""
+    st = settings
+    q0 = ARM_HAND_HOME if q_home is None else np.asarray(q_home, float)
+    ik = ArmHandIK(sc, st)
+    d = mujoco.MjData(sc.model)
+    q_app = approach_preshape(sc.hand, grasp.q_pre, st.preshape_open)
+    sc.set_state(d, q0, q_app)
+    T_home = sc.palm_pose(d)
+    T_pre = np.asarray(grasp.T_wr, float)
+    T_stand = standoff_pose(T_pre, st.standoff)
+    T_top = T_pre.copy()
+    T_top[2, 3] += st.lift
+    legs = [(p, "free", st.free_pos_tol, st.free_rot_tol_deg)
+            for p in _interp(T_home, T_stand, st.free_step, st.free_step_rot_deg)]
+    legs[-1] = (legs[-1][0], "free", st.pos_tol * 2, st.rot_tol_deg * 2)
+    legs += [(p, "approach", st.pos_tol, st.rot_tol_deg) for p in _interp(T_stand, T_pre, st.step, st.step_rot_deg)]
+    legs[-1] = (legs[-1][0], "grasp", st.pos_tol, st.rot_tol_deg)
+    lift_step = st.lift / max(1, st.lift_waypoints)
+    legs += [(p, "lift", st.pos_tol, st.rot_tol_deg) for p in _interp(T_pre, T_top, lift_step, 90.0)]
+    qs, Ts, ph, pe, re = [q0], [T_home], [0], [0.0], [0.0]
+    q, reason = q0, ""
+    for T, p, ptol, rtol in legs:
+        mode = "approach" if p == "grasp" else p
+        res = ik.solve(T, q, grasp.q_post if p == "lift" else q_app, mode, ptol, rtol)
+        if not res.ok:
+            reason = f"IK failed at waypoint {len(qs)} ({p}): {res.reason}"
+            break
+        q = res.q
+        qs.append(q)
+        Ts.append(T)
+        ph.append(PHASES.index(p))
+        pe.append(res.pos_err)
+        re.append(res.rot_err_deg)
+    ph_arr = np.array(ph)
+    gi = int(np.flatnonzero(ph_arr == PHASES.index("grasp"))[0]) if np.any(ph_arr == PHASES.index("grasp")) else -1
+    return ArmHandPlan(not reason, reason, np.stack(qs), np.stack(Ts), ph_arr, gi, q_app, np.array(pe), np.array(re))
+
+
+def time_plan(sc: ArmHandScene, plan: ArmHandPlan, settings: ArmHandSettings = ArmHandSettings()) -> TimedTrajectory:
+    """Ruckig timing of ``plan.q`` at ``speed`` times the arm's limits; the hand's pre-shape, close and
+    hold happen in the dwell at the pre-grasp, the final hold in the dwell at the top."""
+    st, r = settings, sc.robot
+    dwell = np.zeros(len(plan.q))
+    if plan.grasp_index >= 0:
+        dwell[plan.grasp_index] = st.preshape_s + st.close_s + st.hold_s
+    dwell[-1] += st.final_hold_s
+    return time_parameterize(plan.q, st.speed * r.velocity_limit, st.speed * r.acceleration_limit,
+                             st.speed * r.jerk_limit, dt=st.dt, dwell=dwell)
+
+
+# ----------------------------------------------------------------------------- replay
+
+
+@dataclass
+class ArmHandReplay:
+    """The executed rollout, sampled at the trajectory's times.
+
+    Attributes:
+        t: ``(T,)`` [s].
+        q: ``(T, 7)`` measured arm joints [rad]; qd: ``(T, 7)`` [rad/s].
+        hand_q: ``(T, nq)`` measured hand joints [rad].
+        action: ``(T, 7 + na)`` commanded arm joints and hand servo targets [rad].
+        ee_pose: ``(T, 7)`` palm position [m] + quaternion (w, x, y, z).
+        object_pose: ``(T, 7)`` object position [m] + quaternion (w, x, y, z).
+        closure: ``(T,)`` hand closing fraction (0 at ``q_pre`` or before, 1 at ``q_post``).
+        lift_height: object rise at the end [m].
+        disturbed: the object moved beyond tolerance before the close started.
+        disturbance_m, disturbance_deg: its motion by then [m], [deg].
+        first_contact_s: time of the first hand-object contact [s] (``inf`` if none).
+        arm_object_contact: an arm link touched the object.
+        wall_seconds: replay wall time [s].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    hand_q: np.ndarray
+    action: np.ndarray
+    ee_pose: np.ndarray
+    object_pose: np.ndarray
+    closure: np.ndarray
+    lift_height: float
+    disturbed: bool
+    disturbance_m: float
+    disturbance_deg: float
+    first_contact_s: float
+    arm_object_contact: bool
+    wall_seconds: float
+
+
+def _pose7(T: np.ndarray) -> np.ndarray:
+    return np.concatenate([T[:3, 3], quat_wxyz_from_R(T[:3, :3])])
+
+
+def hand_schedule(t: np.ndarray | float, t_grasp: float, q_app: np.ndarray, grasp: HandGrasp,
+                  settings: ArmHandSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Hand joint targets ``(..., nq)`` and closing fraction ``(...)`` at times ``t`` [s].
+
+    Before ``t_grasp`` (the pre-grasp reached): the approach pre-shape; then ``preshape_s`` to
+    ``q_pre``, then a ``close_s`` ramp to ``q_post``, held afterwards.
+    """
+    st = settings
+    t = np.asarray(t, float)
+    s_pre = np.clip((t - t_grasp) / st.preshape_s, 0.0, 1.0)[..., None]
+    s_close = np.clip((t - t_grasp - st.preshape_s) / st.close_s, 0.0, 1.0)
+    q = q_app + s_pre * (grasp.q_pre - q_app) + s_close[..., None] * (grasp.q_post - grasp.q_pre)
+    return q, s_close
+
+
+def replay_arm_hand(sc: ArmHandScene, plan: ArmHandPlan, traj: TimedTrajectory, grasp: HandGrasp,
+                    T_wo: np.ndarray, settings: ArmHandSettings = ArmHandSettings()) -> ArmHandReplay:
+    """Executes ``traj`` (arm) and the hand schedule in a fresh ``MjData`` of ``sc``.
+
+    The arm's position actuators track ``traj`` linearly interpolated to the physics step; the
+    hand's servos follow ``hand_schedule``. The object starts at rest at ``T_wo``.
+    """
+    st = settings
+    t_wall = time.perf_counter()
+    m = sc.model
+    d = mujoco.MjData(m)
+    T_wo = np.asarray(T_wo, float)
+    sc.set_state(d, traj.q[0], plan.q_approach, T_wo)
+    z0 = float(d.xpos[sc.obj_body][2])
+    t_grasp = float(traj.waypoint_times[plan.grasp_index])
+    t_close = t_grasp + st.preshape_s
+    hand_g = np.zeros(m.ngeom, bool)
+    hand_g[sc.geoms["hand"]] = True
+    arm_g = np.zeros(m.ngeom, bool)
+    arm_g[sc.geoms["arm"]] = True
+    obj_g = np.zeros(m.ngeom, bool)
+    obj_g[sc.geoms["object"]] = True
+    h = m.opt.timestep
+    T = len(traj.t)
+    na = len(sc.hand_act)
+    rec = {k: np.zeros(s) for k, s in (("q", (T, 7)), ("qd", (T, 7)), ("hand_q", (T, sc.hand.nq)),
+                                       ("action", (T, 7 + na)), ("ee", (T, 7)), ("obj", (T, 7)), ("c", (T,)))}
+    first_contact, arm_touch = np.inf, False
+    T_at_close = None
+    for k in range(T):
+        while d.time < traj.t[k] - 1e-9:
+            tn = d.time + h
+            j = min(int(np.searchsorted(traj.t, tn)), T - 1)
+            j0 = max(j - 1, 0)
+            span = traj.t[j] - traj.t[j0]
+            s = 1.0 if span <= 0 else float(np.clip((tn - traj.t[j0]) / span, 0, 1))
+            d.ctrl[sc.arm_act] = (1 - s) * traj.q[j0] + s * traj.q[j]
+            qh, _ = hand_schedule(tn, t_grasp, plan.q_approach, grasp, st)
+            d.ctrl[sc.hand_act] = sc.hand_ctrl(qh)
+            mujoco.mj_step(m, d)
+            if T_at_close is None and d.time >= t_close:
+                T_at_close = make_T(d.xmat[sc.obj_body].reshape(3, 3), d.xpos[sc.obj_body])
+            for c in d.contact[:d.ncon]:
+                g1, g2 = c.geom1, c.geom2
+                if c.dist > 0 or not (obj_g[g1] or obj_g[g2]):
+                    continue
+                if hand_g[g1] or hand_g[g2]:
+                    first_contact = min(first_contact, float(d.time))
+                if arm_g[g1] or arm_g[g2]:
+                    arm_touch = True
+        _, closure = hand_schedule(float(d.time), t_grasp, plan.q_approach, grasp, st)
+        rec["q"][k] = d.qpos[sc.arm_qadr]
+        rec["qd"][k] = d.qvel[sc.arm_dofadr]
+        rec["hand_q"][k] = d.qpos[sc.hand_qadr]
+        rec["action"][k, :7] = d.ctrl[sc.arm_act]
+        rec["action"][k, 7:] = d.ctrl[sc.hand_act]
+        rec["ee"][k] = _pose7(sc.palm_pose(d))
+        rec["obj"][k] = d.qpos[sc.obj_qadr:sc.obj_qadr + 7]
+        rec["c"][k] = float(closure)
+    if T_at_close is None:  # the trajectory ended before the close (a truncated plan)
+        T_at_close = make_T(d.xmat[sc.obj_body].reshape(3, 3), d.xpos[sc.obj_body])
+    dp, dr = pose_errors(T_at_close, T_wo)
+    disturbed = dp > st.disturb_pos_tol or dr > st.disturb_rot_tol_deg
+    lift = float(d.xpos[sc.obj_body][2]) - z0
+    return ArmHandReplay(traj.t.copy(), rec["q"], rec["qd"], rec["hand_q"], rec["action"], rec["ee"], rec["obj"],
+                         rec["c"], lift, bool(disturbed), dp, dr, first_contact, arm_touch,
+                         time.perf_counter() - t_wall)
+
+
+# ----------------------------------------------------------------------------- all together
+
+
+@dataclass
+class ArmHandResult:
+    """Outcome of ``plan_arm_hand_grasp``.
+
+    Attributes:
+        ok: a base placement planned, and its replay lifted the object ``>= lift_min`` without
+            disturbing it before the close.
+        failed_step: ``bases``, ``ik``, ``disturbed`` or ``lift`` (of the last base tried) when not ok.
+        reason: why not, else ``""``.
+        lift_height: object rise of the returned replay [m] (0 without one).
+        disturbed: the returned replay's approach moved the object before the close.
+        T_wb: ``(4, 4)`` the base placement of the returned plan (``None`` if none planned).
+        plan, trajectory, replay: the returned attempt's plan, Ruckig trajectory and replay
+            (the episode's arrays); ``None`` where not reached.
+        bases_tried: base placements tried.
+        attempts: one line per base tried (what happened).
+        seconds: wall time per step, summed over the bases [s].
+    """
+
+    ok: bool
+    failed_step: str | None
+    reason: str
+    lift_height: float
+    disturbed: bool
+    T_wb: np.ndarray | None
+    plan: ArmHandPlan | None
+    trajectory: TimedTrajectory | None
+    replay: ArmHandReplay | None
+    bases_tried: int
+    attempts: list[str] = field(default_factory=list)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def plan_arm_hand_grasp(asset: Asset, T_wo: np.ndarray, grasp, settings: ArmHandSettings = ArmHandSettings(),
+                        robot: RobotModel | None = None, hand: ShadowHand | None = None,
+                        bases: list[np.ndarray] | None = None) -> ArmHandResult:
+    """Plans, times and replays the xArm7 + ShadowHand executing ``grasp`` of ``asset`` at ``T_wo``.
+
+    Args:
+        asset: the object; T_wo: ``(4, 4)`` its pose (resting on the table).
+        grasp: a ``HandGrasp`` or anything with ``T_wr``, ``q_pre``, ``q_post`` (a search ``Rollout``).
+        settings: knobs.
+        robot, hand: models (loaded when not given).
+        bases: base poses to try (default ``candidate_bases``, at most ``max_bases``).
+
+    Returns:
+        ``ArmHandResult``; a failure is data (``failed_step``, ``reason``), not an exception.
+    """
+    st = settings
+    g = grasp if isinstance(grasp, HandGrasp) else HandGrasp.from_rollout(grasp)
+    hand = load_shadow_hand() if hand is None else hand
+    robot = load_xarm7() if robot is None else robot
+    if g.T_wr.shape != (4, 4) or g.q_pre.shape != (hand.nq,) or g.q_post.shape != (hand.nq,):
+        raise ImEngineError(f"grasp: T_wr must be (4, 4) and q_pre, q_post ({hand.nq},), got "
+                            f"{g.T_wr.shape}, {g.q_pre.shape}, {g.q_post.shape}")
+    T_wo = np.asarray(T_wo, float)
+    T_flange_r = T_FLANGE_ROOT @ hand.T_root_r
+    if bases is None:
+        bases = candidate_bases(g, T_flange_r, Table(), st, keep_out=T_wo[:3, 3])[:st.max_bases]
+    secs = {"build": 0.0, "ik": 0.0, "timing": 0.0, "replay": 0.0}
+    attempts: list[str] = []
+    last = ArmHandResult(False, "bases", "no base placement behind the grasp fits on the table", 0.0, False, None,
+                         None, None, None, 0)
+    for i, T_wb in enumerate(bases):
+        t0 = time.perf_counter()
+        sc = build_arm_hand_scene(asset, T_wo, T_wb, robot, hand)
+        t1 = time.perf_counter()
+        plan = plan_arm_hand(sc, g, st)
+        t2 = time.perf_counter()
+        secs["build"] += t1 - t0
+        secs["ik"] += t2 - t1
+        if not plan.ok:
+            attempts.append(f"base {i}: {plan.reason}")
+            last = ArmHandResult(False, "ik", plan.reason, 0.0, False, T_wb, plan, None, None, i + 1)
+            continue
+        traj = time_plan(sc, plan, st)
+        t3 = time.perf_counter()
+        rep = replay_arm_hand(sc, plan, traj, g, T_wo, st)
+        secs["timing"] += t3 - t2
+        secs["replay"] += time.perf_counter() - t3
+        if rep.disturbed:
+            step = "disturbed"
+            reason = (f"the approach moved the object {rep.disturbance_m * 1e3:.1f} mm / "
+                      f"{rep.disturbance_deg:.1f} deg before the close")
+        elif rep.lift_height < st.lift_min:
+            step, reason = "lift", f"object lifted {rep.lift_height:.3f} m < {st.lift_min} m"
+        else:
+            step, reason = None, ""
+        attempts.append(f"base {i}: {reason or f'lifted {rep.lift_height:.3f} m'}")
+        last = ArmHandResult(step is None, step, reason, rep.lift_height, rep.disturbed, T_wb, plan, traj, rep, i + 1)
+        if step is None:
+            break
+    last.attempts, last.seconds = attempts, {k: round(v, 3) for k, v in secs.items()}
+    last.bases_tried = len(attempts)
+    return last
