@@ -89,6 +89,7 @@ class GraspSearchConfig:
     dq0: float = 0.35
     pre_gap: float = 0.012
     seek_rate: float = 3.0
+    pre_open: float = 0.15
     seek_max: float = 1.2
     squeeze_depth: float = 0.015
     close_s: float = 0.4
@@ -476,7 +477,8 @@ def pregrasp_penetration(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray) -
     return sim._penetration(d)
 
 
-def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> tuple[set[int], bool]:
+def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float,
+                         thumb_in_fingers: bool = True) -> tuple[set[int], bool]:
     """Fingers (0 thumb .. 4 little, 5 palm) deeper than ``tol`` [m] in the object (or, for the
     thumb, in another finger), and whether any hand geom is deeper than ``tol`` in the table."""
     out, table = set(), False
@@ -486,7 +488,7 @@ def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> t
             # The thumb inside another finger (a human thumb meeting the fingers round a thin
             # handle): it would close onto that finger, not the object; open it too.
             f1, f2 = sim.geom_finger[c.geom1], sim.geom_finger[c.geom2]
-            if THUMB in (f1, f2) and f1 != f2:
+            if thumb_in_fingers and THUMB in (f1, f2) and f1 != f2:
                 out.add(THUMB)
             continue
         if h1 != h2 and -c.dist > tol:
@@ -496,6 +498,11 @@ def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> t
             else:
                 table = True
     return out, table
+
+
+def _thumb_curl_joints(hand: ShadowHand) -> np.ndarray:
+    """``(nq,)`` bool: the thumb's two outer flexion joints (``THJ1``, ``THJ0``)."""
+    return np.array([n.endswith(("THJ1", "THJ0")) for n in hand.finger_joints])
 
 
 # Point of the palm frame the hand pivots about when its forearm is tilted off the table [m]:
@@ -523,8 +530,8 @@ def _tilt_up(T_wr: np.ndarray, angle: float) -> np.ndarray:
 
 def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray, tol: float,
                             step_q: float = 0.1, step_back: float = 0.003, max_steps: int = 40,
-                            step_tilt: float = np.radians(2.0), max_tilt: float = np.radians(30.0)
-                            ) -> tuple[np.ndarray, np.ndarray]:
+                            step_tilt: float = np.radians(2.0), max_tilt: float = np.radians(30.0),
+                            thumb_in_fingers: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The retargeted grasp opened finger by finger until it no longer penetrates.
 
     The retarget reproduces a closed human grasp with a larger robot hand, so it
@@ -545,10 +552,11 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     m, d = sim.model, sim._data()
     T = np.array(T_wr, dtype=float)
     q = h.couple(q)
+    THUMB_CURL = _thumb_curl_joints(h)
     tilted = 0.0
     for _ in range(max_steps):
         pregrasp_penetration(sim, T, q)
-        bad, table = _penetrating_fingers(sim, d, tol)
+        bad, table = _penetrating_fingers(sim, d, tol, thumb_in_fingers)
         if not bad and not table:
             break
         if table:
@@ -559,6 +567,8 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
         back = PALM in bad
         for f in bad - {PALM}:
             js = (h.finger_of_joint == f) & (h.closing_dir != 0) & ~h.coupled
+            if f == THUMB and not thumb_in_fingers:
+                js &= THUMB_CURL
             q_new = h.couple(np.where(js, q - step_q * h.closing_dir, q))
             if np.allclose(q_new, q):
                 back = True
@@ -666,7 +676,15 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
             T_pre, q_pre = contact_pregrasp(sim, ret.T_wr, ret.q, c, n, cfg.pre_gap, cfg.penetration_tol, w)
         else:
             q_open = fingertip_ik(h, ret.T_wr, c + cfg.pre_gap * n, ret.q, tip_weights=w)
-            T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, q_open, cfg.penetration_tol)
+            T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, q_open, cfg.penetration_tol,
+                                                   thumb_in_fingers=False)
+            # Clearance: open the flexion joints by ``pre_open`` more (the thumb's outer two
+            # only), so that the search's perturbations of the mean do not start in collision;
+            # the guarded closing closes them again until the tips touch.
+            js = (h.closing_dir != 0) & ~h.coupled & ((h.finger_of_joint != THUMB) | _thumb_curl_joints(h))
+            q_wide = h.couple(np.where(js, q_pre - cfg.pre_open * h.closing_dir, q_pre))
+            if pregrasp_penetration(sim, T_pre, q_wide) <= cfg.penetration_tol:
+                q_pre = q_wide
         q_start = np.where(h.closing_dir != 0, ret.q, q_pre)
         q_close = fingertip_ik(h, T_pre, c - cfg.squeeze_depth * n, q_start, movable=h.closing_dir != 0,
                                tip_weights=w)
