@@ -158,6 +158,63 @@ def candidate_base_poses(layout: SceneLayout, offsets: tuple = (0.4, 0.25), shif
     return out
 
 
+# Height of joint 2 (the shoulder) above the base [m] and the distance from the shoulder to the
+# flange that the fallback xArm7 reaches comfortably (its published reach is 700 mm) [m].
+SHOULDER_Z = 0.267
+COMFORT_REACH = 0.6
+TCP_OFFSET = 0.172  # TCP past the flange along the approach axis [m]
+
+
+def grasp_base_poses(layout: SceneLayout, T_wg: np.ndarray, n: int = 3, radii: tuple = (0.3, 0.4, 0.5, 0.6),
+                     n_bearings: int = 24, keep_out: float = 0.12) -> list[np.ndarray]:
+    """Base placements for a grasp, best first, from the TCP poses it must reach.
+
+    Candidates stand on circles around the midpoint of the flange points (TCP backed
+    off along the approach axis), facing it. A candidate is kept when every flange
+    point is within ``COMFORT_REACH`` of its shoulder, it is ``keep_out`` [m] clear of
+    every object's footprint and in front of the wall; candidates are ranked by the
+    farthest flange distance plus a penalty where the gripper approaches towards the
+    base (the arm would have to reach around its own wrist).
+
+    Args:
+        layout: the scene.
+        T_wg: ``(P, 4, 4)`` TCP poses to reach (the grasp at the start, the goal).
+        n: how many to return.
+        radii: circle radii [m].
+        n_bearings: candidates per circle.
+        keep_out: clearance from object footprints [m].
+    """
+    T_wg = np.asarray(T_wg, float)
+    flange = T_wg[:, :3, 3] - TCP_OFFSET * T_wg[:, :3, 2]
+    approach = T_wg[:, :2, 2]
+    mid = flange[:, :2].mean(axis=0)
+    boxes = []
+    for o in layout.objects:
+        c = transform_points(o.T_wo, o.asset.mesh.vertices)[:, :2]
+        boxes.append((c.min(axis=0) - keep_out, c.max(axis=0) + keep_out))
+    wall_x = layout.wall.x + keep_out if layout.wall is not None else -np.inf
+    scored = []
+    for r in radii:
+        for th in np.linspace(0, 2 * np.pi, n_bearings, endpoint=False):
+            p = mid + r * np.array([np.cos(th), np.sin(th)])
+            if p[0] < wall_x or any(np.all(p > lo) and np.all(p < hi) for lo, hi in boxes):
+                continue
+            shoulder = np.array([p[0], p[1], SHOULDER_Z])
+            dist = np.linalg.norm(flange - shoulder, axis=1)
+            if dist.max() > COMFORT_REACH:
+                continue
+            u = flange[:, :2] - p
+            u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
+            towards = np.maximum(0.0, -np.einsum("ij,ij->i", approach, u))
+            scored.append((dist.max() + 0.3 * towards.sum(), p))
+    scored.sort(key=lambda x: x[0])
+    out = []
+    for _, p in scored[:n]:
+        yaw = np.arctan2(*(mid - p)[::-1])
+        out.append(make_T(rot_z(yaw), [p[0], p[1], 0.0]))
+    return out
+
+
 def build_arm_scene(
     layout: SceneLayout, robot: RobotModel, T_wb: np.ndarray | None = None, weld_target: str | None = "target",
 ) -> ArmScene:
@@ -223,6 +280,9 @@ class IKSettings:
         finger_min_distance: closest allowed distance between the fingers and the environment [m]. The
             grasp sampler keeps the open fingers only 1 mm clear of the anchor at the goal, so with the
             arm's ``min_distance`` the insertion would stall short of its tolerance.
+        finger_collision: include the fingers in the collision limit (``IKSolver.set_opening`` places them at
+            the grasp width; left closed, they sat inside the held object next to the anchor and the
+            insertion IK stalled 2-9 mm short of the path on the goal benchmark).
         solver: QP solver name (qpsolvers).
     """
 
@@ -236,6 +296,7 @@ class IKSettings:
     detection_distance: float = 0.03
     collision: bool = True
     finger_min_distance: float = 0.0
+    finger_collision: bool = True
     solver: str = "daqp"
 
 
@@ -273,7 +334,7 @@ class IKSolver:
             env = arm.environment_geoms(exclude)
             if env:
                 links = arm.arm_geoms(fingers=False)
-                fingers = sorted(set(arm.arm_geoms()) - set(links))
+                fingers = sorted(set(arm.arm_geoms()) - set(links)) if settings.finger_collision else []
                 for geoms, dmin in ((links, settings.min_distance), (fingers, settings.finger_min_distance)):
                     if geoms:
                         self.limits.append(mink.CollisionAvoidanceLimit(
@@ -283,6 +344,14 @@ class IKSolver:
         self.frozen = np.ones(m.nv, bool)
         self.frozen[arm.dofadr] = False
         self.q_full = arm.scene.data.qpos.copy()
+
+    def set_opening(self, opening: float) -> None:
+        """Holds the fingers ``opening`` [m] apart in the IK model (their collision geometry moves with it)."""
+        m = self.arm.model
+        for j in ("left_finger_joint", "right_finger_joint"):
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, PREFIX + j)
+            if jid >= 0:
+                self.q_full[m.jnt_qposadr[jid]] = opening / 2
 
     def solve(self, T_wg: np.ndarray, q_seed: np.ndarray, pos_tol: float | None = None,
               rot_tol_deg: float | None = None) -> IKResult:
@@ -337,12 +406,20 @@ class PlanSettings:
         step: spacing of Cartesian waypoints [m].
         step_rot_deg: angular spacing of Cartesian waypoints [deg].
         open_margin: jaw opening beyond the grasp width while approaching [m].
+        squeeze: jaw command below the grasp width while holding [m] (the pads press with the actuator's
+            stiffness times half of it instead of driving to fully closed against the held object).
         hover_z: height of the hover pose above the pre-grasp that the arm reaches first [m].
         carry_clearance: the carried object passes this far above the fixed objects [m].
         over_the_top: carry over the fixed objects (``carry_clearance``) rather than straight.
+        follow_clearance: the arm follows the insertion path from the goal back at least until the object is
+            this far from the anchor, table and wall [m]; where the IK cannot follow it further the rest
+            of the path is left to the free carry (the object is clear of the constraint there).
         free_pos_tol: IK position tolerance in free space (pre-grasp, carry, retreat) [m]; grasping,
             lifting and insertion use ``ik.pos_tol``.
         free_rot_tol_deg: IK rotation tolerance in free space [deg].
+        insert_pos_tol: IK position tolerance accepted along the insertion path and at the goal when the
+            iteration stalls short of ``ik.pos_tol`` (e.g. at the fingers' collision limit) [m].
+        insert_rot_tol_deg: the same for rotation [deg].
         ik: IK settings.
     """
 
@@ -352,11 +429,15 @@ class PlanSettings:
     step: float = 0.01
     step_rot_deg: float = 5.0
     open_margin: float = 0.02
+    squeeze: float = 0.006
     hover_z: float = 0.3
     carry_clearance: float = 0.04
     over_the_top: bool = True
+    follow_clearance: float = 0.02
     free_pos_tol: float = 0.03
     free_rot_tol_deg: float = 10.0
+    insert_pos_tol: float = 0.003
+    insert_rot_tol_deg: float = 2.0
     ik: IKSettings = field(default_factory=IKSettings)
 
 
@@ -476,11 +557,133 @@ def over_the_top_height(arm: ArmScene, T_wo: np.ndarray, T_og: np.ndarray, targe
     return float(max(tops) + clearance - low)
 
 
+class ArmCollisionChecker:
+    """Kinematic collision queries of arm configurations (no dynamics).
+
+    The robot's geoms (and, while holding, the carried object placed at
+    ``T_wg(q) @ inv(T_og)``) are checked against the table, wall and fixed objects
+    with ``mj_collision``; contacts deeper than ``tolerance`` [m] are collisions.
+    """
+
+    def __init__(self, arm: ArmScene, target: str = "target", tolerance: float = 0.002):
+        m = arm.model
+        self.arm, self.m, self.d, self.tol = arm, m, mujoco.MjData(m), tolerance
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
+        robot_body = np.array([n.startswith(PREFIX) for n in names])
+        self.is_robot = robot_body[m.geom_bodyid]
+        sc = arm.scene
+        self.is_target = sc.geom_object_id == sc.object_ids.get(target, -1)
+        self.is_env = ~self.is_robot & ~self.is_target
+        self.bid = sc.body_id(target)
+        self.qadr = int(m.jnt_qposadr[m.body_jntadr[self.bid]])
+        self.d.qpos[:] = arm.scene.data.qpos
+
+    def object_clearance(self, T_wo: np.ndarray, cap: float = 0.1) -> float:
+        """Smallest distance [m] (capped at ``cap``) between the object at ``T_wo`` and the environment."""
+        m, d = self.m, self.d
+        self.place_object(T_wo)
+        mujoco.mj_kinematics(m, d)
+        col = (m.geom_contype | m.geom_conaffinity) > 0
+        best = cap
+        for g in np.flatnonzero(self.is_target & col):
+            for e in np.flatnonzero(self.is_env & col):
+                best = min(best, mujoco.mj_geomDistance(m, d, int(g), int(e), cap, None))
+        return float(best)
+
+    def place_object(self, T_wo: np.ndarray) -> None:
+        self.d.qpos[self.qadr:self.qadr + 3] = T_wo[:3, 3]
+        self.d.qpos[self.qadr + 3:self.qadr + 7] = quat_wxyz_from_R(T_wo[:3, :3])
+
+    def collides(self, q: np.ndarray, T_og: np.ndarray | None = None) -> bool:
+        """Whether configuration ``q`` collides; with ``T_og`` the object is held at that grasp."""
+        d, m = self.d, self.m
+        d.qpos[self.arm.qadr] = q
+        if T_og is not None:
+            mujoco.mj_kinematics(m, d)
+            self.place_object(self.arm.tcp_pose(d) @ np.linalg.inv(T_og))
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        if d.ncon == 0:
+            return False
+        c = d.contact[: d.ncon]
+        g1, g2, deep = c.geom1, c.geom2, c.dist < -self.tol
+        robot_env = (self.is_robot[g1] & self.is_env[g2]) | (self.is_robot[g2] & self.is_env[g1])
+        bad = robot_env
+        if T_og is not None:
+            bad = bad | (self.is_target[g1] & self.is_env[g2]) | (self.is_target[g2] & self.is_env[g1])
+        return bool(np.any(deep & bad))
+
+    def segment_collides(self, qa: np.ndarray, qb: np.ndarray, T_og: np.ndarray | None = None,
+                         max_step: float = 0.02) -> bool:
+        """Whether the straight joint-space segment ``qa -> qb`` collides (sampled every ``max_step`` [rad])."""
+        n = max(1, int(np.ceil(np.abs(qb - qa).max() / max_step)))
+        return any(self.collides(qa + s * (qb - qa), T_og) for s in np.linspace(0, 1, n + 1)[1:])
+
+
+def joint_segment(qa: np.ndarray, qb: np.ndarray, max_step: float) -> list[np.ndarray]:
+    """Joint configurations from ``qa`` (excluded) to ``qb`` (included), at most ``max_step`` [rad] apart."""
+    n = max(1, int(np.ceil(np.abs(qb - qa).max() / max_step)))
+    return [qa + s * (qb - qa) for s in np.linspace(0, 1, n + 1)[1:]]
+
+
+def ik_seeds(arm: ArmScene, T_wg: np.ndarray, extra: list[np.ndarray] = ()) -> list[np.ndarray]:
+    """IK seeds for a far target: the ``extra`` ones, then the home posture turned to face the
+    target (joint 1 at the target's bearing from the base), with the elbow more and less bent."""
+    p_b = transform_points(np.linalg.inv(arm.T_wb), T_wg[:3, 3][None])[0]
+    yaw = float(np.arctan2(p_b[1], p_b[0]))
+    home = arm.robot.home
+    out = [np.asarray(q, float) for q in extra]
+    for d2, d4 in ((0.0, 0.0), (0.35, 0.35), (-0.2, -0.3), (0.6, 0.9)):
+        q = home.copy()
+        q[0] = yaw
+        q[1] += d2
+        q[3] += d4
+        out.append(q)
+    out.append(home.copy())
+    return out
+
+
+def _solve_any(ik: "IKSolver", T: np.ndarray, seeds: list[np.ndarray], check: ArmCollisionChecker | None = None,
+               T_og: np.ndarray | None = None, pos_tol: float | None = None, rot_tol: float | None = None) -> IKResult:
+    """The first seed whose IK reaches ``T`` (and, with ``check``, ends collision-free); else the closest try."""
+    best = None
+    for s in seeds:
+        r = ik.solve(T, s, pos_tol, rot_tol)
+        if r.ok and check is not None and check.collides(r.q, T_og):
+            r = IKResult(False, r.q, r.pos_err, r.rot_err_deg, r.iters, "solution in collision")
+        if r.ok:
+            return r
+        if best is None or r.pos_err < best.pos_err:
+            best = r
+    return best
+
+
+def _chain(ik: "IKSolver", q0: np.ndarray, targets: list[np.ndarray], tol=(None, None)) -> tuple[list, str]:
+    """Chain-seeded IK along ``targets`` from ``q0``: ``([IKResult...], reason)`` (reason empty when all solved)."""
+    out, q = [], q0
+    for i, T in enumerate(targets):
+        r = ik.solve(T, q, *tol)
+        if not r.ok:
+            return out, f"at step {i + 1} of {len(targets)}: {r.reason}"
+        out.append(r)
+        q = r.q
+    return out, ""
+
+
 def plan_pick_and_place(
     arm: ArmScene, T_wo_start: np.ndarray, insertion: np.ndarray, T_og: np.ndarray, grasp_width: float,
     settings: PlanSettings = PlanSettings(), q_home: np.ndarray | None = None, target: str = "target",
 ) -> ArmPlan:
     """Joint waypoints that pick ``target`` at ``T_wo_start`` with grasp ``T_og`` and carry it along ``insertion``.
+
+    The constrained parts are solved first, each from its key configuration: the goal
+    (IK from several seeds, ``ik_seeds``), then the insertion path backwards from it and
+    the retreat forwards (chain-seeded Cartesian waypoints ``step`` apart); the grasp
+    (seeded by the insertion start and ``ik_seeds``), the approach backwards from it and
+    the lift forwards. The free parts (home -> pre-grasp, lift -> insertion start) are
+    straight joint-space segments when they are collision-free (``ArmCollisionChecker``,
+    the held object included), else they pass over the top: up to ``carry_clearance``
+    above the fixed objects, across, and down.
 
     Args:
         arm: the scene with the robot.
@@ -493,45 +696,151 @@ def plan_pick_and_place(
         target: the grasped object's name (left out of collision avoidance).
 
     Returns:
-        An ``ArmPlan``; on an IK failure ``ok`` is False and ``reason`` names the waypoint.
+        An ``ArmPlan``; on an IK failure ``ok`` is False and ``reason`` names the phase.
     """
-    robot = arm.robot
+    st, robot = settings, arm.robot
     q0 = robot.home if q_home is None else np.asarray(q_home, float)
     insertion = np.asarray(insertion, float)
-    z_over = over_the_top_height(arm, insertion[0], T_og, target, settings.carry_clearance) \
-        if settings.over_the_top else None
-    targets, phases = cartesian_targets(T_wo_start, insertion, T_og, settings, z_over)
-    open_ctrl = robot.gripper_ctrl(min(robot.stroke, grasp_width + settings.open_margin))
-    closed_ctrl = robot.gripper_closed
-    ik = IKSolver(arm, settings.ik, exclude=target)
+    ik = IKSolver(arm, st.ik, exclude=target)
+    ik.set_opening(grasp_width)  # the pads at the object's faces, as while holding it
+    check = ArmCollisionChecker(arm, target)
+    check.place_object(T_wo_start)
     d = mujoco.MjData(arm.model)
     set_arm(arm, d, q0)
     T_home = arm.tcp_pose(d)
-    qs, Ts, grip, ph, secs, pe, re = [q0], [T_home], [open_ctrl], [0], [0.0], [0.0], [0.0]
-    i_close, i_release = PHASES.index("close"), PHASES.index("release")
-    holding = False
-    q = q0
-    reason = ""
-    for T, p in zip(targets, phases):
-        t0 = time.perf_counter()
-        # The release waypoint is the same pose as the last insertion pose; close likewise.
-        free = PHASES[p] in FREE_PHASES
-        res = ik.solve(T, q, settings.free_pos_tol if free else None, settings.free_rot_tol_deg if free else None)
-        dt = time.perf_counter() - t0
-        if not res.ok:
-            reason = f"IK failed at waypoint {len(qs)} ({PHASES[p]}): {res.reason}"
-            break
-        q = res.q
-        holding = (holding or p == i_close) and p != i_release
+
+    def fk(q):
+        d.qpos[arm.qadr] = q
+        mujoco.mj_kinematics(arm.model, d)
+        return arm.tcp_pose(d)
+
+    wps: list[tuple[np.ndarray, np.ndarray, int, float, float, float]] = []  # q, T, phase, secs, pe, re
+
+    def fail(phase: str, why: str) -> ArmPlan:
+        return _plan_from(wps, q0, T_home, robot, st, grasp_width, f"IK failed ({phase}): {why}")
+
+    t = time.perf_counter()
+    # 1. goal, insertion (backwards) and retreat (forwards)
+    T_goal = insertion[-1] @ T_og
+    tight = (st.insert_pos_tol, st.insert_rot_tol_deg)
+    r_goal = _solve_any(ik, T_goal, ik_seeds(arm, T_goal), None, None, *tight)
+    if not r_goal.ok:
+        return fail("insert", f"goal: {r_goal.reason}")
+    ins_T = _resample(np.stack([T @ T_og for T in insertion]), st.step, st.step_rot_deg)[:-1] \
+        if len(insertion) > 1 else []
+    back, why = _chain(ik, r_goal.q, ins_T[::-1], tight)
+    if why:
+        # Following stopped at ins_T[-1 - len(back)]; the free carry may take over at the last
+        # followed pose if the object is clear of everything there.
+        T_last = (ins_T[-len(back)] if back else T_goal) @ np.linalg.inv(T_og)
+        clear = check.object_clearance(T_last, st.follow_clearance)
+        if clear < st.follow_clearance:
+            return fail("insert", f"{why} (object {clear * 1e3:.1f} mm from the environment there)")
+    ins_r = back[::-1] + [r_goal]
+    T_ret = T_goal @ make_T(t=[0, 0, -st.retreat])
+    ret_T = _interp(T_goal, T_ret, st.step, st.step_rot_deg)
+    ret_r, why = _chain(ik, r_goal.q, ret_T, (st.free_pos_tol, st.free_rot_tol_deg))
+    if why:
+        return fail("retreat", why)
+    # 2. grasp, approach (backwards) and lift (forwards)
+    T_grasp = T_wo_start @ T_og
+    T_pre = T_grasp @ make_T(t=[0, 0, -st.pregrasp])
+    T_lift = make_T(t=[0, 0, st.lift]) @ T_grasp
+    r_grasp = _solve_any(ik, T_grasp, ik_seeds(arm, T_grasp, [ins_r[0].q]), None, None, *tight)
+    if not r_grasp.ok:
+        return fail("approach", f"grasp: {r_grasp.reason}")
+    app_T = _interp(T_grasp, T_pre, st.step, st.step_rot_deg)
+    app_back, why = _chain(ik, r_grasp.q, app_T, tight)
+    if why:
+        return fail("approach", why)
+    lift_T = _interp(T_grasp, T_lift, st.step, st.step_rot_deg)
+    lift_r, why = _chain(ik, r_grasp.q, lift_T, tight)
+    if why:
+        return fail("lift", why)
+    secs = (time.perf_counter() - t) / max(1, len(ins_r) + len(ret_r) + len(app_back) + len(lift_r) + 2)
+
+    # 3. free segments
+    z_over = over_the_top_height(arm, insertion[0], T_og, target, st.carry_clearance)
+    q_pre = app_back[-1].q if app_back else r_grasp.q
+    to_pre, why = _free_path(ik, check, fk, q0, q_pre, None, max(z_over, st.hover_z), st)
+    if why:
+        return fail("pregrasp", why)
+    q_lift = lift_r[-1].q if lift_r else r_grasp.q
+    carry, why = _free_path(ik, check, fk, q_lift, ins_r[0].q, T_og, z_over, st)
+    if why:
+        return fail("carry", why)
+
+    def add(qs, phase, results=None):
+        for i, q in enumerate(qs):
+            r = results[i] if results is not None else None
+            wps.append((q, fk(q), PHASES.index(phase), secs, r.pos_err if r else 0.0, r.rot_err_deg if r else 0.0))
+
+    add(to_pre, "pregrasp")
+    app = app_back[::-1][1:] + [r_grasp]
+    add([r.q for r in app], "approach", app)
+    add([r_grasp.q], "close", [r_grasp])
+    add([r.q for r in lift_r], "lift", lift_r)
+    add(carry, "carry")
+    add([r.q for r in ins_r[1:]], "insert", ins_r[1:])
+    add([r_goal.q], "release", [r_goal])
+    add([r.q for r in ret_r], "retreat", ret_r)
+    return _plan_from(wps, q0, T_home, robot, st, grasp_width, "")
+
+
+def _free_path(ik: "IKSolver", check: ArmCollisionChecker, fk, qa: np.ndarray, qb: np.ndarray,
+               T_og: np.ndarray | None, z_over: float, st: PlanSettings, max_step: float = 0.25):
+    """Configurations from ``qa`` (excluded) to ``qb`` (included): straight in joint space when that is
+    collision-free, else up to TCP height ``z_over`` [m], across and down (Cartesian, chain-seeded IK).
+
+    Returns:
+        ``(configurations, reason)``; the reason is empty on success.
+    """
+    if not check.segment_collides(qa, qb, T_og):
+        return joint_segment(qa, qb, max_step), ""
+    Ta, Tb = fk(qa), fk(qb)
+    z = max(z_over, Ta[2, 3], Tb[2, 3])
+    Ta_up, Tb_up = Ta.copy(), Tb.copy()
+    Ta_up[2, 3] = Tb_up[2, 3] = z
+    tol = (st.free_pos_tol, st.free_rot_tol_deg)
+    up, why = _chain(ik, qa, _interp(Ta, Ta_up, 4 * st.step, 4 * st.step_rot_deg), tol)
+    if why:
+        return [], f"up: {why}"
+    down_back, why = _chain(ik, qb, _interp(Tb, Tb_up, 4 * st.step, 4 * st.step_rot_deg), tol)
+    if why:
+        return [], f"down: {why}"
+    q_up_a = up[-1].q if up else qa
+    q_up_b = down_back[-1].q if down_back else qb
+    if check.segment_collides(q_up_a, q_up_b, T_og):
+        across, why = _chain(ik, q_up_a, _interp(Ta_up, Tb_up, 4 * st.step, 4 * st.step_rot_deg), tol)
+        if why:
+            return [], f"across: {why}"
+        mid = [r.q for r in across]
+        if check.segment_collides(mid[-1], q_up_b, T_og):
+            return [], "no collision-free path over the top"
+        mid += joint_segment(mid[-1], q_up_b, max_step)
+    else:
+        mid = joint_segment(q_up_a, q_up_b, max_step)
+    down = [r.q for r in down_back[::-1][1:]] + [qb]
+    return [r.q for r in up] + mid + down, ""
+
+
+def _plan_from(wps, q0, T_home, robot, st: PlanSettings, grasp_width: float, reason: str) -> ArmPlan:
+    open_ctrl = robot.gripper_ctrl(min(robot.stroke, grasp_width + st.open_margin))
+    qs, Ts, ph = [q0], [T_home], [PHASES.index("home")]
+    secs, pe, re = [0.0], [0.0], [0.0]
+    for q, T, p, s, e1, e2 in wps:
         qs.append(q)
         Ts.append(T)
-        grip.append(closed_ctrl if holding else open_ctrl)
         ph.append(p)
-        secs.append(dt)
-        pe.append(res.pos_err)
-        re.append(res.rot_err_deg)
+        secs.append(s)
+        pe.append(e1)
+        re.append(e2)
     ph_arr = np.array(ph)
+    i_close, i_release = PHASES.index("close"), PHASES.index("release")
     gi = int(np.flatnonzero(ph_arr == i_close)[0]) if np.any(ph_arr == i_close) else -1
     ri = int(np.flatnonzero(ph_arr == i_release)[0]) if np.any(ph_arr == i_release) else -1
-    return ArmPlan(not reason, reason, np.stack(qs), np.stack(Ts), np.array(grip), ph_arr, gi, ri,
+    grip = np.full(len(qs), open_ctrl)
+    if gi >= 0:
+        grip[gi:(ri if ri >= 0 else len(qs))] = robot.gripper_ctrl(max(0.0, grasp_width - st.squeeze))
+    return ArmPlan(not reason, reason, np.stack(qs), np.stack(Ts), grip, ph_arr, gi, ri,
                    np.array(secs), np.array(pe), np.array(re))

@@ -21,7 +21,7 @@ from .arm import (
     PHASES,
     PlanSettings,
     build_arm_scene,
-    candidate_base_poses,
+    grasp_base_poses,
     plan_pick_and_place,
 )
 from .escape import EscapeSettings, plan_escape
@@ -44,8 +44,8 @@ class GoalTrajectorySettings:
         speed: fraction of the arm's velocity and acceleration limits used.
         grasp_dwell: time the arm waits while the gripper closes or opens [s].
         dt: trajectory sampling period [s].
-        max_grasps: grasp candidates tried per base placement.
-        max_bases: base placements tried (``candidate_base_poses`` order).
+        max_grasps: grasp candidates tried, best first.
+        max_bases: base placements tried per grasp (``grasp_base_poses`` order).
         ik_without_collision_avoidance: when the IK with the collision limit fails for a grasp, plan
             it again without the limit and let the replay judge.
     """
@@ -57,8 +57,8 @@ class GoalTrajectorySettings:
     speed: float = 0.5
     grasp_dwell: float = 0.6
     dt: float = 0.02
-    max_grasps: int = 4
-    max_bases: int = 6
+    max_grasps: int = 6
+    max_bases: int = 2
     ik_without_collision_avoidance: bool = True
 
 
@@ -87,6 +87,7 @@ class GoalTrajectory:
     replay: ReplayResult | None = None
     seconds: dict[str, float] = field(default_factory=dict)
     ik_collision_avoidance: bool = True
+    tries: list = field(default_factory=list)
 
 
 def plan_goal_trajectory(
@@ -126,9 +127,9 @@ def plan_arm_trajectory(
 ) -> GoalTrajectory:
     """Grasp → IK → ruckig → replay of the xArm7 carrying the target along the insertion ``path``.
 
-    Base placements (``candidate_base_poses``, default first) and grasps (best first,
-    ``settings.max_grasps`` per base) are tried in turn until a replay puts the object
-    at the goal; an IK or replay failure moves on to the next grasp, then the next base.
+    Grasps (best first) and, for each, the base placements that reach both its start
+    and goal TCP poses (``grasp_base_poses``) are tried in turn until a replay puts the
+    object at the goal; an IK or replay failure moves on to the next base, then grasp.
 
     Args:
         layout: the scene (target at its start pose).
@@ -149,20 +150,19 @@ def plan_arm_trajectory(
     if not grasps:
         return GoalTrajectory(False, "grasp", "no collision-free parallel-jaw grasp on the target", path, seconds=sec)
     reasons: list[str] = []
+    tries: list[dict] = []
     failed_step = "ik"
     last_rep = None
-    reach = np.stack([(T_start @ grasps[0].T_og)[:3, 3], T_goal[:3, 3]])
-    for T_wb in candidate_base_poses(layout, reach=reach)[: settings.max_bases]:
-        t = time.perf_counter()
-        arm = build_arm_scene(layout, robot, T_wb)
-        sec["ik"] += time.perf_counter() - t
-        for g in grasps[: settings.max_grasps]:
+    arms: dict[tuple, object] = {}
+    for gi, g in enumerate(grasps[: settings.max_grasps]):
+        T_reach = np.stack([T_start @ g.T_og, T_goal @ g.T_og, path[0] @ g.T_og])
+        for b, T_wb in enumerate(grasp_base_poses(layout, T_reach, n=settings.max_bases)):
             t = time.perf_counter()
+            key = tuple(np.round(T_wb[:3, 3], 4)) + (round(float(np.arctan2(T_wb[1, 0], T_wb[0, 0])), 4),)
+            if key not in arms:
+                arms[key] = build_arm_scene(layout, robot, T_wb)
+            arm = arms[key]
             plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, settings.plan, target=target)
-            if not plan.ok and settings.plan.over_the_top:  # out of reach over the top: carry straight
-                reasons.append(plan.reason)
-                plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width,
-                                           replace(settings.plan, over_the_top=False), target=target)
             avoided = True
             if not plan.ok and settings.ik_without_collision_avoidance:
                 reasons.append(plan.reason)
@@ -175,6 +175,7 @@ def plan_arm_trajectory(
             sec["ik"] += time.perf_counter() - t
             if not plan.ok:
                 reasons.append(plan.reason)
+                tries.append({"grasp": gi, "base": b, "step": "ik", "reason": plan.reason})
                 continue
             t = time.perf_counter()
             hold = np.isin(plan.phase, [PHASES.index("close"), PHASES.index("release")])
@@ -184,10 +185,16 @@ def plan_arm_trajectory(
             rep = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_goal, T_start, target,
                          settings.replay)
             sec["replay"] += time.perf_counter() - t
+            tries.append({"grasp": gi, "base": b, "step": "replay", "reason": rep.reason,
+                          "collision_avoidance": avoided})
             if rep.ok:
-                return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec, ik_collision_avoidance=avoided)
+                return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec, ik_collision_avoidance=avoided,
+                                      tries=tries)
             failed_step, last_rep = "replay", rep
             reasons.append(f"replay: {rep.reason}")
+    if not tries:
+        return GoalTrajectory(False, "ik", "no base placement reaches both the grasp and the goal", path,
+                              seconds=sec, tries=tries)
     n = len(reasons)
     return GoalTrajectory(False, failed_step, f"{n} base/grasp tries failed; first: {reasons[0] if reasons else ''}; "
-                          f"last: {reasons[-1] if reasons else ''}", path, replay=last_rep, seconds=sec)
+                          f"last: {reasons[-1] if reasons else ''}", path, replay=last_rep, seconds=sec, tries=tries)

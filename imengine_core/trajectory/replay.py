@@ -65,6 +65,8 @@ class ReplayResult:
         arm_penetration: deepest contact between the robot and the table, wall or anchor over the
             recorded samples [m] (0 when they never touch).
         wall_seconds: replay wall-clock time [s].
+        T_final: ``(4, 4)`` the object's pose after the settle.
+        touching: names of what the settled object touches (``anchor``, ``table``, ``wall``, ``robot``).
     """
 
     ok: bool
@@ -80,6 +82,8 @@ class ReplayResult:
     final_rot_err_deg: float
     wall_seconds: float
     arm_penetration: float = 0.0
+    T_final: np.ndarray | None = None
+    touching: frozenset[str] = frozenset()
 
 
 def _pose7(T: np.ndarray) -> np.ndarray:
@@ -110,6 +114,19 @@ def _fingers_touch(m: mujoco.MjModel, d: mujoco.MjData, finger_bodies: list[int]
         elif b2 == body and b1 in finger_bodies:
             touched.add(b1)
     return len(touched) == len(finger_bodies)
+
+
+def _touching(arm: ArmScene, d: mujoco.MjData, body: int, is_robot: np.ndarray, tol: float = 1e-3) -> frozenset[str]:
+    """What ``body`` touches in ``d``: scene objects by name, the arm as ``robot``."""
+    m, sc = arm.model, arm.scene
+    names = {v: k for k, v in sc.object_ids.items()}
+    out = set()
+    for c in d.contact[: d.ncon]:
+        g1, g2 = (c.geom1, c.geom2) if m.geom_bodyid[c.geom1] == body else (c.geom2, c.geom1)
+        if m.geom_bodyid[g1] != body or m.geom_bodyid[g2] == body or c.dist > tol:
+            continue
+        out.add("robot" if is_robot[m.geom_bodyid[g2]] else names.get(int(sc.geom_object_id[g2]), ""))
+    return frozenset(out - {""})
 
 
 def replay(
@@ -207,8 +224,10 @@ def replay(
     while d.time < t_end:
         mujoco.mj_step(m, d)
     T_final = make_T(d.xmat[bid].reshape(3, 3), d.xpos[bid])
+    mujoco.mj_forward(m, d)
+    touch = _touching(arm, d, bid, is_robot)
     dp, dr = pose_errors(T_final, T_goal)
     ok = dp <= st.pos_tol and dr <= st.rot_tol_deg
     reason = "" if ok else f"object ended {dp * 1e3:.1f} mm / {dr:.1f} deg from the goal"
     return ReplayResult(ok, reason, traj.t.copy(), rec_q, rec_qd, rec_a, rec_ee, rec_obj, rec_g, dp, dr,
-                        time.perf_counter() - t_wall, pen)
+                        time.perf_counter() - t_wall, pen, T_final, touch)

@@ -13,6 +13,7 @@ from imengine_core.sim.scene import SceneLayout, SceneObject
 from imengine_core.trajectory.arm import (
     PHASES,
     IKSolver,
+    PlanSettings,
     build_arm_scene,
     plan_pick_and_place,
     pose_errors,
@@ -112,8 +113,10 @@ def test_pick_and_place_plan(arm):
     names = [PHASES[p] for p in plan.phase]
     assert names[0] == "home" and names[-1] == "retreat"
     assert plan.grasp_index < plan.release_index
-    # Closed exactly between grasp and release.
-    closed = plan.gripper == arm.robot.gripper_closed
+    # Closed exactly between grasp and release: the jaws commanded just inside the grasp width.
+    held = arm.robot.gripper_ctrl(g.width - PlanSettings().squeeze)
+    assert held < arm.robot.gripper_ctrl(g.width)
+    closed = np.isclose(plan.gripper, held)
     assert closed[plan.grasp_index:plan.release_index].all() and not closed[:plan.grasp_index].any()
     assert not closed[plan.release_index:].any()
     # Chain-seeded: consecutive waypoints are close in joint space (no flips).
