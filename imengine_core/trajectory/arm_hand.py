@@ -112,6 +112,7 @@ class ArmHandSettings:
         free_pos_tol, free_rot_tol_deg: IK tolerance of the waypoints before the stand-off.
         max_iters: IK iterations per waypoint.
         ik_dt: integration step of each IK velocity.
+        max_step: [rad] largest arm joint change per IK iteration.
         arm_min_distance: closest allowed distance between arm links and table/object.
         hand_min_distance: closest allowed distance between hand and table/object before the stand-off.
         detection_distance: distance at which the collision limits become active.
@@ -140,8 +141,9 @@ class ArmHandSettings:
     rot_tol_deg: float = 2.0
     free_pos_tol: float = 0.02
     free_rot_tol_deg: float = 10.0
-    max_iters: int = 200
+    max_iters: int = 300
     ik_dt: float = 0.2
+    max_step: float = 0.03
     arm_min_distance: float = 0.01
     hand_min_distance: float = 0.005
     detection_distance: float = 0.05
@@ -283,6 +285,7 @@ def build_arm_hand_scene(
     root = hspec.body(hand.root_body)
     root.mocap = False
     root.pos, root.quat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
+    root.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # the gym MJCF orients it by Euler angles
     T_root_r = hand.T_root_r
     hspec.body(hand.palm_body).add_site(name=hand.prefix + PALM_SITE, pos=[0.0, 0.0, 0.0], size=[0.005, 0, 0],
                                         group=5)
@@ -292,10 +295,10 @@ def build_arm_hand_scene(
         # The gym MJCF sets solver sizes (njmax, nuser_*…) the scene keeps at its own values.
         warnings.simplefilter("ignore", UserWarning)
         spec.attach(hspec, prefix=HAND_PREFIX, frame=mount)
-    for hb in _MOUNT_BODIES:
-        for ab in _MOUNT_ARM_LINKS:
-            spec.add_exclude(bodyname1=ROBOT_PREFIX + ab, bodyname2=HAND_PREFIX + hand.prefix + hb)
-    sc = compile_scene(layout, spec)
+        for hb in _MOUNT_BODIES:
+            for ab in _MOUNT_ARM_LINKS:
+                spec.add_exclude(bodyname1=ROBOT_PREFIX + ab, bodyname2=HAND_PREFIX + hand.prefix + hb)
+        sc = compile_scene(layout, spec)
     m = sc.model
 
     def jid(n):
@@ -424,12 +427,18 @@ class ArmHandIK:
             return mink.CollisionAvoidanceLimit(m, pairs, minimum_distance_from_collisions=dmin,
                                                 collision_detection_distance=settings.detection_distance)
 
-        cfg_lim = mink.ConfigurationLimit(m)
+        # Small steps: the collision limit is a linearisation at the closest points, and a large
+        # joint step swings a capsule's far end through the table (measured: 0.22 rad in one step
+        # put link6 2.4 cm into the table).
+        vmax = settings.max_step / settings.ik_dt
+        cfg_lim = [mink.ConfigurationLimit(m),
+                   mink.VelocityLimit(m, {m.joint(j).name: vmax for j in range(m.njnt)
+                                          if m.jnt_dofadr[j] in set(sc.arm_dofadr.tolist())})]
         self.limits = {
-            "free": [cfg_lim, cal([(g["arm"], env)], settings.arm_min_distance),
+            "free": [*cfg_lim, cal([(g["arm"], env)], settings.arm_min_distance),
                      cal([(g["hand"], env)], settings.hand_min_distance)],
-            "approach": [cfg_lim, cal([(g["arm"], env), (g["forearm"], g["table"])], settings.arm_min_distance)],
-            "lift": [cfg_lim, cal([(g["arm"], g["table"]), (g["forearm"], g["table"])], settings.arm_min_distance)],
+            "approach": [*cfg_lim, cal([(g["arm"], env), (g["forearm"], g["table"])], settings.arm_min_distance)],
+            "lift": [*cfg_lim, cal([(g["arm"], g["table"]), (g["forearm"], g["table"])], settings.arm_min_distance)],
         }
         self.q_full = sc.scene.data.qpos.copy()
 
@@ -550,8 +559,9 @@ def plan_arm_hand(sc: ArmHandScene, grasp: HandGrasp, settings: ArmHandSettings 
     legs[-1] = (legs[-1][0], "free", st.pos_tol * 2, st.rot_tol_deg * 2)
     legs += [(p, "approach", st.pos_tol, st.rot_tol_deg) for p in _interp(T_stand, T_pre, st.step, st.step_rot_deg)]
     legs[-1] = (legs[-1][0], "grasp", st.pos_tol, st.rot_tol_deg)
-    lift_step = st.lift / max(1, st.lift_waypoints)
-    legs += [(p, "lift", st.pos_tol, st.rot_tol_deg) for p in _interp(T_pre, T_top, lift_step, 90.0)]
+    n_lift = max(1, st.lift_waypoints)
+    legs += [(make_T(T_pre[:3, :3], (1 - s) * T_pre[:3, 3] + s * T_top[:3, 3]), "lift", st.pos_tol, st.rot_tol_deg)
+             for s in np.arange(1, n_lift + 1) / n_lift]
     qs, Ts, ph, pe, re = [q0], [T_home], [0], [0.0], [0.0]
     q, reason = q0, ""
     for T, p, ptol, rtol in legs:
