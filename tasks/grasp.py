@@ -84,7 +84,8 @@ def grasp_validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     with Timer() as t:
         obj = layout_of(scene).objects[0]
         v = validate_grasp(load_shadow_hand(), obj.asset, obj.T_wo, np.load(folder / HAND_JOINTS), "ours",
-                           GraspSearchConfig(), np.random.default_rng([int(scene["seed"]), 3]))
+                           GraspSearchConfig(), np.random.default_rng([int(scene["seed"]), 3]),
+                           category=scene["grasp_category"])
         s, b = v.search, v.best
         record = {"method": v.method, "candidates": s.n_candidates, "collision": s.n_collision, "lift": s.n_lift,
                   "lift_without_contacts": s.n_lift_without_contacts, "banked": len(s.banked),

@@ -103,7 +103,7 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
             tm = time.perf_counter()
             v = validate_grasp(hand, obj.asset, obj.T_wo, gp.joints_w, method,
                                GraspSearchConfig(n_envs=n_envs, n_iters=n_iters, n_threads=n_threads),
-                               np.random.default_rng([scene.seed + seed, k]))
+                               np.random.default_rng([scene.seed + seed, k]), category=scene.grasp_category)
             res = v.search
             row = {"lifted": False, "functional": False, "lift_height_m": 0.0, "contacts": {},
                    "candidates": res.n_candidates, "candidates_per_s": round(res.candidates_per_s, 2),

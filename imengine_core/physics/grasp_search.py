@@ -16,7 +16,9 @@ Rollout of one candidate:
    If any hand geom penetrates the object or the table by more than
    ``penetration_tol``, ``C = 0`` and the hand is teleported away: the object is left
    resting, so its lift is 0 (the physics of a resting object is not stepped).
-2. Close: servo targets ramp from ``q_pre`` to ``q_post`` over ``close_s``, then hold.
+2. Close: servo targets ramp from ``q_pre`` to ``q_post`` over ``close_s``, then hold;
+   guarded: a finger whose tip has not touched the object keeps closing until it does
+   (``GraspSimulator._close``), and the rollout's ``q_post`` is the final servo target.
 3. Lift: the wrist follows ``n_waypoints`` waypoints up to ``lift_height`` (0.2 m).
 4. ``L = C ∧ z_lift ≥ lift_min`` (0.15 m) both at the end of the lift and after a
    ``hold_s`` hold with the object's vertical speed under ``held_speed`` (a thrown
@@ -255,10 +257,6 @@ class GraspSimulator:
         tip_bodies = [m.body(HAND_PREFIX + b).id for b in hand.tip_bodies]
         self.geom_tip = np.array([tip_bodies.index(m.geom_bodyid[g]) if m.geom_bodyid[g] in tip_bodies else -1
                                   for g in range(m.ngeom)])
-        # Finger links that move with the finger's joints (not the palm-fixed metacarpal or base).
-        links = ("knuckle", "proximal", "middle", "distal", "hub")
-        self.geom_outer = np.array([n.startswith(p) and fmap.get(n[len(p):len(p) + 2], PALM) != PALM
-                                    and n[len(p) + 2:] in links for n in body_names])
         self.tip_site = np.array([m.site(f"{p}kp{i:02d}").id for i in TIP_IDX])
         self._local = threading.local()
 
@@ -578,91 +576,19 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     return T, q
 
 
-def _pregrasp_conflicts(sim: GraspSimulator, d: mujoco.MjData, tol: float) -> tuple[set[int], bool, bool]:
-    """What penetrates deeper than ``tol`` [m] with the hand teleported: ``(fingers, back, table)``.
-
-    ``fingers``: fingers (0 thumb .. 4 little) with a moving link (``geom_outer``) in the
-    object, plus the thumb when it is inside another finger; ``back``: the palm, a metacarpal
-    or the thumb base is in the object (backing a fingertip off cannot free it);
-    ``table``: a hand geom is in the table.
-    """
-    fingers, back, table = set(), False, False
-    for c in d.contact[:d.ncon]:
-        if -c.dist <= tol:
-            continue
-        g1, g2 = int(c.geom1), int(c.geom2)
-        h1, h2 = sim.geom_hand[g1], sim.geom_hand[g2]
-        if h1 and h2:
-            f1, f2 = sim.geom_finger[g1], sim.geom_finger[g2]
-            if THUMB in (f1, f2) and f1 != f2:
-                fingers.add(THUMB)
-            continue
-        if h1 == h2:
-            continue
-        g, other = (g1, g2) if h1 else (g2, g1)
-        if not sim.geom_object[other]:
-            table = True
-        elif sim.geom_outer[g]:
-            fingers.add(int(sim.geom_finger[g]))
-        else:
-            back = True
-    return fingers, back, table
-
-
-def contact_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q0: np.ndarray, contacts_w: np.ndarray,
-                     normals_w: np.ndarray, gap: float, tol: float, tip_weights: np.ndarray,
-                     step_gap: float = 0.004, max_gap: float = 0.05, step_back: float = 0.004,
-                     max_steps: int = 30) -> tuple[np.ndarray, np.ndarray]:
-    """A collision-free pre-grasp with every fingertip in front of its contact point.
-
-    Each fingertip is placed (``fingertip_ik`` at the wrist pose) ``gap_f`` [m] outside its
-    contact along the surface normal, ``gap_f = gap`` to start with. While a finger's moving
-    links penetrate the object deeper than ``tol`` [m] (or the thumb another finger), its
-    gap grows by ``step_gap`` (up to ``max_gap``) and the fingers are solved again, so a
-    finger backs off along its approach line rather than opening towards the back of the
-    hand; a penetrating palm, metacarpal or thumb base (or a finger already at ``max_gap``) moves
-    the wrist back by ``step_back`` along the palm normal; a hand geom in the table raises
-    the wrist by ``step_back``.
-
-    Returns:
-        ``(T_wr_pre, q_pre)``: the first collision-free pre-grasp, or the last one tried.
-    """
-    h = sim.hand
-    d = sim._data()
-    T = np.array(T_wr, dtype=float)
-    gaps = np.full(5, gap)
-    q = h.couple(q0)
-    for _ in range(max_steps):
-        q = fingertip_ik(h, T, contacts_w + gaps[:, None] * normals_w, q, tip_weights=tip_weights)
-        pregrasp_penetration(sim, T, q)
-        fingers, back, table = _pregrasp_conflicts(sim, d, tol)
-        if not fingers and not back and not table:
-            break
-        for f in fingers:
-            back |= gaps[f] >= max_gap
-            gaps[f] = min(gaps[f] + step_gap, max_gap)
-        if back:
-            T[:3, 3] += step_back * T[:3, 1]
-        if table:
-            T[2, 3] += step_back
-    return T, q
-
-
-PREGRASP_MODE = 'joint'
-
-
 def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig) -> np.ndarray:
     """Search mean from the retarget.
 
     With predicted contacts and their normals (``GraspTarget.contact_normals_w``), each
     finger is placed and closed onto its own contact point: the pre-grasp joints put the
     fingertips ``pre_gap`` [m] outside their contacts along the surface normals at the
-    retargeted wrist, made collision-free by backing fingers off along their normals
-    (``contact_pregrasp``); the closed joints put the fingertips ``squeeze_depth``
-    [m] inside the surface (the squeeze that holds the object once the pads meet it) with
-    the sideways joints (abduction, thumb rotation) held, so closing moves every
-    fingertip along its contact normal rather than towards the palm. The thumb is placed
-    like the other fingers, so it opposes them where the human thumb did.
+    retargeted wrist (``fingertip_ik``), made collision-free (``collision_free_pregrasp``;
+    a penetrating thumb opens only its two curl joints, so it keeps its opposition, and
+    a thumb touching another finger is left as it is) and opened by ``pre_open`` [rad]
+    for clearance; the closing joints put the fingertips ``squeeze_depth`` [m] inside
+    the surface (the squeeze that holds the object once the pads meet it) with the
+    sideways joints (abduction, thumb rotation) held, so closing moves each fingertip to
+    its own contact rather than towards the palm.
 
     Without contacts: the retargeted grasp made collision-free, closing every closing
     joint back to its retargeted angle and ``dq0`` [rad] beyond it.
@@ -672,19 +598,15 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
         c = np.asarray(target.contacts_w, float)
         n = np.asarray(target.contact_normals_w, float)
         w = np.asarray(cfg.tip_weights, float)
-        if PREGRASP_MODE == "contact":
-            T_pre, q_pre = contact_pregrasp(sim, ret.T_wr, ret.q, c, n, cfg.pre_gap, cfg.penetration_tol, w)
-        else:
-            q_open = fingertip_ik(h, ret.T_wr, c + cfg.pre_gap * n, ret.q, tip_weights=w)
-            T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, q_open, cfg.penetration_tol,
-                                                   thumb_in_fingers=False)
-            # Clearance: open the flexion joints by ``pre_open`` more (the thumb's outer two
-            # only), so that the search's perturbations of the mean do not start in collision;
-            # the guarded closing closes them again until the tips touch.
-            js = (h.closing_dir != 0) & ~h.coupled & ((h.finger_of_joint != THUMB) | _thumb_curl_joints(h))
-            q_wide = h.couple(np.where(js, q_pre - cfg.pre_open * h.closing_dir, q_pre))
-            if pregrasp_penetration(sim, T_pre, q_wide) <= cfg.penetration_tol:
-                q_pre = q_wide
+        q_open = fingertip_ik(h, ret.T_wr, c + cfg.pre_gap * n, ret.q, tip_weights=w)
+        T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, q_open, cfg.penetration_tol, thumb_in_fingers=False)
+        # Clearance: open the flexion joints by ``pre_open`` more (the thumb's outer two only), so
+        # that the search's perturbations of the mean do not start in collision; the guarded
+        # closing closes them again until the tips touch.
+        js = (h.closing_dir != 0) & ~h.coupled & ((h.finger_of_joint != THUMB) | _thumb_curl_joints(h))
+        q_wide = h.couple(np.where(js, q_pre - cfg.pre_open * h.closing_dir, q_pre))
+        if pregrasp_penetration(sim, T_pre, q_wide) <= cfg.penetration_tol:
+            q_pre = q_wide
         q_start = np.where(h.closing_dir != 0, ret.q, q_pre)
         q_close = fingertip_ik(h, T_pre, c - cfg.squeeze_depth * n, q_start, movable=h.closing_dir != 0,
                                tip_weights=w)

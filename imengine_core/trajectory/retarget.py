@@ -185,6 +185,9 @@ def fingertip_ik(hand: ShadowHand, T_wr: np.ndarray, tips_w: np.ndarray, q0: np.
         return np.concatenate([((hand.keypoints_r(q)[TIP_IDX] - tips_r) * w).ravel(), reg * (q[free] - q0[free])])
 
     lo, hi = hand.q_lower[free], hand.q_upper[free]
-    x0 = np.clip(q0[free], lo + 1e-9, hi - 1e-9)
+    # Start inside the box: from a joint at its limit (a straight finger) the bounded solver
+    # stalls.
+    margin = 0.05 * (hi - lo)
+    x0 = np.clip(q0[free], lo + margin, hi - margin)
     sol = least_squares(residual, x0, bounds=(lo, hi), x_scale=1.0, max_nfev=200)
     return full(sol.x)

@@ -1,12 +1,13 @@
 import numpy as np
 import pytest
+import trimesh
 
 import imengine_core  # noqa: F401
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
 from imengine_core.physics.grasp_pipeline import (contact_counts, functional_check, geometric_candidates,
-                                                  validate_grasp)
+                                                  predicted_contacts, validate_grasp)
 from imengine_core.physics.grasp_search import GraspSearchConfig, GraspSimulator, pregrasp_penetration
 from imengine_core.trajectory.shadow_hand import load_shadow_hand
 
@@ -64,3 +65,22 @@ def test_geometric_method_counts_all_candidates(setup):
     assert v.method == "geometric" and v.retarget is None
     assert v.search.n_candidates == 4 and v.search.candidates_per_s > 0
     assert all(o.banked for o in v.search.banked)
+
+
+def test_predicted_contacts_lie_on_the_surface_and_on_the_described_region(cache_dir):
+    asset = build_asset("trigger_sprayer", None, cache_dir)
+    T_wo = make_T(asset.rest_rotation, np.array([0.1, -0.05, 0.0]))
+    trig = asset.annotations.regions["trigger"]
+    # Fingertips 1.5 cm off the object: outward from the trigger centre along +x, others round the neck.
+    c_o = trig.center + np.array([0.015, 0.0, 0.0])
+    tips_o = np.stack([asset.annotations.regions["neck_grip"].center + np.array([0.0, 0.05, 0.0])] + [c_o] * 4)
+    tips_w = tips_o @ T_wo[:3, :3].T + T_wo[:3, 3]
+    c_geo, _ = predicted_contacts(asset, T_wo, tips_w, None)
+    c_fun, n_fun = predicted_contacts(asset, T_wo, tips_w, "trigger_sprayer")
+    to_o = lambda p: (p - T_wo[:3, 3]) @ T_wo[:3, :3]
+    assert trig.distance(to_o(c_fun[1]))[0] <= 0.001  # the index is put on the trigger
+    assert np.allclose(c_fun[[0, 2, 3, 4]], c_geo[[0, 2, 3, 4]])  # the other fingers: nearest surface point
+    assert np.allclose(np.linalg.norm(n_fun, axis=1), 1.0)
+    mesh = trimesh.util.concatenate([p.mesh for p in asset.visual])
+    _, dist, _ = trimesh.proximity.closest_point(mesh, to_o(np.concatenate([c_geo, c_fun])))
+    assert dist.max() < 1e-6  # surface samples: on the object, not somewhere in between

@@ -5,8 +5,9 @@ import imengine_core  # noqa: F401
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
-from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, GraspTarget, grasp_search,
-                                                initial_mean, pregrasp_penetration)
+from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, GraspTarget,
+                                                collision_free_pregrasp, grasp_search, initial_mean,
+                                                pregrasp_penetration)
 from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
 from imengine_core.trajectory.shadow_hand import load_shadow_hand
 
@@ -97,3 +98,22 @@ def test_search_lifts_spray_bottle(setup):
     assert res.best is not None and res.best.z_lift >= 0.15
     assert res.best.C and res.best.L and res.best.K
     assert all(res.best.tip_touch[:3])  # thumb, index and middle fingertips on the bottle
+
+
+def test_guarded_closing_brings_short_fingertips_onto_the_object(setup):
+    hand, sim = setup
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033, gap=0.01)
+    T, q = collision_free_pregrasp(sim, T, q, GraspSearchConfig().penetration_tol)
+    assert pregrasp_penetration(sim, T, q) <= GraspSearchConfig().penetration_tol
+    q_short = hand.couple(q + 0.1 * hand.closing_dir)  # a closing delta that stops short of the bottle
+    touched, finals = {}, {}
+    for rate in (0.0, 3.0):
+        cfg = GraspSearchConfig(seek_rate=rate)
+        pregrasp_penetration(sim, T, q)  # teleports the hand into the thread's data
+        d = sim._data()
+        sim.hand_chunk = cfg.chunk
+        finals[rate] = sim._close(d, q, q_short, cfg)
+        touched[rate] = int(sim._tips_touching(d, cfg.contact_dist).sum())
+    assert np.allclose(finals[0.0], q_short)
+    assert touched[3.0] >= 3 > touched[0.0]
+    assert np.all(hand.closing_dir * (finals[3.0] - q_short) >= -1e-9)  # only ever closed further
