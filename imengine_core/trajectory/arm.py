@@ -60,6 +60,12 @@ class ArmScene:
     def model(self) -> mujoco.MjModel:
         return self.scene.model
 
+    @property
+    def robot_joint_ids(self) -> np.ndarray:
+        """``(7,)`` joint ids of the arm joints."""
+        m = self.model
+        return np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, PREFIX + j) for j in self.robot.arm_joints])
+
     def name(self, n: str) -> str:
         return PREFIX + n
 
@@ -344,6 +350,9 @@ class IKSolver:
         self.frozen = np.ones(m.nv, bool)
         self.frozen[arm.dofadr] = False
         self.q_full = arm.scene.data.qpos.copy()
+        # Everything but the arm is held still inside the QP: zeroing those velocities afterwards would
+        # let the collision limit be met by moving the fingers or the objects instead of the arm.
+        self.constraints = [mink.DofFreezingTask(m, dof_indices=np.flatnonzero(self.frozen).tolist())]
 
     def set_opening(self, opening: float) -> None:
         """Holds the fingers ``opening`` [m] apart in the IK model (their collision geometry moves with it)."""
@@ -379,7 +388,7 @@ class IKSolver:
                 break
             try:
                 v = mink.solve_ik(self.config, [self.task, self.posture], st.dt, st.solver, damping=st.damping,
-                                  limits=self.limits)
+                                  limits=self.limits, constraints=self.constraints)
             except mink.NoSolutionFound as e:  # infeasible QP (e.g. started inside the collision margin)
                 return IKResult(False, self.config.q[arm.qadr].copy(), dp, dr, it, f"QP failed: {e}")
             v[self.frozen] = 0.0
@@ -411,6 +420,8 @@ class PlanSettings:
         hover_z: height of the hover pose above the pre-grasp that the arm reaches first [m].
         carry_clearance: the carried object passes this far above the fixed objects [m].
         over_the_top: carry over the fixed objects (``carry_clearance``) rather than straight.
+        via_tries: random via configurations tried when a free joint-space segment collides, before
+            going over the top.
         follow_clearance: the arm follows the insertion path from the goal back at least until the object is
             this far from the anchor, table and wall [m]; where the IK cannot follow it further the rest
             of the path is left to the free carry (the object is clear of the constraint there).
@@ -433,6 +444,7 @@ class PlanSettings:
     hover_z: float = 0.3
     carry_clearance: float = 0.04
     over_the_top: bool = True
+    via_tries: int = 60
     follow_clearance: float = 0.02
     free_pos_tol: float = 0.03
     free_rot_tol_deg: float = 10.0
@@ -702,7 +714,9 @@ def plan_pick_and_place(
     q0 = robot.home if q_home is None else np.asarray(q_home, float)
     insertion = np.asarray(insertion, float)
     ik = IKSolver(arm, st.ik, exclude=target)
-    ik.set_opening(grasp_width)  # the pads at the object's faces, as while holding it
+    # The pads as open as while approaching: the held pads are pushed about that far apart by the
+    # object's other faces in the replay, and it is the opening the grasp sampler kept clear of the anchor.
+    ik.set_opening(min(robot.stroke, grasp_width + st.open_margin))
     check = ArmCollisionChecker(arm, target)
     check.place_object(T_wo_start)
     d = mujoco.MjData(arm.model)
@@ -797,6 +811,9 @@ def _free_path(ik: "IKSolver", check: ArmCollisionChecker, fk, qa: np.ndarray, q
     """
     if not check.segment_collides(qa, qb, T_og):
         return joint_segment(qa, qb, max_step), ""
+    via = _random_via(check, qa, qb, T_og, st.via_tries)
+    if via is not None:
+        return joint_segment(qa, via, max_step) + joint_segment(via, qb, max_step), ""
     Ta, Tb = fk(qa), fk(qb)
     z = max(z_over, Ta[2, 3], Tb[2, 3])
     Ta_up, Tb_up = Ta.copy(), Tb.copy()
@@ -822,6 +839,23 @@ def _free_path(ik: "IKSolver", check: ArmCollisionChecker, fk, qa: np.ndarray, q
         mid = joint_segment(q_up_a, q_up_b, max_step)
     down = [r.q for r in down_back[::-1][1:]] + [qb]
     return [r.q for r in up] + mid + down, ""
+
+
+def _random_via(check: ArmCollisionChecker, qa: np.ndarray, qb: np.ndarray, T_og: np.ndarray | None,
+                tries: int, sigma: float = 0.6, seed: int = 0) -> np.ndarray | None:
+    """A configuration near the joint-space midpoint from which both straight segments are
+    collision-free (random perturbations of std ``sigma`` [rad], growing), or ``None``."""
+    rng = np.random.default_rng(seed)
+    m = check.m
+    lo, hi = m.jnt_range[check.arm.robot_joint_ids].T
+    mid = (qa + qb) / 2
+    for k in range(tries):
+        q = np.clip(mid + rng.normal(0, sigma * (1 + k / max(tries, 1)), len(qa)), lo, hi)
+        if check.collides(q, T_og):
+            continue
+        if not check.segment_collides(qa, q, T_og) and not check.segment_collides(q, qb, T_og):
+            return q
+    return None
 
 
 def _plan_from(wps, q0, T_home, robot, st: PlanSettings, grasp_width: float, reason: str) -> ArmPlan:

@@ -37,6 +37,8 @@ class ReplaySettings:
         weld_delay: time after reaching the grasp waypoint before the weld engages [s], unless both
             fingers touch the object earlier (then it engages at that moment, before the closing jaws
             can squeeze a small or round object out of the grasp).
+        feed_forward: add the velocity feed-forward ``kv/kp * qd_ref`` to the position commands (without
+            it the arm lagged its trajectory by up to 0.28 m at the TCP in fast free moves).
     """
 
     settle: float = 0.5
@@ -44,6 +46,7 @@ class ReplaySettings:
     rot_tol_deg: float = 5.0
     attach: str = "weld"
     weld_delay: float = 0.3
+    feed_forward: bool = True
 
 
 @dataclass
@@ -174,6 +177,8 @@ def replay(
 
     h = m.opt.timestep
     T = len(traj.t)
+    kp = m.actuator_gainprm[arm.act, 0]
+    lead = np.where(kp > 0, -m.actuator_biasprm[arm.act, 2] / np.maximum(kp, 1e-9), 0.0)
     rec_q, rec_qd = np.zeros((T, 7)), np.zeros((T, 7))
     rec_a, rec_ee, rec_obj, rec_g = np.zeros((T, 8)), np.zeros((T, 7)), np.zeros((T, 7)), np.zeros(T)
     t_close = traj.waypoint_times[grasp_index]
@@ -192,7 +197,10 @@ def replay(
             j0 = max(j - 1, 0)
             span = traj.t[j] - traj.t[j0]
             s = 1.0 if span <= 0 else np.clip((tn - traj.t[j0]) / span, 0, 1)
-            d.ctrl[arm.act] = (1 - s) * traj.q[j0] + s * traj.q[j]
+            # Velocity feed-forward: a position servo's damping (-kv qdot) lags a moving reference
+            # by kv/kp * qdot; adding that to the command gives force kp (q_ref - q) + kv (qd_ref - qdot).
+            qd_ref = (1 - s) * traj.qd[j0] + s * traj.qd[j]
+            d.ctrl[arm.act] = (1 - s) * traj.q[j0] + s * traj.q[j] + (lead * qd_ref if st.feed_forward else 0.0)
             d.ctrl[arm.gripper_act] = gripper[traj.waypoint_index[j]]
             if st.attach == "weld":
                 want = (t_grasp <= tn or (t_close <= tn and _fingers_touch(m, d, finger_bodies, bid))) \

@@ -12,6 +12,7 @@ from imengine_core.geometry.se3 import make_T, rot_z
 from imengine_core.sim.scene import SceneLayout, SceneObject
 from imengine_core.trajectory.arm import (
     PHASES,
+    IKSettings,
     IKSolver,
     PlanSettings,
     build_arm_scene,
@@ -183,3 +184,45 @@ def test_midpoint_bases_face_the_points_to_reach(arm):
     assert len(near) == 2
     for T in near:
         assert T[:2, 0] @ (mid - T[:2, 3]) / 0.35 > 0.99
+
+
+def test_grasp_bases_reach_every_pose_and_stand_clear(arm):
+    from imengine_core.trajectory.arm import COMFORT_REACH, SHOULDER_Z, TCP_OFFSET, grasp_base_poses
+
+    layout = arm.scene.layout
+    down = np.diag([1.0, -1.0, -1.0])
+    T_wg = np.stack([make_T(down, T_START[:3, 3] + [0, 0, 0.03]), make_T(down, T_GOAL[:3, 3] + [0, 0, 0.03])])
+    bases = grasp_base_poses(layout, T_wg, n=3)
+    assert bases
+    flange = T_wg[:, :3, 3] - TCP_OFFSET * T_wg[:, :3, 2]
+    for T in bases:
+        shoulder = T[:3, 3] + [0, 0, SHOULDER_Z]
+        assert np.linalg.norm(flange - shoulder, axis=1).max() <= COMFORT_REACH
+        assert np.linalg.norm(T[:2, 3] - T_WA[:2, 3]) > 0.08  # not on the shelf's footprint
+    # Out of reach of any base: none is offered.
+    far = T_wg.copy()
+    far[1, :3, 3] += [0.0, 2.0, 0.0]
+    assert grasp_base_poses(layout, far) == []
+
+
+def test_collision_checker_sees_the_gripper_in_the_shelf(arm):
+    from imengine_core.trajectory.arm import ArmCollisionChecker
+
+    chk = ArmCollisionChecker(arm)
+    assert not chk.collides(arm.robot.home)
+    ik = IKSolver(arm, IKSettings(collision=False))
+    T_in = make_T(np.diag([1.0, -1.0, -1.0]), T_WA[:3, 3] + [0.0, 0.0, 0.09])  # TCP 3 cm inside the shelf top
+    res = ik.solve(T_in, arm.robot.home)
+    assert res.ok and chk.collides(res.q)
+    assert chk.segment_collides(arm.robot.home, res.q)
+
+
+def test_ik_moves_only_the_arm(arm):
+    # The collision limit must be met by the arm joints: the fingers (and objects) stay where they are.
+    ik = IKSolver(arm)
+    ik.set_opening(0.05)
+    T = make_T(np.diag([1.0, -1.0, -1.0]), T_WA[:3, 3] + [0.0, 0.0, 0.14])
+    ik.solve(T, arm.robot.home)
+    q = ik.config.q
+    others = ~np.isin(np.arange(len(q)), arm.qadr)
+    assert np.allclose(q[others], ik.q_full[others])

@@ -104,3 +104,13 @@ def test_weld_holds_the_object_where_it_was_grasped(planned):
     T1 = rel()
     assert np.linalg.norm(T1[:3, 3] - T0[:3, 3]) < 2e-3
     assert np.degrees(np.arccos(np.clip((np.trace(T0[:3, :3].T @ T1[:3, :3]) - 1) / 2, -1, 1))) < 2.0
+
+
+def test_velocity_feed_forward_tracks_the_trajectory_closer(planned):
+    arm, plan, traj = planned
+    errs = {}
+    for ff in (True, False):
+        res = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_GOAL, T_START,
+                     settings=ReplaySettings(feed_forward=ff))
+        errs[ff] = np.abs(res.q - traj.q).max()  # measured vs planned joints at the same samples [rad]
+    assert errs[True] < 0.5 * errs[False], errs
