@@ -43,6 +43,7 @@ class GoalPerceptionConfig:
         alignment: ``field`` (default: smooth scale field fitted on the unchanged scene,
             anchor judged on its residuals), or an affine fit on the anchor: ``ransac``, ``huber``, ``lstsq``.
         field_cells: control-grid cells of the ``field`` alignment.
+        field_stride: the ``field`` alignment fits every ``field_stride``-th pixel per direction.
         field_min_inlier_ratio: anchor inlier ratio below which ``field`` judges the anchor changed.
         static_margin_px: changed pixels are grown by this margin [px] before the static region is taken.
         pose: pose-estimator settings.
@@ -52,6 +53,7 @@ class GoalPerceptionConfig:
 
     alignment: str = "field"
     field_cells: int = 5
+    field_stride: int = 8
     field_min_inlier_ratio: float = 0.9
     static_margin_px: int = 6
     pose: PoseConfig = field(default_factory=PoseConfig)
@@ -149,7 +151,7 @@ def perceive_goal(
         moved = change_mask(edited_image, s0.rgb, config.segmentation) | s0.mask(target_name) | mask
         k = np.ones((2 * config.static_margin_px + 1,) * 2, np.uint8)
         static = ~cv2.dilate(moved.astype(np.uint8), k).astype(bool)
-        al = align_depth_field(d_mono, s0.depth, static, omega, cells=config.field_cells,
+        al = align_depth_field(d_mono, s0.depth, static, omega, cells=config.field_cells, stride=config.field_stride,
                                min_inlier_ratio=config.field_min_inlier_ratio)
     else:
         al = align_depth(d_mono, s0.depth, omega, method=config.alignment, seed=seed)
@@ -163,7 +165,7 @@ def perceive_goal(
 
     t = time.perf_counter()
     pose = estimate_pose(edited_image, mask, d_aligned, cam, target, config.pose, seed=seed,
-                         scene_depth=s0.depth)
+                         scene_depth=s0.depth, scene_rgb=s0.rgb)
     tim["pose"] = time.perf_counter() - t
     pc = config.pose
     cloud = goal_cloud(d_aligned, mask, cam, pc.dbscan_eps, pc.dbscan_min_points, pc.edge_threshold)

@@ -74,10 +74,17 @@ class PoseConfig:
         rc_candidates: distinct coarse hypotheses expanded by the render-and-compare search
             (0 turns render-and-compare off).
         rc_step_deg: angle step [deg] of the turns about the ``turn_axes`` tried per candidate.
-        rc_icp: best distinct render-scored turns refined by ICP and scored again.
-        rc_rounds: search rounds; later rounds expand the best pose so far.
-        rc_final: best of those whose translation is refined to the silhouette.
+        rc_icp: best distinct render-scored turns refined locally (ICP, then rotation and translation
+            on the render score).
+        rc_final: best of those refined at the final resolution.
+        rc_search_side: crop side [px] of the coarse render-and-compare stages.
+        rc_flip_ratio: a half turn of the best refined hypothesis is refined too when it scores at least
+            this fraction of it.
+        rc_slide: span [m] of the slide along the target's long axis tried per refined hypothesis.
+        rc_final_side: crop side [px] of the final refinement.
         rc_appearance_weight: weight of the grey-level NCC in the render score.
+        rc_composite_weight: weight of the composite cue (the hypothesis rendered over ``s0``
+            against the edited image) in the render score.
     """
 
     n_sphere: int = 6
@@ -100,12 +107,16 @@ class PoseConfig:
     geo_icp_iters: int = 15
     geo_silhouette_weight: float = 1.0
     geo_refine_k: int = 4
-    rc_candidates: int = 2
+    rc_candidates: int = 3
     rc_step_deg: float = 30.0
     rc_icp: int = 6
-    rc_rounds: int = 2
-    rc_final: int = 1
+    rc_final: int = 3
+    rc_search_side: int = 112
+    rc_slide: float = 0.03
+    rc_flip_ratio: float = 0.7
+    rc_final_side: int = 288
     rc_appearance_weight: float = 1.0
+    rc_composite_weight: float = 2.0
 
 
 @dataclass
@@ -490,6 +501,7 @@ def estimate_pose(
     config: PoseConfig = PoseConfig(),
     seed: int = 0,
     scene_depth: np.ndarray | None = None,
+    scene_rgb: np.ndarray | None = None,
 ) -> PoseResult:
     """World pose of the target from the edited image, its mask and the aligned depth.
 
@@ -502,6 +514,7 @@ def estimate_pose(
         config: estimator settings.
         seed: random seed of the RANSAC stages.
         scene_depth: ``(H, W)`` z-depth [m] of the original render, for the occlusion-aware silhouette score.
+        scene_rgb: ``(H, W, 3) uint8`` original render, the background of the render-and-compare composite.
 
     Returns:
         ``PoseResult`` whose ``hypotheses`` (at most ``top_k``) are sorted by score.
@@ -528,7 +541,8 @@ def estimate_pose(
     tim["goal_cloud"] = time.perf_counter() - t0
 
     if config.provider == "geometric":
-        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, [], tim, t0, image, depth)
+        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, [], tim, t0, image, depth,
+                                 scene_rgb)
     t = time.perf_counter()
     radius = float(asset.mesh.bounding_sphere.primitive.radius)
     c_c = transform_points(camera.T_cw, cloud)
@@ -578,7 +592,7 @@ def estimate_pose(
         inits.sort(key=lambda x: -x[0])
         tim["matching"] = time.perf_counter() - t
         return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed,
-                                 [T for _, T in inits[: config.top_k]], tim, t0, image, depth)
+                                 [T for _, T in inits[: config.top_k]], tim, t0, image, depth, scene_rgb)
     scored = []
     for m, A, B, n_goal in cands:
         fit, inl = ransac_kabsch(A, B, config.inlier_threshold, config.ransac_iters, rng)
@@ -759,20 +773,25 @@ def principal_axes(asset: Asset) -> tuple[np.ndarray, np.ndarray]:
     return p.mean(axis=0), v
 
 
-def turn_axes(asset: Asset, min_deg: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+def turn_axes(asset: Asset, min_deg: float = 10.0, min_offset: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
     """``(centres (3, K), axes (3, K))`` columns: the object frame's axes (through its origin) and the
     surface's principal axes (through the surface centre).
 
     Asset frames put axes of (near-)symmetry on x, y or z through the origin (a mug's cup
-    axis), but not always: the principal axes add the shape's own. A principal axis within ``min_deg``
-    of one already taken is left out.
+    axis), but not always: the principal axes add the shape's own. A principal axis is left
+    out only where it repeats an object axis: within ``min_deg`` of it and through a centre
+    within ``min_offset`` [m] of that axis (a tube's origin is its bottom, so a half turn
+    about its x axis through the origin is not the end-over-end flip about its middle).
     """
     c, v = principal_axes(asset)
     axes = [np.eye(3)[:, k] for k in range(3)]
     centres = [np.zeros(3)] * 3
     for k in range(3):
-        if all(abs(float(v[:, k] @ a)) < np.cos(np.radians(min_deg)) for a in axes):
-            axes.append(v[:, k])
+        a = v[:, k]
+        repeats = [abs(float(a @ b)) >= np.cos(np.radians(min_deg))
+                   and np.linalg.norm(np.cross(c - o, b)) < min_offset for b, o in zip(axes, centres)]
+        if not any(repeats):
+            axes.append(a)
             centres.append(c)
     return np.stack(centres, axis=1), np.stack(axes, axis=1)
 
@@ -788,83 +807,124 @@ def render_compare_search(
     config: PoseConfig,
     scene_depth: np.ndarray | None,
     seed: int = 0,
+    scene_rgb: np.ndarray | None = None,
 ) -> list[tuple[float, np.ndarray, float]]:
     """Render-and-compare search round the best geometric hypotheses.
 
     The ICP hypotheses fit the depth, but poses related by a (near-)symmetry of the
-    shape fit it equally (a mug turned about its body axis, flipped end over end, a
-    bottle reversed). For each of the ``rc_candidates`` best distinct hypotheses the
-    turns by multiples of ``rc_step_deg`` about the ``turn_axes`` are re-centred on the
-    goal cloud, rendered and scored on silhouette, depth and grey-level appearance
-    (``render_compare.HypothesisRenderer``); the ``rc_icp`` best distinct ones are
-    refined by ICP and scored again. Later rounds (``rc_rounds``) expand the best pose
-    so far the same way. The ``rc_final`` best get their translation refined to the
-    silhouette (thin targets' depth is biased by edge bleeding) and a small turn search
-    (texture fixes the angle about a symmetry axis).
+    shape fit it equally (a mug turned about its body axis, a tube flipped end over end,
+    a bottle reversed). The search, coarse to fine (``render_compare.HypothesisRenderer``,
+    one GL context):
+
+    1. *Turns* (at ``rc_search_side`` px): each of the ``rc_candidates`` best distinct
+       hypotheses is turned by multiples of ``rc_step_deg`` about the ``turn_axes``,
+       re-centred on the goal cloud and scored on silhouette, depth, appearance and the
+       composite over ``s0``.
+    2. *Local refinement* of the ``rc_icp`` best distinct turns: ICP on the goal cloud, then a
+       coarse rotation and translation search on the render score, so that every basin
+       (the true pose and its symmetric alternatives) is compared at its own optimum.
+    3. *Final* (at ``rc_final_side`` px): the ``rc_final`` best are refined in translation
+       (along the ray and in the image plane; thin targets' depth is biased by edge
+       bleeding) and in rotation (texture fixes the angle about a symmetry axis).
 
     Deviation from the paper: the paper ranks template matches and refines one pose by
     ICP; this adds a render-and-compare stage, since with simulated depth the plain
     ICP score cannot tell apart the shape's symmetric poses.
 
     Returns:
-        ``(render score, T_wo, silhouette IoU)`` best first.
+        ``(render score, T_wo, silhouette IoU)`` best first: the refined finalists, then the
+        other locally refined basins (the top hypotheses later stages may fall back on).
     """
     from scipy.spatial.transform import Rotation
 
     from .render_compare import HypothesisRenderer
 
     c_o, axes_o = turn_axes(asset)
+    long_axis = principal_axes(asset)[1][:, -1]
     angles = np.radians(np.arange(config.rc_step_deg, 360.0 - 1e-6, config.rc_step_deg))
     turns = [make_T()] + [make_T(R, c_o[:, k] - R @ c_o[:, k])
                           for k in range(axes_o.shape[1]) for a in angles
                           for R in [Rotation.from_rotvec(a * axes_o[:, k]).as_matrix()]]
     pts = asset.sample_surface(config.geo_points, seed=seed)
-    cam_pos = camera.T_wc[:3, 3]
     tgt = _o3d_cloud(cloud_w)
     centroid = cloud_w.mean(axis=0)
-    with HypothesisRenderer(asset, camera, image, mask, depth, scene_depth,
-                            appearance_weight=config.rc_appearance_weight) as hr:
-        def expand(starts: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
-            cands = []
-            for T in starts:
-                for D in turns:
-                    # Turn about an axis through a point c: T · [R | c - R c].
-                    Tt = T @ D
-                    # Re-centre: the turned object's unoccluded points on the goal cloud's centroid.
-                    vis = unoccluded_points(pts, Tt, camera, scene_depth)
-                    if len(vis):
-                        Tt[:3, 3] += centroid - transform_points(Tt, vis).mean(axis=0)
-                    cands.append((hr.score(Tt).total, Tt))
-            cands.sort(key=lambda x: -x[0])
-            refined = []
-            for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:
-                T = h[1][1]
-                for dist in (2 * config.icp_distance, config.icp_distance):
-                    vis = unoccluded_points(pts, T, camera, scene_depth)
-                    if len(vis) < 10:
-                        break
-                    r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
-                                              _reg.ICPConvergenceCriteria(max_iteration=config.geo_icp_iters))
-                    T = np.asarray(r.transformation).copy()
-                refined.append((hr.score(T).total, T))
-            return refined
 
-        refined = expand([h[1][1] for h in _distinct(hyps)[: config.rc_candidates]])
-        for _ in range(config.rc_rounds - 1):
-            best = max(refined, key=lambda x: x[0])
-            refined = [best] + expand([best[1]])
-        refined.sort(key=lambda x: -x[0])
+    def icp_refine(T: np.ndarray) -> np.ndarray:
+        for dist in (2 * config.icp_distance, config.icp_distance):
+            vis = unoccluded_points(pts, T, camera, scene_depth)
+            if len(vis) < 10:
+                break
+            r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
+                                      _reg.ICPConvergenceCriteria(max_iteration=config.geo_icp_iters))
+            T = np.asarray(r.transformation).copy()
+        return T
+
+    def recentre(T: np.ndarray) -> np.ndarray:
+        # The turned object's unoccluded points on the goal cloud's centroid.
+        vis = unoccluded_points(pts, T, camera, scene_depth)
+        if len(vis):
+            T = T.copy()
+            T[:3, 3] += centroid - transform_points(T, vis).mean(axis=0)
+        return T
+
+    with HypothesisRenderer(asset, camera, image, mask, depth, scene_depth, max_side=config.rc_final_side,
+                            appearance_weight=config.rc_appearance_weight, scene_rgb=scene_rgb,
+                            composite_weight=config.rc_composite_weight) as hr:
+        hr.set_resolution(config.rc_search_side)
+        cands = []
+        for T in [h[1][1] for h in _distinct(hyps)[: config.rc_candidates]]:
+            for D in turns:
+                Tt = recentre(T @ D)  # a turn about an axis through c: T · [R | c - R c]
+                cands.append((hr.score(Tt).total, Tt))
+        cands.sort(key=lambda x: -x[0])
+        local = []
+        for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:
+            T = icp_refine(h[1][1])
+            # Slide along the long axis: a partly hidden, elongated target (a tube in its rack)
+            # fits the depth about as well shifted along itself; the silhouette ends decide.
+            axis_w = T[:3, :3] @ long_axis
+            best = (hr.score(T).total, T)
+            for off in np.linspace(-config.rc_slide, config.rc_slide, 13):
+                Ts = T.copy()
+                Ts[:3, 3] += off * axis_w
+                sc_s = hr.score(Ts).total
+                if sc_s > best[0]:
+                    best = (sc_s, Ts)
+            T = best[1]
+            T, _ = hr.refine_rotation(T, c_o, axes_o, steps_deg=(10.0, 5.0))
+            T, sc = hr.refine_translation(T, rounds=1)
+            local.append((sc.total, T))
+        local.sort(key=lambda x: -x[0])
+        # Symmetric alternatives of the best: its half turns about the turn axes, each
+        # refined like the rest, so a flip is judged at its own optimum.
+        if local:
+            T0 = local[0][1]
+            for k in range(axes_o.shape[1]):
+                R = Rotation.from_rotvec(np.pi * axes_o[:, k]).as_matrix()
+                T = T0 @ make_T(R, c_o[:, k] - R @ c_o[:, k])
+                if hr.score(T).total < config.rc_flip_ratio * local[0][0]:
+                    continue
+                T, _ = hr.refine_rotation(T, c_o, axes_o, steps_deg=(5.0,))
+                T, sc = hr.refine_translation(T, rounds=1)
+                local.append((sc.total, T))
+            local.sort(key=lambda x: -x[0])
+        local = [h[1] for h in _distinct([(0, h) for h in local])]
+        hr.set_resolution(config.rc_final_side)
         out = []
-        for _, T in refined[: config.rc_final]:
+        for _, T in local[: config.rc_final]:
             T, _ = hr.refine_translation(T)
-            T, sc = hr.refine_rotation(T, c_o, axes_o)
+            T, sc = hr.refine_rotation(T, c_o, axes_o, steps_deg=(4.0, 2.0, 1.0))
             out.append((sc.total, T, sc.silhouette))
-    out.sort(key=lambda x: -x[0])
+        out.sort(key=lambda x: -x[0])
+        # The other basins follow, scored at the final resolution as well.
+        for _, T in local[config.rc_final:]:
+            sc = hr.score(T)
+            out.append((min(sc.total, out[-1][0] - 1e-6) if out else sc.total, T, sc.silhouette))
     return out
 
 
 def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, initial, tim, t0,
-                      image=None, depth=None) -> PoseResult:
+                      image=None, depth=None, scene_rgb=None) -> PoseResult:
     t = time.perf_counter()
     hyps = geometric_hypotheses(cloud, mask, camera, asset, config, scene_depth, seed, initial)
     n_grid = config.n_sphere * config.n_inplane
@@ -874,7 +934,7 @@ def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, ini
     tim["geometric"] = time.perf_counter() - t
     if image is not None and depth is not None and config.rc_candidates > 0:
         t = time.perf_counter()
-        rc = render_compare_search(hyps, image, mask, depth, cloud, camera, asset, config, scene_depth, seed)
+        rc = render_compare_search(hyps, image, mask, depth, cloud, camera, asset, config, scene_depth, seed, scene_rgb)
         # Render scores rank first; the geometric ones follow as fallbacks.
         out = [PoseHypothesis(T, 10.0 + sc, float("nan"), iou, "render_compare", -1, 0, float("nan"))
                for sc, T, iou in rc] + out

@@ -10,7 +10,14 @@ round the target mask) and compared with the observation on three cues:
 * depth: fraction of the overlap whose rendered depth agrees with the aligned depth;
 * appearance: zero-mean normalised cross-correlation of the grey levels on the overlap
   (texture tells apart poses that the geometry cannot, e.g. an object flipped about a
-  geometric symmetry that its texture or a handle breaks).
+  geometric symmetry that its texture or a handle breaks);
+* composite (when the original render ``s0`` is given): the hypothesis rendered *into the
+  scene* — the target's render laid over ``s0`` where it lies in front of the static scene,
+  seen through by its transparency — against the edited image (corrected for the edit's
+  global colour gain), over the union of both silhouettes. It scores the fraction of the
+  edit's change from ``s0`` that the hypothesis explains, so small distinctive parts (a
+  mug's handle, a tube's rim against its round bottom, seen through the glass) count at
+  their true colours against the true background.
 
 It also refines the translation of a hypothesis along the viewing ray and in the image
 plane to the silhouette, which the depth of thin objects (edge bleeding) biases.
@@ -26,6 +33,7 @@ import numpy as np
 
 from ..assets.asset import Asset
 from ..geometry.camera import Camera
+from ..geometry.se3 import transform_points
 from ..sim.render import SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 
@@ -45,6 +53,7 @@ class RenderScore:
     depth: float
     appearance: float
     total: float
+    composite: float = 0.0
 
 
 class HypothesisRenderer:
@@ -62,47 +71,94 @@ class HypothesisRenderer:
         occlusion_tolerance: margin [m] of the occlusion test against ``scene_depth``.
         appearance_weight: weight of the appearance cue in ``total``.
         max_side: crops larger than this [px] are rendered scaled down to it.
+        scene_rgb: ``(H, W, 3) uint8`` original render ``s0`` (the background the target is
+            composited over), or ``None`` (no composite cue).
+        composite_weight: weight of the composite cue in ``total``.
+        floor_z: world height [m] of the table top, which the target cannot be below (``None``: no table).
+        composite_cap: per-pixel colour difference [0-255 units, sum of channels] at which the
+            composite cost saturates (robust to shadows and specular highlights).
     """
 
     def __init__(self, asset: Asset, camera: Camera, image: np.ndarray, mask: np.ndarray, depth: np.ndarray,
                  scene_depth: np.ndarray | None = None, pad: float = 0.6, depth_tolerance: float = 0.01,
-                 occlusion_tolerance: float = 0.01, appearance_weight: float = 1.0, max_side: int = 320):
+                 occlusion_tolerance: float = 0.01, appearance_weight: float = 1.0, max_side: int = 320,
+                 scene_rgb: np.ndarray | None = None, composite_weight: float = 2.0, composite_cap: float = 90.0,
+                 floor_z: float | None = 0.0):
         H, W = mask.shape
         ys, xs = np.nonzero(mask)
         side = max(ys.max() - ys.min(), xs.max() - xs.min()) + 1
         p = int(np.ceil(pad * side)) + 8
         self.y0, self.y1 = max(ys.min() - p, 0), min(ys.max() + p + 1, H)
         self.x0, self.x1 = max(xs.min() - p, 0), min(xs.max() + p + 1, W)
+        self._full_camera = camera
+        self._inputs = dict(image=np.asarray(image), mask=np.asarray(mask, bool), depth=np.asarray(depth, np.float32),
+                            scene_depth=None if scene_depth is None else np.asarray(scene_depth, np.float32),
+                            scene_rgb=None if scene_rgb is None else np.asarray(scene_rgb))
+        self.composite_weight = composite_weight
+        self.composite_cap = composite_cap
+        self.depth_tolerance = depth_tolerance
+        self.occlusion_tolerance = occlusion_tolerance
+        self.appearance_weight = appearance_weight
+        self.gain = None
+        if scene_rgb is not None:
+            from .segmentation import photometric_gain
+
+            # The edit's global colour change (exposure, cast) is undone on the observation.
+            self.gain = photometric_gain(self._inputs["image"], self._inputs["scene_rgb"],
+                                         ignore=self._inputs["mask"]).astype(np.float32)
+            # Transparent targets (glass) let the scene through; how much is fitted per
+            # hypothesis (``composite``), starting from two layers of the most transparent part.
+            alpha = min(float(p.rgba[3]) for p in asset.visual)
+            self.transmission = (1.0 - alpha) ** 2 if alpha < 0.999 else 0.0
+        w0, h0 = self.x1 - self.x0, self.y1 - self.y0
+        s_max = min(1.0, max_side / max(w0, h0))
+        layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))], table=None)
+        spec = build_spec(layout, offscreen=(max(int(round(w0 * s_max)), 8), max(int(round(h0 * s_max)), 8)))
+        spec.visual.quality.shadowsize = 256
+        self.sim = compile_scene(layout, spec)
+        self.renderer = SceneRenderer(self.sim)
+        self.tid = self.sim.object_ids["target"]
+        self._pts = asset.sample_surface(600, seed=0)
+        self.floor_z = floor_z
+        self.set_resolution(max_side)
+
+    def set_resolution(self, max_side: int) -> None:
+        """Renders and compares at most ``max_side`` [px] per crop side from now on (at most the
+        constructor's ``max_side``): a coarse search can run at a low resolution, the final
+        refinement at a higher one, with one GL context."""
         w0, h0 = self.x1 - self.x0, self.y1 - self.y0
         # Large crops are rendered and compared at a reduced scale (cost grows with the pixel count).
         self.scale = min(1.0, max_side / max(w0, h0))
-        w, h = max(int(round(w0 * self.scale)), 8), max(int(round(h0 * self.scale)), 8)
-        K = np.asarray(camera.K, float).copy()
+        w = min(max(int(round(w0 * self.scale)), 8), self.renderer.max_width)
+        h = min(max(int(round(h0 * self.scale)), 8), self.renderer.max_height)
+        K = np.asarray(self._full_camera.K, float).copy()
         K[0, 2] -= self.x0
         K[1, 2] -= self.y0
         K[:2] *= np.array([[w / w0], [h / h0]])
         K[1, 1] = K[0, 0]  # square pixels (w / w0 and h / h0 differ by rounding only)
-        self.camera = Camera(K=K, T_cw=camera.T_cw, width=w, height=h)
+        self.camera = Camera(K=K, T_cw=self._full_camera.T_cw, width=w, height=h)
         sl = (slice(self.y0, self.y1), slice(self.x0, self.x1))
 
         def crop(a: np.ndarray, interp: int) -> np.ndarray:
             a = np.ascontiguousarray(a[sl])
             return a if (w, h) == (w0, h0) else cv2.resize(a, (w, h), interpolation=interp)
 
-        self.mask = crop(np.asarray(mask, np.uint8), cv2.INTER_NEAREST).astype(bool)
-        self.depth = crop(np.asarray(depth, np.float32), cv2.INTER_NEAREST).astype(float)
-        self.scene_depth = None if scene_depth is None else crop(np.asarray(scene_depth, np.float32),
-                                                                 cv2.INTER_NEAREST).astype(float)
-        self.gray = crop(cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY), cv2.INTER_AREA).astype(np.float32)
-        self.depth_tolerance = depth_tolerance
-        self.occlusion_tolerance = occlusion_tolerance
-        self.appearance_weight = appearance_weight
-        layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))], table=None)
-        spec = build_spec(layout, offscreen=(w, h))
-        spec.visual.quality.shadowsize = 256
-        self.sim = compile_scene(layout, spec)
-        self.renderer = SceneRenderer(self.sim)
-        self.tid = self.sim.object_ids["target"]
+        inp = self._inputs
+        self.mask = crop(inp["mask"].astype(np.uint8), cv2.INTER_NEAREST).astype(bool)
+        self.depth = crop(inp["depth"], cv2.INTER_NEAREST).astype(float)
+        self.scene_depth = None if inp["scene_depth"] is None else crop(inp["scene_depth"], cv2.INTER_NEAREST).astype(float)
+        self.gray = crop(cv2.cvtColor(np.ascontiguousarray(inp["image"]), cv2.COLOR_RGB2GRAY),
+                         cv2.INTER_AREA).astype(np.float32)
+        self.bg = None
+        if inp["scene_rgb"] is not None:
+            obs = crop(inp["image"], cv2.INTER_AREA).astype(np.float32) / self.gain[None, None]
+            self.obs_rgb = cv2.GaussianBlur(obs, (0, 0), 1.0)
+            self.bg = crop(inp["scene_rgb"], cv2.INTER_AREA).astype(np.float32)
+            self.bg_cost = np.minimum(np.abs(self.bg - self.obs_rgb).sum(axis=2), self.composite_cap)
+            # The studio background behind a transparent target in the template render.
+            far = np.eye(4)
+            far[:3, 3] = self.camera.T_wc[:3, 3] - 100.0 * self.camera.T_wc[:3, 2]
+            self.sky = self._render_rgb(far)[0].astype(np.float32)
 
     def close(self) -> None:
         self.renderer.close()
@@ -113,17 +169,79 @@ class HypothesisRenderer:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def render(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(gray (h, w) float32, depth (h, w) [m], mask (h, w) bool)`` of the target at ``T_wo`` in the crop."""
+    def _render_rgb(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         self.sim.set_object_pose("target", T_wo)
         mujoco.mj_forward(self.sim.model, self.sim.data)
         v = self.renderer.render(self.camera)
-        m = v.seg == self.tid
-        return cv2.cvtColor(v.rgb, cv2.COLOR_RGB2GRAY).astype(np.float32), v.depth, m
+        return v.rgb, v.depth, v.seg == self.tid
+
+    def render(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(gray (h, w) float32, depth (h, w) [m], mask (h, w) bool)`` of the target at ``T_wo`` in the crop."""
+        rgb, d, m = self._render_rgb(T_wo)
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32), d, m
+
+    def below_floor_fraction(self, T_wo: np.ndarray) -> float:
+        """Fraction of the object's surface samples below the table top (``floor_z`` minus 5 mm).
+
+        Behind the table top the occlusion-aware silhouette cannot see a pose's error, but
+        the target cannot be inside the table.
+        """
+        if self.floor_z is None:
+            return 0.0
+        z = transform_points(np.asarray(T_wo, float), self._pts)[:, 2]
+        return float((z < self.floor_z - 0.005).mean())
+
+    def outside_fraction(self, T_wo: np.ndarray) -> float:
+        """Fraction of the object's surface samples that fall outside the crop where they would be seen.
+
+        The crop bounds what the silhouette compares; a pose that puts part of the object
+        beyond it (a bottle turned to stick out of its rack cell) is charged for that part here:
+        a sample outside the crop counts unless the full image's static scene hides it.
+        """
+        cam = self._full_camera
+        pc = transform_points(cam.T_cw @ np.asarray(T_wo, float), self._pts)
+        z = np.maximum(pc[:, 2], 1e-6)
+        u = cam.K[0, 0] * pc[:, 0] / z + cam.K[0, 2]
+        v = cam.K[1, 1] * pc[:, 1] / z + cam.K[1, 2]
+        out = ~((u >= self.x0) & (u < self.x1) & (v >= self.y0) & (v < self.y1))
+        if not out.any():
+            return 0.0
+        sd = self._inputs["scene_depth"]
+        if sd is not None:
+            H, W = sd.shape
+            iu, iv = np.clip(u[out].astype(int), 0, W - 1), np.clip(v[out].astype(int), 0, H - 1)
+            in_img = (u[out] >= 0) & (u[out] < W) & (v[out] >= 0) & (v[out] < H)
+            d = sd[iv, iu]
+            hidden = in_img & (d > 0) & (pc[out, 2] > d + self.occlusion_tolerance)
+            return float((~hidden).sum() / len(self._pts))
+        return float(out.mean())
+
+    def composite(self, rgb: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """``(h, w, 3) float32``: the rendered target laid over ``s0`` where it is ``seen`` (in front of the scene)."""
+        r = rgb.astype(np.float32)
+        if self.transmission > 0 and seen.any():
+            # How much of the scene shows through: least squares on the seen pixels, within [0, 1].
+            dv = (self.bg - self.sky)[seen]
+            res = (self.obs_rgb - r)[seen]
+            den = float((dv * dv).sum())
+            tr = float(np.clip((dv * res).sum() / den, 0.0, 1.0)) if den > 1e-6 else self.transmission
+            r = r + tr * (self.bg - self.sky)
+        c = np.where(seen[..., None], r, self.bg)
+        return cv2.GaussianBlur(c, (0, 0), 1.0)
+
+    def composite_score(self, rgb: np.ndarray, seen: np.ndarray) -> float:
+        """Fraction of the edit's change from ``s0`` (robust colour cost) that the composite explains, in [-1, 1]."""
+        region = cv2.dilate((seen | self.mask).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        base = float(self.bg_cost[region].sum())
+        if base <= 1e-6:
+            return 0.0
+        cost = np.minimum(np.abs(self.composite(rgb, seen) - self.obs_rgb).sum(axis=2), self.composite_cap)
+        return float(np.clip(1.0 - cost[region].sum() / base, -1.0, 1.0))
 
     def score(self, T_wo: np.ndarray) -> RenderScore:
-        """Silhouette, depth and appearance agreement of the pose ``T_wo``."""
-        g_r, d_r, m_r = self.render(T_wo)
+        """Silhouette, depth, appearance (and composite) agreement of the pose ``T_wo``."""
+        rgb, d_r, m_r = self._render_rgb(T_wo)
+        g_r = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
         m_o = self.mask
         if self.scene_depth is None:
             seen = m_r
@@ -133,11 +251,18 @@ class HypothesisRenderer:
         inter = m_r & m_o
         union = int(m_o.sum()) + int((seen & ~m_o).sum())
         sil = float(inter.sum() / union) if union else 0.0
+        sil *= max(1.0 - self.outside_fraction(T_wo) - self.below_floor_fraction(T_wo), 0.0)
         ov = inter & (self.depth > 0)
         dep = float((np.abs(d_r[ov] - self.depth[ov]) < self.depth_tolerance).mean()) if ov.sum() > 10 else 0.0
         app = _ncc(g_r[inter], self.gray[inter]) if inter.sum() > 20 else 0.0
         total = sil * (0.5 + 0.5 * dep) * (1.0 + self.appearance_weight * max(app, 0.0))
-        return RenderScore(sil, dep, app, float(total))
+        comp = 0.0
+        if self.bg is not None:
+            # In front of the static scene (no tolerance: a target resting on a surface is seen).
+            front = m_r if self.scene_depth is None else m_r & ((self.scene_depth <= 0) | (d_r < self.scene_depth + 0.002))
+            comp = self.composite_score(rgb, front)
+            total *= 1.0 + self.composite_weight * max(comp, 0.0)
+        return RenderScore(sil, dep, app, float(total), comp)
 
     def refine_translation(self, T_wo: np.ndarray, ray_range: float = 0.05, ray_steps: int = 11,
                            rounds: int = 2) -> tuple[np.ndarray, RenderScore]:
