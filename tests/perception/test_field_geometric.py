@@ -113,3 +113,36 @@ def test_render_score_prefers_true_pose_over_flip(goal_scene):
         T_off[:3, 3] = 0.02 * (g.T_wo_goal[:3, 3] - g.camera.T_wc[:3, 3]) / np.linalg.norm(g.T_wo_goal[:3, 3] - g.camera.T_wc[:3, 3])
         T_ref, _ = hr.refine_translation(T_off @ g.T_wo_goal)
         assert np.linalg.norm(T_ref[:3, 3] - g.T_wo_goal[:3, 3]) < 0.004
+
+
+def test_turn_axes_flip_a_tube_about_its_middle(cache_dir):
+    """A tube's origin is its bottom: the end-over-end flip must turn about an axis through its middle."""
+    from imengine_core.assets.registry import build_asset
+    from imengine_core.perception.pose import turn_axes
+
+    tube = build_asset("test_tube", {}, cache_dir=cache_dir)
+    L = float(tube.annotations.scalars["length"])
+    c, a = turn_axes(tube)
+    mid = [k for k in range(a.shape[1]) if abs(a[2, k]) < 0.1 and abs(c[2, k] - L / 2) < 0.2 * L]
+    assert mid, (c, a)
+
+
+def test_composite_cue_and_scene_priors(goal_scene):
+    """The hypothesis rendered over s0 explains the edit at the true pose, not at a turned one;
+    a pose inside the table, or one reaching out of the compared crop, loses its silhouette."""
+    from imengine_core.perception.render_compare import HypothesisRenderer
+
+    g = goal_scene
+    turned = g.T_wo_goal @ make_T(rot_z(np.pi / 2))
+    sunk = make_T(t=[0.0, 0.0, -0.2]) @ g.T_wo_goal  # the goal is 9 cm above the table top
+    with HypothesisRenderer(g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth,
+                            scene_rgb=g.s0.rgb) as hr:
+        good, bad = hr.score(g.T_wo_goal), hr.score(turned)
+        assert good.composite > 0.7 and good.composite > bad.composite + 0.2, (good, bad)
+        assert hr.below_floor_fraction(g.T_wo_goal) == 0.0 and hr.below_floor_fraction(sunk) > 0.5
+        assert hr.outside_fraction(g.T_wo_goal) == 0.0
+        far = make_T(t=[0.0, 0.4, 0.0]) @ g.T_wo_goal  # well beyond the crop, in plain view
+        assert hr.outside_fraction(far) > 0.9 and hr.score(far).silhouette == 0.0
+        hr.set_resolution(96)
+        assert max(hr.camera.width, hr.camera.height) <= 96 and hr.mask.shape == (hr.camera.height, hr.camera.width)
+        assert hr.score(g.T_wo_goal).total > hr.score(turned).total
