@@ -39,6 +39,8 @@ def summarize(rows: list[dict]) -> dict:
             c["disturbed"] += int(r["disturbed"])
     for c in out.values():
         c["lift_rate"] = round(c["lifted"] / c["grasps"], 4) if c["grasps"] else 0.0
+    if "overall" in out:
+        out["overall"] = out.pop("overall")  # last
     return out
 
 

@@ -74,8 +74,9 @@ PHASES = ("home", "free", "approach", "grasp", "lift")
 # root). Deliberate change to the robot model's gains, which are sized for the light gripper:
 # with the ShadowHand squeezing an object 0.3 m past the flange they let the palm yield by
 # ~13 mm during the close (measured on the spray bottle: the object then slipped out at
-# 0.03 m lift, while 3x and 10x stiffer servos lifted it 0.22 m like the floating hand).
-ARM_SERVO_SCALE = 5.0
+# 0.03 m lift, while 3x and 10x stiffer servos lifted it 0.22 m like the floating hand), and a
+# 1.6 kg power drill held from above slid out during the lift at 5x (lifted 0.04 m) but not at 20x.
+ARM_SERVO_SCALE = 20.0
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,8 @@ class ArmHandSettings:
         hand_min_distance: closest allowed distance between hand and table/object before the stand-off.
         detection_distance: distance at which the collision limits become active.
         speed: fraction of the arm's velocity, acceleration and jerk limits used by Ruckig.
+        lift_speed: the same for the lift (the floating-hand validation lifts 0.2 m in 0.6 s; a grasp
+            that holds that long may slip in a slower lift).
         dt: trajectory sampling period.
         preshape_open: [rad] the fingers' opening against their closing direction while approaching.
         preshape_s: time to go from the approach pre-shape to ``q_pre`` at the pre-grasp.
@@ -128,6 +131,7 @@ class ArmHandSettings:
         base_distances: horizontal distances of candidate bases behind the flange.
         base_yaws_deg: turns of the base direction about the flange (0 first).
         max_bases: base placements tried.
+        servo_scale: stiffness factor of the arm's position servos (``ARM_SERVO_SCALE``).
     """
 
     standoff: float = 0.12
@@ -148,6 +152,7 @@ class ArmHandSettings:
     hand_min_distance: float = 0.005
     detection_distance: float = 0.05
     speed: float = 0.5
+    lift_speed: float = 1.0
     dt: float = 0.02
     preshape_open: float = 0.3
     preshape_s: float = 0.3
@@ -160,6 +165,7 @@ class ArmHandSettings:
     base_distances: tuple = (0.3, 0.4, 0.2)
     base_yaws_deg: tuple = (0.0, 30.0, -30.0)
     max_bases: int = 4
+    servo_scale: float = ARM_SERVO_SCALE
 
 
 # ----------------------------------------------------------------------------- scene
@@ -351,14 +357,15 @@ def build_arm_hand_scene(
 
 def candidate_bases(grasp: HandGrasp, T_flange_r: np.ndarray, table: Table = Table(),
                     settings: ArmHandSettings = ArmHandSettings(), keep_out: np.ndarray | None = None,
-                    keep_out_radius: float = 0.15) -> list[np.ndarray]:
+                    keep_out_radius: float = 0.15, reach_out: float = 0.3) -> list[np.ndarray]:
     """Arm base poses behind the flange at the pre-grasp, facing it, on the table.
 
     The base stands ``base_distances`` [m] from the flange's horizontal position, along the
     horizontal part of the forearm's direction pointing away from the fingers (the palm
     normal's back-off direction when the forearm is near vertical), turned by
-    ``base_yaws_deg`` about the flange; bases off the table's top (10 cm margin) or within
-    ``keep_out_radius`` [m] of ``keep_out`` (the object's position) are left out.
+    ``base_yaws_deg`` about the flange; bases more than ``reach_out`` [m] past the table's edge
+    (a base beyond the edge stands on a pedestal at table height) or within ``keep_out_radius``
+    [m] of ``keep_out`` (the object's position) are left out.
     """
     T_wf = grasp.T_wr @ inv_T(T_flange_r)
     p = T_wf[:2, 3]
@@ -372,7 +379,7 @@ def candidate_bases(grasp: HandGrasp, T_flange_r: np.ndarray, table: Table = Tab
             c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
             u = np.array([c * back[0] - s * back[1], s * back[0] + c * back[1]])
             b = p + d * u
-            if abs(b[0] - table.x) > table.size_x / 2 - 0.1 or abs(b[1] - table.y) > table.size_y / 2 - 0.1:
+            if abs(b[0] - table.x) > table.size_x / 2 + reach_out or abs(b[1] - table.y) > table.size_y / 2 + reach_out:
                 continue
             if keep_out is not None and np.linalg.norm(b - np.asarray(keep_out)[:2]) < keep_out_radius:
                 continue
@@ -581,16 +588,86 @@ def plan_arm_hand(sc: ArmHandScene, grasp: HandGrasp, settings: ArmHandSettings 
     return ArmHandPlan(not reason, reason, np.stack(qs), np.stack(Ts), ph_arr, gi, q_app, np.array(pe), np.array(re))
 
 
+def time_path(Q: np.ndarray, max_velocity: np.ndarray, max_acceleration: np.ndarray, max_jerk: np.ndarray,
+              dt: float, dwell_end: float = 0.0) -> TimedTrajectory:
+    """One smooth rest-to-rest motion along the joint path through the waypoints ``Q (N, n)`` [rad].
+
+    The path is a cubic spline ``q(s)`` through the waypoints at ``s = k / (N - 1)``; Ruckig times
+    the path parameter ``s`` (one degree of freedom, jerk-limited) with bounds from the joint limits
+    and the path's largest ``|dq/ds|``: ``v_s = min_j v_j / max|q_j'|``, likewise for acceleration and
+    jerk; the bounds are halved until the sampled joint velocities and accelerations are within
+    the limits. ``intermediate_positions`` is not used.
+    """
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+    from scipy.interpolate import CubicSpline
+
+    Q = np.asarray(Q, float)
+    N = len(Q)
+    if N < 2:
+        raise ImEngineError(f"time_path needs at least 2 waypoints, got {N}")
+    sk = np.linspace(0.0, 1.0, N)
+    spl = CubicSpline(sk, Q, axis=0, bc_type="natural")
+    ss = np.linspace(0.0, 1.0, 201)
+    d1 = np.abs(spl(ss, 1)).max(axis=0) + 1e-9
+    scale = 1.0
+    for _ in range(12):
+        lim = [scale * float(np.min(np.asarray(x, float) / d1)) for x in (max_velocity, max_acceleration, max_jerk)]
+        inp = InputParameter(1)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
+        inp.target_position, inp.target_velocity, inp.target_acceleration = [1.0], [0.0], [0.0]
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = [lim[0]], [lim[1]], [lim[2]]
+        traj = Trajectory(1)
+        if Ruckig(1).calculate(inp, traj) not in (Result.Working, Result.Finished):
+            raise ImEngineError("ruckig failed to time the lift path")
+        dur = float(traj.duration)
+        t = np.append(np.arange(0.0, dur, dt), dur)
+        sv = np.array([traj.at_time(x) for x in t])[:, :, 0]  # (T, 3): s, s', s''
+        s_, sd, sdd = np.clip(sv[:, 0], 0, 1), sv[:, 1], sv[:, 2]
+        qd = spl(s_, 1) * sd[:, None]
+        qdd = spl(s_, 2) * sd[:, None] ** 2 + spl(s_, 1) * sdd[:, None]
+        if np.all(np.abs(qd) <= max_velocity) and np.all(np.abs(qdd) <= max_acceleration):
+            break
+        scale *= 0.5
+    else:
+        raise ImEngineError("time_path: could not meet the joint limits along the lift path")
+    q = spl(s_)
+    q[-1] = Q[-1]
+    reach = np.interp(sk, s_, t)
+    reach[0], reach[-1] = 0.0, dur
+    idx = np.minimum(np.searchsorted(reach, t - 1e-12, side="left"), N - 1)
+    if dwell_end > 0:
+        extra = np.arange(dt, dwell_end + 1e-9, dt)
+        t = np.concatenate([t, dur + extra])
+        q = np.concatenate([q, np.repeat(Q[-1:], len(extra), 0)])
+        qd = np.concatenate([qd, np.zeros((len(extra), Q.shape[1]))])
+        qdd = np.concatenate([qdd, np.zeros((len(extra), Q.shape[1]))])
+        idx = np.concatenate([idx, np.full(len(extra), N - 1)])
+    return TimedTrajectory(t, q, qd, qdd, reach, idx.astype(np.int64))
+
+
 def time_plan(sc: ArmHandScene, plan: ArmHandPlan, settings: ArmHandSettings = ArmHandSettings()) -> TimedTrajectory:
-    """Ruckig timing of ``plan.q`` at ``speed`` times the arm's limits; the hand's pre-shape, close and
-    hold happen in the dwell at the pre-grasp, the final hold in the dwell at the top."""
+    """Ruckig timing at ``speed`` times the arm's limits: rest to rest through the waypoints up to the
+    pre-grasp (``timing.time_parameterize``; the hand's pre-shape, close and hold are the dwell
+    there), then the lift as one smooth motion along its waypoints (``time_path``; stopping at
+    every 2 cm of the lift shook the power drill out of a grasp that holds in a steady lift),
+    then the final hold."""
     st, r = settings, sc.robot
-    dwell = np.zeros(len(plan.q))
-    if plan.grasp_index >= 0:
-        dwell[plan.grasp_index] = st.preshape_s + st.close_s + st.hold_s
-    dwell[-1] += st.final_hold_s
-    return time_parameterize(plan.q, st.speed * r.velocity_limit, st.speed * r.acceleration_limit,
-                             st.speed * r.jerk_limit, dt=st.dt, dwell=dwell)
+    lims = [st.speed * x for x in (r.velocity_limit, r.acceleration_limit, r.jerk_limit)]
+    gi = plan.grasp_index
+    if gi < 0 or gi == len(plan.q) - 1:
+        dwell = np.zeros(len(plan.q))
+        dwell[-1] = st.final_hold_s
+        return time_parameterize(plan.q, *lims, dt=st.dt, dwell=dwell)
+    dwell = np.zeros(gi + 1)
+    dwell[gi] = st.preshape_s + st.close_s + st.hold_s
+    a = time_parameterize(plan.q[:gi + 1], *lims, dt=st.dt, dwell=dwell)
+    b = time_path(plan.q[gi:], *[st.lift_speed * x for x in (r.velocity_limit, r.acceleration_limit,
+                                                               r.jerk_limit)], dt=st.dt, dwell_end=st.final_hold_s)
+    t0 = a.duration
+    return TimedTrajectory(
+        np.concatenate([a.t, t0 + b.t[1:]]), np.concatenate([a.q, b.q[1:]]), np.concatenate([a.qd, b.qd[1:]]),
+        np.concatenate([a.qdd, b.qdd[1:]]), np.concatenate([a.waypoint_times, t0 + b.waypoint_times[1:]]),
+        np.concatenate([a.waypoint_index, gi + b.waypoint_index[1:]]).astype(np.int64))
 
 
 # ----------------------------------------------------------------------------- replay
@@ -789,7 +866,7 @@ def plan_arm_hand_grasp(asset: Asset, T_wo: np.ndarray, grasp, settings: ArmHand
                          None, None, None, 0)
     for i, T_wb in enumerate(bases):
         t0 = time.perf_counter()
-        sc = build_arm_hand_scene(asset, T_wo, T_wb, robot, hand)
+        sc = build_arm_hand_scene(asset, T_wo, T_wb, robot, hand, servo_scale=st.servo_scale)
         t1 = time.perf_counter()
         plan = plan_arm_hand(sc, g, st)
         t2 = time.perf_counter()

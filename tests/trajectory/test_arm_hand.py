@@ -131,9 +131,10 @@ def test_trajectory_respects_joint_and_ruckig_limits(setup):
     assert np.all(np.abs(tr.qd) <= st.speed * robot.velocity_limit + 1e-6)
     assert np.all(np.abs(tr.qdd) <= st.speed * robot.acceleration_limit + 1e-6)
     # the trajectory passes through every IK waypoint, and rests at the pre-grasp while the hand closes
+    assert len(tr.waypoint_times) == len(plan.q)
     for i, tw in enumerate(tr.waypoint_times):
-        k = int(np.argmin(np.abs(tr.t - tw)))
-        assert np.allclose(tr.q[k], plan.q[i], atol=5e-3)
+        q_at = [np.interp(tw, tr.t, tr.q[:, j]) for j in range(7)]
+        assert np.allclose(q_at, plan.q[i], atol=2e-3)
     dwell = st.preshape_s + st.close_s + st.hold_s
     at = (tr.t >= tr.waypoint_times[plan.grasp_index]) & (tr.t <= tr.waypoint_times[plan.grasp_index] + dwell)
     assert np.allclose(tr.q[at], plan.q[plan.grasp_index])
