@@ -219,8 +219,8 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
     if joints_w is None or np.asarray(joints_w).shape != (21, 3):
         raise ValueError("joints_w: (21, 3) human joints are needed for methods 'ours' and 'direct'")
     J = np.asarray(joints_w, dtype=float)
-    ret = retarget(hand, HandKeypoints(J))
     contacts_w, normals_w = predicted_contacts(asset, T_wo, J[TIP_IDX], category)
+    ret = retarget(hand, HandKeypoints(J))
     target = GraspTarget(ret, J[TIP_IDX], contacts_w=contacts_w, contact_normals_w=normals_w)
     if method == "direct":
         o = sim.rollout(initial_mean(sim, target, cfg), target, cfg)

@@ -476,9 +476,10 @@ def pregrasp_penetration(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray) -
 
 
 def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float,
-                         thumb_in_fingers: bool = True) -> tuple[set[int], bool]:
+                         thumb_in_fingers: bool = True, fingers_in_table: bool = False) -> tuple[set[int], bool]:
     """Fingers (0 thumb .. 4 little, 5 palm) deeper than ``tol`` [m] in the object (or, for the
-    thumb, in another finger), and whether any hand geom is deeper than ``tol`` in the table."""
+    thumb, in another finger; with ``fingers_in_table``, a finger in the table too), and whether
+    any (other) hand geom is deeper than ``tol`` in the table."""
     out, table = set(), False
     for c in d.contact[:d.ncon]:
         h1, h2 = sim.geom_hand[c.geom1], sim.geom_hand[c.geom2]
@@ -491,8 +492,9 @@ def _penetrating_fingers(sim: GraspSimulator, d: mujoco.MjData, tol: float,
             continue
         if h1 != h2 and -c.dist > tol:
             other = c.geom2 if h1 else c.geom1
-            if sim.geom_object[other]:
-                out.add(int(sim.geom_finger[c.geom1 if h1 else c.geom2]))
+            f = int(sim.geom_finger[c.geom1 if h1 else c.geom2])
+            if sim.geom_object[other] or (fingers_in_table and f != PALM):
+                out.add(f)
             else:
                 table = True
     return out, table
@@ -529,7 +531,8 @@ def _tilt_up(T_wr: np.ndarray, angle: float) -> np.ndarray:
 def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray, tol: float,
                             step_q: float = 0.1, step_back: float = 0.003, max_steps: int = 40,
                             step_tilt: float = np.radians(2.0), max_tilt: float = np.radians(30.0),
-                            thumb_in_fingers: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                            thumb_in_fingers: bool = True, fingers_in_table: bool = False
+                            ) -> tuple[np.ndarray, np.ndarray]:
     """The retargeted grasp opened finger by finger until it no longer penetrates.
 
     The retarget reproduces a closed human grasp with a larger robot hand, so it
@@ -554,7 +557,7 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     tilted = 0.0
     for _ in range(max_steps):
         pregrasp_penetration(sim, T, q)
-        bad, table = _penetrating_fingers(sim, d, tol, thumb_in_fingers)
+        bad, table = _penetrating_fingers(sim, d, tol, thumb_in_fingers, fingers_in_table)
         if not bad and not table:
             break
         if table:
@@ -565,9 +568,11 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
         back = PALM in bad
         for f in bad - {PALM}:
             js = (h.finger_of_joint == f) & (h.closing_dir != 0) & ~h.coupled
-            if f == THUMB and not thumb_in_fingers:
-                js &= THUMB_CURL
             q_new = h.couple(np.where(js, q - step_q * h.closing_dir, q))
+            if f == THUMB and not thumb_in_fingers:
+                # The thumb opens its curl first, keeping its opposition; its base only then.
+                q_curl = h.couple(np.where(js & THUMB_CURL, q - step_q * h.closing_dir, q))
+                q_new = q_new if np.allclose(q_curl, q) else q_curl
             if np.allclose(q_new, q):
                 back = True
             q = q_new
@@ -583,8 +588,9 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
     finger is placed and closed onto its own contact point: the pre-grasp joints put the
     fingertips ``pre_gap`` [m] outside their contacts along the surface normals at the
     retargeted wrist (``fingertip_ik``), made collision-free (``collision_free_pregrasp``;
-    a penetrating thumb opens only its two curl joints, so it keeps its opposition, and
-    a thumb touching another finger is left as it is) and opened by ``pre_open`` [rad]
+    a penetrating thumb opens its two curl joints before its base, so it keeps its opposition,
+    a thumb touching another finger is left as it is; a finger in the table opens rather than
+    tilting the hand) and opened by ``pre_open`` [rad]
     for clearance; the closing joints put the fingertips ``squeeze_depth`` [m] inside
     the surface (the squeeze that holds the object once the pads meet it) with the
     sideways joints (abduction, thumb rotation) held, so closing moves each fingertip to
@@ -598,8 +604,11 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
         c = np.asarray(target.contacts_w, float)
         n = np.asarray(target.contact_normals_w, float)
         w = np.asarray(cfg.tip_weights, float)
-        q_open = fingertip_ik(h, ret.T_wr, c + cfg.pre_gap * n, ret.q, tip_weights=w)
-        T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, q_open, cfg.penetration_tol, thumb_in_fingers=False)
+        T_pre, q_pre = ret.T_wr, ret.q
+        for _ in range(2):  # a wrist the pre-grasp moved (tilted off the table) gets its fingers re-aimed
+            q_open = fingertip_ik(h, T_pre, c + cfg.pre_gap * n, q_pre, tip_weights=w)
+            T_pre, q_pre = collision_free_pregrasp(sim, T_pre, q_open, cfg.penetration_tol,
+                                                   thumb_in_fingers=False, fingers_in_table=True)
         # Clearance: open the flexion joints by ``pre_open`` more (the thumb's outer two only), so
         # that the search's perturbations of the mean do not start in collision; the guarded
         # closing closes them again until the tips touch.
