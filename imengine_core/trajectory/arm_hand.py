@@ -106,10 +106,11 @@ class ArmHandSettings:
 
     Attributes:
         standoff: stand-off distance back along the palm normal before the final approach.
+        hover: height above the stand-off of the via pose tried when the straight path to it stalls.
         free_step, free_step_rot_deg: waypoint spacing from home to the stand-off.
         step, step_rot_deg: waypoint spacing of the final approach.
         lift: straight lift height; lift_waypoints: its number of waypoints.
-        pos_tol, rot_tol_deg: IK tolerance of the approach, pre-grasp and lift waypoints.
+        pos_tol, rot_tol_deg: IK tolerance of the pre-grasp and lift waypoints (twice that on the approach).
         free_pos_tol, free_rot_tol_deg: IK tolerance of the waypoints before the stand-off.
         max_iters: IK iterations per waypoint.
         ik_dt: integration step of each IK velocity.
@@ -135,6 +136,7 @@ class ArmHandSettings:
     """
 
     standoff: float = 0.12
+    hover: float = 0.15
     free_step: float = 0.04
     free_step_rot_deg: float = 10.0
     step: float = 0.01
@@ -561,10 +563,27 @@ def plan_arm_hand(sc: ArmHandScene, grasp: HandGrasp, settings: ArmHandSettings 
     T_stand = standoff_pose(T_pre, st.standoff)
     T_top = T_pre.copy()
     T_top[2, 3] += st.lift
-    legs = [(p, "free", st.free_pos_tol, st.free_rot_tol_deg)
-            for p in _interp(T_home, T_stand, st.free_step, st.free_step_rot_deg)]
-    legs[-1] = (legs[-1][0], "free", st.pos_tol * 2, st.rot_tol_deg * 2)
-    legs += [(p, "approach", st.pos_tol, st.rot_tol_deg) for p in _interp(T_stand, T_pre, st.step, st.step_rot_deg)]
+    T_hover = T_stand.copy()
+    T_hover[2, 3] += st.hover
+    # Straight to the stand-off; if that stalls (an obstacle between), through a hover pose above it.
+    for via in ([], [T_hover]):
+        out = _solve_legs(sc, ik, grasp, st, q0, T_home, [*via, T_stand], T_stand, T_pre, T_top, q_app)
+        if out.ok or PHASES[out.phase[-1]] not in ("home", "free") or st.hover <= 0:
+            break
+    return out
+
+
+def _solve_legs(sc, ik, grasp, st, q0, T_home, free_targets, T_stand, T_pre, T_top, q_app) -> ArmHandPlan:
+    """Chains the IK through the free-space targets, the approach and the lift."""
+    legs, T_prev = [], T_home
+    for T_free in free_targets:
+        legs += [(p, "free", st.free_pos_tol, st.free_rot_tol_deg)
+                 for p in _interp(T_prev, T_free, st.free_step, st.free_step_rot_deg)]
+        T_prev = T_free
+    # The stand-off and the approach need not be exact (the free tolerance; twice the pre-grasp's):
+    # only the pre-grasp is the validated state.
+    legs += [(p, "approach", 2 * st.pos_tol, 2 * st.rot_tol_deg)
+             for p in _interp(T_stand, T_pre, st.step, st.step_rot_deg)]
     legs[-1] = (legs[-1][0], "grasp", st.pos_tol, st.rot_tol_deg)
     n_lift = max(1, st.lift_waypoints)
     legs += [(make_T(T_pre[:3, :3], (1 - s) * T_pre[:3, 3] + s * T_top[:3, 3]), "lift", st.pos_tol, st.rot_tol_deg)
