@@ -62,7 +62,11 @@ def first_lifting_geometric_grasp(hand, asset, T_wo, n: int, threads: int, rng):
     import numpy as np
 
     from imengine_core.physics.grasp_pipeline import geometric_candidates
-    from imengine_core.physics.grasp_search import GraspSearchConfig, GraspSimulator, GraspTarget
+    from imengine_core.physics.grasp_search import (
+        GraspSearchConfig,
+        GraspSimulator,
+        GraspTarget,
+    )
     from imengine_core.trajectory.retarget import RetargetResult
 
     sim = GraspSimulator(hand, asset, T_wo)

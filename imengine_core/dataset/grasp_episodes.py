@@ -25,7 +25,14 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from .episodes import DATA_KEYS, Episode, EpisodeError, EpisodeStore, _write_group, check_invariants
+from .episodes import (
+    DATA_KEYS,
+    Episode,
+    EpisodeError,
+    EpisodeStore,
+    _write_group,
+    check_invariants,
+)
 
 GROUP = "arm_hand_episodes"
 ARM_HAND_KEYS = (*DATA_KEYS, "hand_joint_pos")

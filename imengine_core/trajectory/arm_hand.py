@@ -48,7 +48,14 @@ from scipy.spatial.transform import Rotation, Slerp
 from ..assets.asset import Asset
 from ..errors import AssetError, ImEngineError
 from ..geometry.se3 import inv_T, make_T, quat_wxyz_from_R, rot_z
-from ..sim.scene import SceneLayout, SceneObject, SimScene, Table, build_spec, compile_scene
+from ..sim.scene import (
+    SceneLayout,
+    SceneObject,
+    SimScene,
+    Table,
+    build_spec,
+    compile_scene,
+)
 from .robots import RobotModel, load_xarm7
 from .shadow_hand import ShadowHand, load_shadow_hand
 from .timing import TimedTrajectory, time_parameterize
@@ -94,7 +101,7 @@ class HandGrasp:
     q_post: np.ndarray
 
     @classmethod
-    def from_rollout(cls, rollout) -> "HandGrasp":
+    def from_rollout(cls, rollout) -> HandGrasp:
         """From a ``physics.grasp_search.Rollout`` (or anything with ``T_wr``, ``q_pre``, ``q_post``)."""
         return cls(np.asarray(rollout.T_wr, float), np.asarray(rollout.q_pre, float),
                    np.asarray(rollout.q_post, float))
@@ -357,7 +364,7 @@ def build_arm_hand_scene(
     return out
 
 
-def candidate_bases(grasp: HandGrasp, T_flange_r: np.ndarray, table: Table = Table(),
+def candidate_bases(grasp: HandGrasp, T_flange_r: np.ndarray, table: Table | None = None,
                     settings: ArmHandSettings = ArmHandSettings(), keep_out: np.ndarray | None = None,
                     keep_out_radius: float = 0.15, reach_out: float = 0.3) -> list[np.ndarray]:
     """Arm base poses behind the flange at the pre-grasp, facing it, on the table.
@@ -369,6 +376,7 @@ def candidate_bases(grasp: HandGrasp, T_flange_r: np.ndarray, table: Table = Tab
     (a base beyond the edge stands on a pedestal at table height) or within ``keep_out_radius``
     [m] of ``keep_out`` (the object's position) are left out.
     """
+    table = Table() if table is None else table
     T_wf = grasp.T_wr @ inv_T(T_flange_r)
     p = T_wf[:2, 3]
     back = -grasp.T_wr[:2, 2]  # fingers -> forearm, horizontal part

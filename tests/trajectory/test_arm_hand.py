@@ -4,18 +4,34 @@ import mujoco
 import numpy as np
 import pytest
 
-import imengine_core  # noqa: F401
+import imengine_core
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.dataset.episodes import EpisodeError
-from imengine_core.dataset.grasp_episodes import (arm_hand_episode, read_arm_hand_episodes,
-                                                  write_arm_hand_episodes)
+from imengine_core.dataset.grasp_episodes import (
+    arm_hand_episode,
+    read_arm_hand_episodes,
+    write_arm_hand_episodes,
+)
 from imengine_core.errors import ImEngineError
 from imengine_core.geometry.se3 import make_T
-from imengine_core.physics.grasp_search import GraspSearchConfig, GraspSimulator, GraspTarget, initial_mean
+from imengine_core.physics.grasp_search import (
+    GraspSearchConfig,
+    GraspSimulator,
+    GraspTarget,
+    initial_mean,
+)
 from imengine_core.trajectory.arm_hand import (
-    ARM_HAND_HOME, PHASES, T_FLANGE_ROOT, ArmHandSettings, HandGrasp, build_arm_hand_scene, candidate_bases,
-    plan_arm_hand_grasp, pose_errors, standoff_pose,
+    ARM_HAND_HOME,
+    PHASES,
+    T_FLANGE_ROOT,
+    ArmHandSettings,
+    HandGrasp,
+    build_arm_hand_scene,
+    candidate_bases,
+    plan_arm_hand_grasp,
+    pose_errors,
+    standoff_pose,
 )
 from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
 from imengine_core.trajectory.robots import load_xarm7
@@ -64,12 +80,12 @@ def test_floating_grasp_that_lifts_also_lifts_on_the_arm(setup):
 
 
 def test_hand_is_attached_at_the_flange_without_gripper_or_mocap(setup):
-    hand, robot, asset, T_wo, floating, res = setup
+    hand, robot, asset, T_wo, _, res = setup
     sc = build_arm_hand_scene(asset, T_wo, res.T_wb, robot, hand)
     m, d = sc.model, sc.scene.data
     assert m.nmocap == 0
     names = [m.body(b).name for b in range(m.nbody)]
-    assert not any(n.endswith("left_finger") or n.endswith("right_finger") for n in names)
+    assert not any(n.endswith(("left_finger", "right_finger")) for n in names)
     assert m.njnt == 7 + len(hand.joint_names) + 1  # arm, hand, the object's free joint
     flange = m.body("robot/link7").id
     T_wf = make_T(d.xmat[flange].reshape(3, 3), d.xpos[flange])
@@ -118,7 +134,7 @@ def test_plan_goes_home_standoff_pregrasp_lift(setup):
 
 
 def test_trajectory_respects_joint_and_ruckig_limits(setup):
-    hand, robot, asset, T_wo, floating, res = setup
+    hand, robot, asset, T_wo, _, res = setup
     st, tr, plan = ArmHandSettings(), res.trajectory, res.plan
     sc = build_arm_hand_scene(asset, T_wo, res.T_wb, robot, hand)
     m = sc.model
@@ -176,7 +192,7 @@ def test_approach_into_the_object_is_reported_as_disturbed(setup):
 
 
 def test_bad_grasp_and_bases(setup):
-    hand, robot, asset, T_wo, floating, res = setup
+    hand, robot, asset, T_wo, floating, _ = setup
     with pytest.raises(ImEngineError, match="q_pre"):
         plan_arm_hand_grasp(asset, T_wo, HandGrasp(np.eye(4), np.zeros(3), np.zeros(3)), robot=robot, hand=hand)
     g = HandGrasp.from_rollout(floating)
