@@ -34,6 +34,7 @@ def trajectory(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
         atomic_write_json(folder / "trajectory.json", {
             "ok": res.ok, "failed_step": res.failed_step, "reason": res.reason,
             "insertion_ok": res.insertion_ok, "insertion_path": res.insertion_path, "seconds": res.seconds,
+            "ik_collision_avoidance": res.ik_collision_avoidance, "tries": res.tries,
         })
         if not res.ok:
             raise TrajectoryFailed(f"{res.failed_step}: {res.reason}")

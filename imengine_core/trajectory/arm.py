@@ -298,7 +298,7 @@ class IKSettings:
     dt: float = 0.2
     damping: float = 1e-4
     posture_cost: float = 1e-3
-    min_distance: float = 0.003
+    min_distance: float = 0.01
     detection_distance: float = 0.03
     collision: bool = True
     finger_min_distance: float = 0.0
@@ -685,6 +685,7 @@ def _chain(ik: "IKSolver", q0: np.ndarray, targets: list[np.ndarray], tol=(None,
 def plan_pick_and_place(
     arm: ArmScene, T_wo_start: np.ndarray, insertion: np.ndarray, T_og: np.ndarray, grasp_width: float,
     settings: PlanSettings = PlanSettings(), q_home: np.ndarray | None = None, target: str = "target",
+    T_og_place: np.ndarray | None = None, pick_from: ArmPlan | None = None,
 ) -> ArmPlan:
     """Joint waypoints that pick ``target`` at ``T_wo_start`` with grasp ``T_og`` and carry it along ``insertion``.
 
@@ -706,11 +707,17 @@ def plan_pick_and_place(
         settings: plan geometry and IK settings.
         q_home: start configuration (default the robot's home).
         target: the grasped object's name (left out of collision avoidance).
+        T_og_place: ``(4, 4)`` TCP in the object frame used from the carry on (default ``T_og``): the
+            in-hand pose measured after the lift, when the closing jaws moved the object in the hand.
+        pick_from: an earlier plan whose waypoints up to the end of its lift are reused verbatim (the
+            same pick), so that only the carry, insertion, release and retreat are solved again.
 
     Returns:
         An ``ArmPlan``; on an IK failure ``ok`` is False and ``reason`` names the phase.
     """
     st, robot = settings, arm.robot
+    T_og_pick = np.asarray(T_og, float)
+    T_og = T_og_pick if T_og_place is None else np.asarray(T_og_place, float)
     q0 = robot.home if q_home is None else np.asarray(q_home, float)
     insertion = np.asarray(insertion, float)
     ik = IKSolver(arm, st.ik, exclude=target)
@@ -756,8 +763,11 @@ def plan_pick_and_place(
     ret_r, why = _chain(ik, r_goal.q, ret_T, (st.free_pos_tol, st.free_rot_tol_deg))
     if why:
         return fail("retreat", why)
+    if pick_from is not None:
+        return _replan_place(pick_from, wps, ins_r, ret_r, r_goal, ik, check, fk, arm, insertion, T_og, target,
+                             st, q0, T_home, robot, grasp_width)
     # 2. grasp, approach (backwards) and lift (forwards)
-    T_grasp = T_wo_start @ T_og
+    T_grasp = T_wo_start @ T_og_pick
     T_pre = T_grasp @ make_T(t=[0, 0, -st.pregrasp])
     T_lift = make_T(t=[0, 0, st.lift]) @ T_grasp
     r_grasp = _solve_any(ik, T_grasp, ik_seeds(arm, T_grasp, [ins_r[0].q]), None, None, *tight)
@@ -798,6 +808,27 @@ def plan_pick_and_place(
     add([r.q for r in ins_r[1:]], "insert", ins_r[1:])
     add([r_goal.q], "release", [r_goal])
     add([r.q for r in ret_r], "retreat", ret_r)
+    return _plan_from(wps, q0, T_home, robot, st, grasp_width, "")
+
+
+def _replan_place(pick: ArmPlan, wps, ins_r, ret_r, r_goal, ik, check, fk, arm, insertion, T_og, target, st,
+                  q0, T_home, robot, grasp_width) -> ArmPlan:
+    """``plan_pick_and_place``'s tail with the pick (home .. end of lift) taken from ``pick``."""
+    lift = np.flatnonzero(pick.phase <= PHASES.index("lift"))
+    k_end = int(lift[-1])
+    for i in range(1, k_end + 1):
+        wps.append((pick.q[i], pick.T_wg[i], int(pick.phase[i]), float(pick.ik_seconds[i]),
+                    float(pick.pos_err[i]), float(pick.rot_err_deg[i])))
+    z_over = over_the_top_height(arm, insertion[0], T_og, target, st.carry_clearance)
+    carry, why = _free_path(ik, check, fk, pick.q[k_end], ins_r[0].q, T_og, z_over, st)
+    if why:
+        return _plan_from(wps, q0, T_home, robot, st, grasp_width, f"IK failed (carry): {why}")
+    secs = float(np.mean(pick.ik_seconds))
+    for q in carry:
+        wps.append((q, fk(q), PHASES.index("carry"), secs, 0.0, 0.0))
+    for name, rs in (("insert", ins_r[1:]), ("release", [r_goal]), ("retreat", ret_r)):
+        for r in rs:
+            wps.append((r.q, fk(r.q), PHASES.index(name), secs, r.pos_err, r.rot_err_deg))
     return _plan_from(wps, q0, T_home, robot, st, grasp_width, "")
 
 

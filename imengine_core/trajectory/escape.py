@@ -33,6 +33,12 @@ class EscapeSettings:
         max_penetration: a pose deeper in contact than this collides [m].
         max_steps: MPC steps before giving up.
         w_up: reward per metre of height gained (prefers lifting out of a slot over sliding along the table).
+        w_length: cost per metre travelled along a sequence: of two sequences ending equally far from the
+            goal the straighter one wins, so the path leaves along one direction instead of wandering.
+        w_rotation: cost per radian the pose turns away from the goal orientation [m/rad] (the arm has to
+            follow every turn of the object).
+        max_action_scale: each action's translation and rotation stay within this many standard deviations
+            (the warm-started sequence otherwise keeps growing, up to 1 cm per step on the benchmark).
         seed: sampling seed.
     """
 
@@ -44,6 +50,9 @@ class EscapeSettings:
     max_penetration: float = 0.001
     max_steps: int = 250
     w_up: float = 0.5
+    w_length: float = 0.6
+    w_rotation: float = 0.05
+    max_action_scale: float = 4.0
     seed: int = 0
 
 
@@ -118,6 +127,12 @@ def _apply(T: np.ndarray, dt: np.ndarray, drot: np.ndarray) -> np.ndarray:
     return out
 
 
+def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
+    """Scales the vectors along the last axis of ``v`` down to norm ``cap`` where they are longer."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, cap / np.maximum(n, 1e-12))
+
+
 def plan_escape(
     scene: SimScene, target: str, T_goal: np.ndarray, anchor: str = "anchor",
     settings: EscapeSettings = EscapeSettings(),
@@ -141,6 +156,8 @@ def plan_escape(
         seqs[:, :, 3:] = rng.normal(0, np.radians(st.step_rotation_deg), (st.n_samples, st.horizon, 3))
         seqs = seqs * scale + nominal[None]
         seqs[0] = nominal
+        seqs[:, :, :3] = _clip_norm(seqs[:, :, :3], st.max_action_scale * st.step_translation)
+        seqs[:, :, 3:] = _clip_norm(seqs[:, :, 3:], st.max_action_scale * np.radians(st.step_rotation_deg))
         best, best_score = None, -np.inf
         for k in range(st.n_samples):
             # Score the collision-free prefix of each sequence (at least its first action).
@@ -152,7 +169,10 @@ def plan_escape(
                 Tk, n_free = Tn, n_free + 1
             if n_free == 0:
                 continue
-            score = np.linalg.norm(Tk[:3, 3] - T_goal[:3, 3]) + st.w_up * (Tk[2, 3] - T_goal[2, 3])
+            travelled = float(np.linalg.norm(seqs[k, :n_free, :3], axis=1).sum())
+            turned = float(Rotation.from_matrix(T_goal[:3, :3].T @ Tk[:3, :3]).magnitude())
+            score = np.linalg.norm(Tk[:3, 3] - T_goal[:3, 3]) + st.w_up * (Tk[2, 3] - T_goal[2, 3]) \
+                - st.w_length * travelled - st.w_rotation * turned
             if score > best_score:
                 best, best_score = k, score
         if best is None:

@@ -17,12 +17,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..sim.scene import SceneLayout, compile_scene
+from ..geometry.se3 import R_from_quat_wxyz, inv_T, make_T
 from .arm import (
     PHASES,
+    ArmPlan,
     PlanSettings,
     build_arm_scene,
     grasp_base_poses,
     plan_pick_and_place,
+    pose_errors,
 )
 from .escape import EscapeSettings, plan_escape
 from .grasp_pose import sample_grasps
@@ -43,11 +46,19 @@ class GoalTrajectorySettings:
         replay: replay settings.
         speed: fraction of the arm's velocity and acceleration limits used.
         grasp_dwell: time the arm waits while the gripper closes or opens [s].
+        settle_dwell: time the arm waits at the grasp (and at the goal) before the gripper closes (opens)
+            [s]: the position servos still lag a few mm on arrival, and jaws closing then shove the object
+            that far in the hand (3.5 mm on mug-0), enough to miss a branch at the goal.
         dt: trajectory sampling period [s].
         max_grasps: grasp candidates tried, best first.
         max_bases: base placements tried per grasp (``grasp_base_poses`` order).
         ik_without_collision_avoidance: when the IK with the collision limit fails for a grasp, plan
             it again without the limit and let the replay judge.
+        replan_in_hand: when a replay fails after a grasp, re-plan the carry, insertion and release for the
+            in-hand pose measured after the lift (``in_hand_pose``) and replay again.
+        replan_pos_tol: re-plan only when the in-hand pose differs from the planned grasp by more than
+            this [m] ...
+        replan_rot_tol_deg: ... or this [deg].
     """
 
     escape: EscapeSettings = field(default_factory=EscapeSettings)
@@ -56,10 +67,14 @@ class GoalTrajectorySettings:
     replay: ReplaySettings = field(default_factory=ReplaySettings)
     speed: float = 0.5
     grasp_dwell: float = 0.6
+    settle_dwell: float = 0.4
     dt: float = 0.02
     max_grasps: int = 6
     max_bases: int = 2
     ik_without_collision_avoidance: bool = True
+    replan_in_hand: bool = True
+    replan_pos_tol: float = 0.001
+    replan_rot_tol_deg: float = 1.0
 
 
 @dataclass
@@ -88,6 +103,29 @@ class GoalTrajectory:
     seconds: dict[str, float] = field(default_factory=dict)
     ik_collision_avoidance: bool = True
     tries: list = field(default_factory=list)
+
+
+def in_hand_pose(rep: ReplayResult, traj, plan: ArmPlan) -> np.ndarray:
+    """``(4, 4)`` TCP in the object frame measured in the replay at the end of the plan's lift."""
+    k_end = int(np.flatnonzero(plan.phase <= PHASES.index("lift"))[-1])
+    k = min(int(np.searchsorted(rep.t, traj.waypoint_times[k_end] - 1e-9)), len(rep.t) - 1)
+
+    def T7(p):
+        return make_T(R_from_quat_wxyz(p[3:]), p[:3])
+
+    return inv_T(T7(rep.object_pose[k])) @ T7(rep.ee_pose[k])
+
+
+def plan_dwell(plan: ArmPlan, settings: GoalTrajectorySettings) -> np.ndarray:
+    """``(N,)`` dwell per waypoint [s]: ``grasp_dwell`` while the gripper closes or opens, ``settle_dwell``
+    at the waypoint before each (same configuration, gripper unchanged) so the arm settles first."""
+    dwell = np.zeros(len(plan.q))
+    for i in (plan.grasp_index, plan.release_index):
+        if i >= 0:
+            dwell[i] = settings.grasp_dwell
+            if i > 0:
+                dwell[i - 1] = settings.settle_dwell
+    return dwell
 
 
 def plan_goal_trajectory(
@@ -156,20 +194,22 @@ def plan_arm_trajectory(
     arms: dict[tuple, object] = {}
     for gi, g in enumerate(grasps[: settings.max_grasps]):
         T_reach = np.stack([T_start @ g.T_og, T_goal @ g.T_og, path[0] @ g.T_og])
+        # The jaws open only as far as the sampler checked them clear of the table and anchor.
+        plan_st = replace(settings.plan, open_margin=g.open_margin)
         for b, T_wb in enumerate(grasp_base_poses(layout, T_reach, n=settings.max_bases)):
             t = time.perf_counter()
             key = tuple(np.round(T_wb[:3, 3], 4)) + (round(float(np.arctan2(T_wb[1, 0], T_wb[0, 0])), 4),)
             if key not in arms:
                 arms[key] = build_arm_scene(layout, robot, T_wb)
             arm = arms[key]
-            plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, settings.plan, target=target)
+            plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, plan_st, target=target)
             avoided = True
             if not plan.ok and settings.ik_without_collision_avoidance:
                 reasons.append(plan.reason)
                 # The replay's contact physics then judges whether arm-anchor contacts spoil it;
                 # the result reports whether the collision-avoiding IK was used.
                 plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width,
-                                           replace(settings.plan, ik=replace(settings.plan.ik, collision=False)),
+                                           replace(plan_st, ik=replace(plan_st.ik, collision=False)),
                                            target=target)
                 avoided = False
             sec["ik"] += time.perf_counter() - t
@@ -178,15 +218,46 @@ def plan_arm_trajectory(
                 tries.append({"grasp": gi, "base": b, "step": "ik", "reason": plan.reason})
                 continue
             t = time.perf_counter()
-            hold = np.isin(plan.phase, [PHASES.index("close"), PHASES.index("release")])
             traj = time_parameterize(plan.q, robot.velocity_limit * settings.speed,
                                      robot.acceleration_limit * settings.speed, robot.jerk_limit, dt=settings.dt,
-                                     dwell=np.where(hold, settings.grasp_dwell, 0.0))
+                                     dwell=plan_dwell(plan, settings))
             rep = replay(arm, traj, plan.gripper, plan.grasp_index, plan.release_index, T_goal, T_start, target,
                          settings.replay)
             sec["replay"] += time.perf_counter() - t
-            tries.append({"grasp": gi, "base": b, "step": "replay", "reason": rep.reason,
+            tries.append({"grasp": gi, "base": b, "step": "replay", "reason": rep.reason, "part": g.part,
                           "collision_avoidance": avoided})
+            if not rep.ok and rep.grasped and settings.replan_in_hand:
+                # Closed loop on the in-hand pose: the closing jaws move the object a few mm in the hand, which
+                # is enough to jam a handle on a branch or a rim in a slot. The pose measured after the lift
+                # re-plans the carry, insertion and release; the pick is kept verbatim, and since the timed
+                # segments are rest-to-rest and the simulation deterministic, the replay repeats it exactly.
+                T_meas = in_hand_pose(rep, traj, plan)
+                dp, dr = pose_errors(T_meas, g.T_og)
+                if dp > settings.replan_pos_tol or dr > settings.replan_rot_tol_deg:
+                    t = time.perf_counter()
+                    plan2 = plan_pick_and_place(arm, T_start, path, g.T_og, g.width,
+                                                plan_st if avoided else replace(plan_st, ik=replace(
+                                                    plan_st.ik, collision=False)),
+                                                target=target, T_og_place=T_meas, pick_from=plan)
+                    sec["ik"] += time.perf_counter() - t
+                    try_ = {"grasp": gi, "base": b, "step": "replan", "in_hand_shift_mm": round(dp * 1e3, 1),
+                            "in_hand_shift_deg": round(dr, 1), "part": g.part, "collision_avoidance": avoided}
+                    if not plan2.ok:
+                        try_["reason"] = plan2.reason
+                        reasons.append(f"replan: {plan2.reason}")
+                    else:
+                        t = time.perf_counter()
+                        traj2 = time_parameterize(plan2.q, robot.velocity_limit * settings.speed,
+                                                  robot.acceleration_limit * settings.speed, robot.jerk_limit,
+                                                  dt=settings.dt, dwell=plan_dwell(plan2, settings))
+                        rep2 = replay(arm, traj2, plan2.gripper, plan2.grasp_index, plan2.release_index, T_goal,
+                                      T_start, target, settings.replay)
+                        sec["replay"] += time.perf_counter() - t
+                        repeat = pose_errors(in_hand_pose(rep2, traj2, plan2), T_meas)[0] if rep2.grasped else None
+                        try_.update(reason=rep2.reason,
+                                    in_hand_repeat_mm=None if repeat is None else round(repeat * 1e3, 2))
+                        rep = rep2
+                    tries.append(try_)
             if rep.ok:
                 return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec, ik_collision_avoidance=avoided,
                                       tries=tries)

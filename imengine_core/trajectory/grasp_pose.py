@@ -8,8 +8,15 @@ directions around the closing axis are scored at both the start and the goal pos
 the gripper proxy (two open finger pads, palm and wrist as boxes sampled as points)
 must stay clear of the table, the anchor's convex pieces and the target's own pieces
 (apart from the pads' contact patches), approaches from above are preferred, and so
-are grasps near the object's centre. The best candidates go to IK, which decides
-reachability.
+are grasps near the object's centre. On the benchmark's targets a part term from the
+asset's annotations (``part_terms``) keeps grasps on the part a person would take
+(a mug's cup wall near the rim, never its handle, which goes onto the branch; a
+bottle's neck; the scissors' finger loops, never the 2 mm blades; a plate's rim),
+and candidates are ranked by the gripper's clearance to the anchor at the goal,
+where the grasp must still fit. Each candidate is tried with the jaws open wide
+(``open_margins[0]`` past the width) and, where that collides, barely open, which
+is what lets the lower finger slip under a plate's rim. The best candidates go to
+IK, which decides reachability.
 """
 
 from __future__ import annotations
@@ -28,6 +35,10 @@ from ..geometry.se3 import make_T, transform_points
 class GripperProxy:
     """Box model of a parallel-jaw gripper in the TCP frame (z approach, y closing) [m].
 
+    The pads are 10 mm thick (closing direction), 22 mm wide and 50 mm long, the same
+    boxes as the fallback model's: MuJoCo Menagerie's xArm gripper has 4 mm collision
+    pads on fingers about 10 mm thick at the tip, so 10 mm covers pad and fingertip.
+
     Attributes:
         stroke: maximum jaw opening.
         pad_half: half extents (x, y, z) of a finger pad.
@@ -36,15 +47,21 @@ class GripperProxy:
         palm_z: palm centre along z (negative: behind the TCP).
         wrist_radius: radius of the wrist column behind the palm.
         wrist_length: length of the wrist column.
+        link_half: half extents of the finger link between palm and pad.
+        link_z: its centre along z.
+        link_y: its centre's offset outwards from the pad's inner face.
     """
 
     stroke: float = 0.085
-    pad_half: tuple = (0.011, 0.009, 0.025)
+    pad_half: tuple = (0.011, 0.005, 0.025)
     pad_z: float = -0.005
     palm_half: tuple = (0.025, 0.06, 0.03)
     palm_z: float = -0.097
     wrist_radius: float = 0.04
     wrist_length: float = 0.12
+    link_half: tuple = (0.011, 0.004, 0.02)
+    link_z: float = -0.047
+    link_y: float = 0.006
 
     def points(self, opening: float, n: int = 6) -> np.ndarray:
         """``(P, 3)`` points filling the proxy with the jaws ``opening`` [m] apart (TCP frame)."""
@@ -52,6 +69,7 @@ class GripperProxy:
         cube = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
         ph = np.array(self.pad_half)
         pads = [cube * ph + [0, s * (opening / 2 + ph[1]), self.pad_z] for s in (-1, 1)]
+        pads += [cube * self.link_half + [0, s * (opening / 2 + self.link_y), self.link_z] for s in (-1, 1)]
         palm = cube * self.palm_half + [0, 0, self.palm_z]
         wrist = cube * [self.wrist_radius, self.wrist_radius, self.wrist_length / 2]
         wrist = wrist + [0, 0, self.palm_z - self.palm_half[2] - self.wrist_length / 2]
@@ -60,23 +78,107 @@ class GripperProxy:
 
 @dataclass
 class GraspCandidate:
-    """A relative grasp: ``T_og`` (TCP in the object frame), jaw ``width`` [m], ``score`` (higher is better)."""
+    """A relative grasp.
+
+    Attributes:
+        T_og: ``(4, 4)`` TCP in the object frame.
+        width: object width between the jaws [m].
+        score: higher is better.
+        open_margin: jaw opening beyond ``width`` while approaching [m] (the proxy was checked at it).
+        part: name of the part the contacts lie on (``part_terms``), ``""`` without a part model.
+        anchor_clearance: smallest distance from the open gripper proxy to the anchor at the goal [m]
+            (capped at 3 cm; lower bound from the anchor's convex pieces).
+    """
 
     T_og: np.ndarray
     width: float
     score: float
+    open_margin: float = 0.02
+    part: str = ""
+    anchor_clearance: float = 0.0
 
 
-def _halfspaces(hulls: list[trimesh.Trimesh]) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [(np.asarray(h.face_normals), np.einsum("ij,ij->i", h.face_normals, h.triangles[:, 0])) for h in hulls]
+def _mug_parts(target: Asset, c: np.ndarray, p1: np.ndarray, p2: np.ndarray):
+    """Cup wall only (the handle goes onto the branch and is 10 mm of rod); near the rim is better."""
+    sc = target.annotations.scalars
+    R, H = sc["radius"], sc["height"]
+    radial = lambda p: np.linalg.norm(p[:, :2], axis=1)  # noqa: E731
+    on_cup = (radial(p1) < R + 0.002) & (radial(p2) < R + 0.002)
+    return on_cup, 0.6 * c[:, 2] / H, np.where(on_cup, "cup_rim", "handle")
 
 
-def _inside_any(pts: np.ndarray, hs: list[tuple[np.ndarray, np.ndarray]], margin: float) -> np.ndarray:
-    """Points deeper than ``margin`` inside any convex piece (piece frame points)."""
-    out = np.zeros(len(pts), bool)
-    for n, off in hs:
-        out |= np.all(pts @ n.T - off < -margin, axis=1)
-    return out
+def _bottle_parts(target: Asset, c: np.ndarray, p1: np.ndarray, p2: np.ndarray):
+    """The neck (narrow part above the shoulder), strongly preferred; the body is allowed."""
+    sc = target.annotations.scalars
+    axis = target.annotations.axes["bottle_axis"]
+    r = np.linalg.norm(c - np.outer(c @ axis, axis), axis=1)
+    half_w = np.maximum(np.linalg.norm(p1 - p2, axis=1) / 2, r)
+    neck = (half_w < 0.6 * sc["body_radius"]) & (c @ axis > sc["body_height"])
+    return np.ones(len(c), bool), 1.5 * neck, np.where(neck, "neck", "body")
+
+
+def _scissors_parts(target: Asset, c: np.ndarray, p1: np.ndarray, p2: np.ndarray):
+    """Finger loops and shanks behind the pivot; the 2 mm blades are not graspable."""
+    pts = target.annotations.points
+    mid = (pts["loop_a_center"] + pts["loop_b_center"]) / 2
+    span = float(np.linalg.norm(pts["loop_a_center"] - pts["loop_b_center"]))
+    behind = (p1[:, 0] < -0.004) & (p2[:, 0] < -0.004)
+    return behind, -np.linalg.norm(c[:, :2] - mid[:2], axis=1) / max(span, 1e-6), \
+        np.where(behind, "loops", "blades")
+
+
+def _plate_parts(target: Asset, c: np.ndarray, p1: np.ndarray, p2: np.ndarray):
+    """The rim (outer fifth of the radius): anything else is out of a jaw's reach from the edge."""
+    R = target.annotations.scalars["rim_radius"]
+    rim = np.linalg.norm(c[:, :2], axis=1) > 0.8 * R
+    return rim, np.zeros(len(c)), np.where(rim, "rim", "well")
+
+
+PART_MODELS = {"mug": _mug_parts, "wine_bottle": _bottle_parts, "scissors": _scissors_parts, "plate": _plate_parts}
+
+
+def part_terms(target: Asset, centres: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which contact pairs lie on a graspable part of the target, and a preference among them.
+
+    Args:
+        target: the asset (its ``kind`` picks the part model in ``PART_MODELS``; other kinds allow all).
+        centres: ``(M, 3)`` contact midpoints in the object frame [m].
+        d: ``(M, 3)`` second contact minus first [m].
+
+    Returns:
+        ``allowed (M,) bool``, ``bonus (M,)`` added to the score, ``part (M,)`` part names.
+    """
+    fn = PART_MODELS.get(target.kind)
+    if fn is None:
+        return np.ones(len(centres), bool), np.zeros(len(centres)), np.full(len(centres), "")
+    return fn(target, centres, centres - d / 2, centres + d / 2)
+
+
+class _Pieces:
+    """Convex pieces as face planes with bounding boxes, for inside/clearance queries (piece frame)."""
+
+    def __init__(self, hulls: list[trimesh.Trimesh]):
+        self.planes = [(np.asarray(h.face_normals), np.einsum("ij,ij->i", h.face_normals, h.triangles[:, 0]))
+                       for h in hulls]
+        self.boxes = np.array([h.bounds for h in hulls]) if hulls else np.zeros((0, 2, 3))
+
+    def __bool__(self) -> bool:
+        return len(self.planes) > 0
+
+    def plane_max(self, pts: np.ndarray, reach: float) -> list[np.ndarray]:
+        """Per piece, the largest plane distance (< 0 inside) [m] of the points within ``reach`` [m] of
+        its bounding box (the others are farther than ``reach`` from it)."""
+        out = []
+        for (n, off), (lo, hi) in zip(self.planes, self.boxes):
+            sel = np.all((pts > lo - reach) & (pts < hi + reach), axis=1)
+            if sel.any():
+                out.append((pts[sel] @ n.T - off).max(axis=1))
+        return out
+
+
+def _inside_any(pts: np.ndarray, pieces: _Pieces, margin: float) -> bool:
+    """Whether any point is deeper than ``margin`` inside any convex piece (piece frame points)."""
+    return any((d < -margin).any() for d in pieces.plane_max(pts, max(-margin, 0.0) + 1e-9))
 
 
 def antipodal_pairs(
@@ -131,9 +233,15 @@ def antipodal_pairs(
     w = np.linalg.norm(d, axis=1)
     cos_cone = np.cos(half)
     u = d / np.maximum(w[:, None], 1e-12)
-    ok = (w > 0.004) & (w < stroke - 0.01)
+    ok = (w > 0.002) & (w < stroke - 0.01)
     ok &= (np.einsum("ij,ij->i", -n1, u) > cos_cone) & (np.einsum("ij,ij->i", n2, u) > cos_cone)
     return (p1[ok] + loc[ok]) / 2, d[ok]
+
+
+def _signed_clearance(pts: np.ndarray, pieces: _Pieces, cap: float) -> float:
+    """Smallest over points and convex pieces of the largest plane distance (a lower bound on the
+    Euclidean distance outside a piece, minus the depth inside) [m], capped at ``cap``."""
+    return float(min([cap] + [d.min() for d in pieces.plane_max(pts, cap)]))
 
 
 def sample_grasps(
@@ -141,7 +249,8 @@ def sample_grasps(
     gripper: GripperProxy = GripperProxy(), n_points: int = 600, n_approach: int = 12, clearance: float = 0.004,
     table_z: float = 0.0, seed: int = 0, max_candidates: int = 20, depths: tuple = (0.0, 0.008, 0.016, 0.019),
     table_clearance: float = 0.001, anchor_clearance: float = 0.001,
-    n_pairs: int = 150, per_pair: int = 3, proxy_n: int = 5,
+    n_pairs: int = 150, per_pair: int = 3, proxy_n: int = 5, open_margins: tuple = (0.02, 0.006),
+    w_anchor: float = 0.5, parts: bool = True, min_distance: float = 0.015, min_angle_deg: float = 30.0,
 ) -> list[GraspCandidate]:
     """Scored collision-free grasps, best first.
 
@@ -149,7 +258,8 @@ def sample_grasps(
     taken from above with the pads' tips near the table, so each pair is also tried
     with the TCP backed off along the approach axis by ``depths`` (the contact then
     lies on the pads' outer part), and pairs whose closing axis is horizontal at the
-    start pose (the ones a top-down approach can use) are tried first.
+    start pose (the ones a top-down approach can use) are tried first. Pairs off the
+    target's graspable parts (``part_terms``) are dropped.
 
     Args:
         target: the grasped asset.
@@ -170,6 +280,11 @@ def sample_grasps(
         n_pairs: contact pairs tried (after deduplication on a 5 mm grid).
         per_pair: at most this many candidates (approach, depth) kept per contact pair.
         proxy_n: proxy sampling points per box edge.
+        open_margins: jaw openings beyond the width tried in turn, widest first [m].
+        w_anchor: score per 3 cm of proxy clearance to the anchor at the goal.
+        parts: apply the part model.
+        min_distance: candidates whose TCP lies closer than this [m] to a better one's ...
+        min_angle_deg: ... with approach axes within this angle go to the back of the list.
 
     Returns:
         Candidates sorted by score (empty when none is feasible).
@@ -179,32 +294,53 @@ def sample_grasps(
     for n_tilt in (0, 6):
         centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed, n_tilt=n_tilt)
         if len(centres):
-            out = _score_pairs(centres, d, target, T_wo_start, T_wo_goal, anchor, T_wa, gripper, n_approach,
-                               clearance, table_z, table_clearance, anchor_clearance, depths, n_pairs, per_pair,
-                               proxy_n)
+            allowed, bonus, part = part_terms(target, centres, d) if parts else \
+                (np.ones(len(centres), bool), np.zeros(len(centres)), np.full(len(centres), ""))
+            out = _score_pairs(centres[allowed], d[allowed], bonus[allowed], part[allowed], target, T_wo_start,
+                               T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z, table_clearance,
+                               anchor_clearance, depths, n_pairs, per_pair, proxy_n, open_margins, w_anchor)
         if out:
             break
-    return out[:max_candidates]
+    return _diverse(out, max_candidates, min_distance, min_angle_deg)
 
 
-def _score_pairs(centres, d, target, T_wo_start, T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z,
-                 table_clearance, anchor_clearance, depths, n_pairs, per_pair, proxy_n) -> list[GraspCandidate]:
+def _diverse(cands: list[GraspCandidate], n: int, min_distance: float, min_angle_deg: float) -> list[GraspCandidate]:
+    """Best-first selection that skips candidates within ``min_distance`` [m] (TCP position) and
+    ``min_angle_deg`` (approach axis) of one already taken; the skipped ones fill up the rest."""
+    taken: list[GraspCandidate] = []
+    rest: list[GraspCandidate] = []
+    cos_min = np.cos(np.radians(min_angle_deg))
+    for c in cands:
+        if any(np.linalg.norm(c.T_og[:3, 3] - t.T_og[:3, 3]) < min_distance and c.T_og[:3, 2] @ t.T_og[:3, 2] > cos_min
+               for t in taken):
+            rest.append(c)
+        else:
+            taken.append(c)
+    return (taken + rest)[:n]
+
+
+def _score_pairs(centres, d, bonus, part, target, T_wo_start, T_wo_goal, anchor, T_wa, gripper, n_approach,
+                 clearance, table_z, table_clearance, anchor_clearance, depths, n_pairs, per_pair, proxy_n,
+                 open_margins, w_anchor) -> list[GraspCandidate]:
+    if len(centres) == 0:
+        return []
     widths = np.linalg.norm(d, axis=1)
     y = d / widths[:, None]
-    tgt_hs = _halfspaces(target.collision)
-    anc_hs = _halfspaces(anchor.collision) if anchor is not None else []
+    tgt_hs = _Pieces(target.collision)
+    anc_hs = _Pieces(anchor.collision) if anchor is not None else _Pieces([])
     T_ao_goal = np.linalg.inv(T_wa) @ T_wo_goal if anchor is not None else None
     com = target.mesh.bounds.mean(axis=0)
     size = float(np.linalg.norm(np.ptp(target.mesh.bounds, axis=0)))
-    # Pairs with a horizontal closing axis at the start first, then near the centre; 5 mm grid dedup.
+    # Preferred parts first, then a horizontal closing axis at the start, then near the centre; 5 mm grid dedup.
     tilt = np.abs((y @ T_wo_start[:3, :3].T)[:, 2])
-    prio = tilt + np.linalg.norm(centres - com, axis=1) / max(size, 1e-6)
+    prio = tilt + np.linalg.norm(centres - com, axis=1) / max(size, 1e-6) - bonus
     order = np.argsort(prio)
     _, keep = np.unique(np.round(centres[order] / 0.005), axis=0, return_index=True)
     idx = order[np.sort(keep)][:n_pairs]
     out: list[GraspCandidate] = []
     down = np.array([0.0, 0.0, -1.0])
     down_o = T_wo_start[:3, :3].T @ down
+    cap = 0.03
     for i in idx:
         yi = y[i]
         # Approach angle 0 is the steepest top-down approach at the start pose.
@@ -213,27 +349,40 @@ def _score_pairs(centres, d, target, T_wo_start, T_wo_goal, anchor, T_wa, grippe
             a = np.cross(yi, [1.0, 0, 0]) if abs(yi[0]) < 0.9 else np.cross(yi, [0, 1.0, 0])
         a /= np.linalg.norm(a)
         b = np.cross(yi, a)
-        opening = min(gripper.stroke, widths[i] + 0.02)
-        pts = gripper.points(opening, proxy_n)
+        proxies = [(m, gripper.points(min(gripper.stroke, widths[i] + m), proxy_n)) for m in open_margins
+                   if widths[i] + m <= gripper.stroke + 1e-9 or m == open_margins[-1]]
         mine: list[GraspCandidate] = []
         for th in np.linspace(0, 2 * np.pi, n_approach, endpoint=False):
             z = np.cos(th) * a + np.sin(th) * b
             R = np.stack([np.cross(yi, z), yi, z], axis=1)
             up = sum(float((T[:3, :3] @ z) @ down) for T in (T_wo_start, T_wo_goal))
+            found = None
             for depth in depths:
                 T_og = make_T(R, centres[i] - depth * z)
-                p_o = transform_points(T_og, pts)
-                if any(np.any(transform_points(T, p_o)[:, 2] < table_z + table_clearance)
-                       for T in (T_wo_start, T_wo_goal)):
-                    continue
-                # The open pads stand 10 mm off the contacts, so no proxy point may be inside the target.
-                if _inside_any(p_o, tgt_hs, clearance).any():
-                    continue
-                if anc_hs and _inside_any(transform_points(T_ao_goal, p_o), anc_hs, -anchor_clearance).any():
-                    continue
-                score = up - 2.0 * float(np.linalg.norm(centres[i] - com)) / max(size, 1e-6) - 5.0 * depth
-                mine.append(GraspCandidate(T_og, float(widths[i]), score))
-                break  # the shallowest feasible depth for this approach
+                for margin, pts in proxies:
+                    p_o = transform_points(T_og, pts)
+                    if any(np.any(transform_points(T, p_o)[:, 2] < table_z + table_clearance)
+                           for T in (T_wo_start, T_wo_goal)):
+                        continue
+                    # The open pads stand off the contacts, so no proxy point may be inside the target.
+                    if _inside_any(p_o, tgt_hs, clearance):
+                        continue
+                    c_anchor = cap
+                    if anc_hs:
+                        p_a = transform_points(T_ao_goal, p_o)
+                        if _inside_any(p_a, anc_hs, -anchor_clearance):
+                            continue
+                        c_anchor = _signed_clearance(p_a, anc_hs, cap)
+                    found = (T_og, depth, margin, c_anchor)
+                    break
+                if found:
+                    break  # the shallowest feasible depth for this approach
+            if found is None:
+                continue
+            T_og, depth, margin, c_anchor = found
+            score = up - 2.0 * float(np.linalg.norm(centres[i] - com)) / max(size, 1e-6) - 5.0 * depth \
+                + float(bonus[i]) + w_anchor * max(c_anchor, 0.0) / cap
+            mine.append(GraspCandidate(T_og, float(widths[i]), score, margin, str(part[i]), c_anchor))
         mine.sort(key=lambda c: -c.score)
         out.extend(mine[:per_pair])
     out.sort(key=lambda c: -c.score)

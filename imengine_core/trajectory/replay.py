@@ -7,7 +7,7 @@ the object rests within ``pos_tol`` / ``rot_tol_deg`` of the goal.
 
 Deliberate simplification (``attach="weld"``, the default): while the gripper is
 closed a weld between the last link and the object, created at the relative pose of
-the moment it activates, holds the object, so the result does not hinge on tuning
+the moment both fingers touch it (no touch, no weld: a missed grasp fails), holds the object, so the result does not hinge on tuning
 finger friction on capsule/box stand-in geometry. ``attach="friction"`` replays with
 the fingers' friction alone.
 """
@@ -34,9 +34,11 @@ class ReplaySettings:
         pos_tol: success position tolerance [m].
         rot_tol_deg: success rotation tolerance [deg].
         attach: ``"weld"`` or ``"friction"`` (see the module docstring).
-        weld_delay: time after reaching the grasp waypoint before the weld engages [s], unless both
-            fingers touch the object earlier (then it engages at that moment, before the closing jaws
-            can squeeze a small or round object out of the grasp).
+        weld_delay: time after reaching the grasp waypoint within which both fingers must touch the object
+            [s]; the weld engages at that moment, before the closing jaws can squeeze a small or round
+            object out of the grasp. When they do not, the object is not grasped (``require_contact``).
+        require_contact: engage the weld only on contact of both fingers (False: also at ``weld_delay``
+            without contact, which attaches objects the jaws missed).
         feed_forward: add the velocity feed-forward ``kv/kp * qd_ref`` to the position commands (without
             it the arm lagged its trajectory by up to 0.28 m at the TCP in fast free moves).
     """
@@ -46,6 +48,7 @@ class ReplaySettings:
     rot_tol_deg: float = 5.0
     attach: str = "weld"
     weld_delay: float = 0.3
+    require_contact: bool = True
     feed_forward: bool = True
 
 
@@ -70,6 +73,7 @@ class ReplayResult:
         wall_seconds: replay wall-clock time [s].
         T_final: ``(4, 4)`` the object's pose after the settle.
         touching: names of what the settled object touches (``anchor``, ``table``, ``wall``, ``robot``).
+        grasped: the weld engaged (``attach="weld"``).
     """
 
     ok: bool
@@ -87,6 +91,7 @@ class ReplayResult:
     arm_penetration: float = 0.0
     T_final: np.ndarray | None = None
     touching: frozenset[str] = frozenset()
+    grasped: bool = True
 
 
 def _pose7(T: np.ndarray) -> np.ndarray:
@@ -185,7 +190,7 @@ def replay(
     t_grasp = t_close + st.weld_delay
     finger_bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, arm.name(b)) for b in arm.robot.finger_bodies]
     t_release = traj.waypoint_times[release_index]
-    welded = False
+    welded = grasped = released = False
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
     is_robot = np.array([n.startswith(arm.name("")) for n in names])
     pen = 0.0
@@ -203,14 +208,15 @@ def replay(
             d.ctrl[arm.act] = (1 - s) * traj.q[j0] + s * traj.q[j] + (lead * qd_ref if st.feed_forward else 0.0)
             d.ctrl[arm.gripper_act] = gripper[traj.waypoint_index[j]]
             if st.attach == "weld":
-                want = (t_grasp <= tn or (t_close <= tn and _fingers_touch(m, d, finger_bodies, bid))) \
-                    and tn < t_release
-                if want and not welded:
+                may_touch = tn <= t_grasp or not st.require_contact
+                timed_out = not st.require_contact and t_grasp <= tn
+                if not welded and not released and t_close <= tn < t_release and (
+                        timed_out or (may_touch and _fingers_touch(m, d, finger_bodies, bid))):
                     _set_weld(arm, d, bid)
-                    welded = True
-                elif not want and welded:
+                    welded, grasped = True, True
+                elif welded and tn >= t_release:
                     d.eq_active[arm.weld] = 0
-                    welded = False
+                    welded, released = False, True
             mujoco.mj_step(m, d)
         rec_q[k] = d.qpos[arm.qadr]
         rec_qd[k] = d.qvel[arm.dofadr]
@@ -237,5 +243,9 @@ def replay(
     dp, dr = pose_errors(T_final, T_goal)
     ok = dp <= st.pos_tol and dr <= st.rot_tol_deg
     reason = "" if ok else f"object ended {dp * 1e3:.1f} mm / {dr:.1f} deg from the goal"
+    if st.attach == "weld" and not grasped:
+        ok = False
+        reason = f"the fingers did not both touch the object within {st.weld_delay:.1f} s of closing; {reason}"
     return ReplayResult(ok, reason, traj.t.copy(), rec_q, rec_qd, rec_a, rec_ee, rec_obj, rec_g, dp, dr,
-                        time.perf_counter() - t_wall, pen, T_final, touch)
+                        time.perf_counter() - t_wall, pen, T_final, touch,
+                        grasped or st.attach != "weld")

@@ -50,10 +50,11 @@ def test_lying_rod_is_grasped_from_above_clear_of_the_table(rod):
     grasps = sample_grasps(rod, T_START, T_GOAL, None, None)
     assert grasps, "no grasp on a rod lying on the table"
     gp = GripperProxy()
+    assert (T_START @ grasps[0].T_og)[:3, 2] @ [0, 0, -1] > 0.85  # the best approaches from above (< 32 deg)
     for g in grasps[:5]:
         T_wg = T_START @ g.T_og
-        assert T_wg[:3, 2] @ [0, 0, -1] > 0.9  # approach axis points down
-        pts = transform_points(T_wg, gp.points(min(gp.stroke, g.width + 0.02)))
+        assert T_wg[:3, 2] @ [0, 0, -1] > 0.5  # the next (diverse) ones within 60 deg of it
+        pts = transform_points(T_wg, gp.points(min(gp.stroke, g.width + g.open_margin)))
         assert pts[:, 2].min() > 0.0
         assert abs(g.width - 2 * RADIUS) < 2e-3
 

@@ -5,7 +5,8 @@
   capsule geometry instead of the CAD meshes. Body frames follow MuJoCo Menagerie's
   ufactory_xarm7 so either model drives the same joint names. The gripper is a
   two-finger slide stand-in for the xArm gripper: 0-85 mm stroke, TCP 172 mm past the
-  flange (the xArm gripper's published TCP offset).
+  flange (the xArm gripper's published TCP offset). Finger pads 22 x 10 x 50 mm: Menagerie's
+  xArm gripper has 4 mm collision pads on fingertips about 10 mm thick.
 -->
 <mujoco model="xarm7_fallback">
   <compiler angle="radian" autolimits="true"/>
@@ -60,14 +61,14 @@
                     <body name="left_finger" pos="0 0 0.105" gravcomp="1">
                       <inertial pos="0 0.01 0.04" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>
                       <joint name="left_finger_joint" class="finger" axis="0 1 0"/>
-                      <geom name="left_pad" class="finger" pos="0 0.009 0.062" size="0.011 0.009 0.025"/>
-                      <geom name="left_link" class="finger" pos="0 0.016 0.02" size="0.011 0.004 0.02"/>
+                      <geom name="left_pad" class="finger" pos="0 0.005 0.062" size="0.011 0.005 0.025"/>
+                      <geom name="left_link" class="finger" pos="0 0.006 0.02" size="0.011 0.004 0.02"/>
                     </body>
                     <body name="right_finger" pos="0 0 0.105" gravcomp="1">
                       <inertial pos="0 -0.01 0.04" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>
                       <joint name="right_finger_joint" class="finger" axis="0 -1 0"/>
-                      <geom name="right_pad" class="finger" pos="0 -0.009 0.062" size="0.011 0.009 0.025"/>
-                      <geom name="right_link" class="finger" pos="0 -0.016 0.02" size="0.011 0.004 0.02"/>
+                      <geom name="right_pad" class="finger" pos="0 -0.005 0.062" size="0.011 0.005 0.025"/>
+                      <geom name="right_link" class="finger" pos="0 -0.006 0.02" size="0.011 0.004 0.02"/>
                     </body>
                   </body>
                 </body>
