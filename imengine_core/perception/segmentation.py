@@ -17,7 +17,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -43,9 +43,19 @@ class SegmentationConfig:
         shadow_min_ratio: darkest brightness ratio (edit / s0) still read as a shadow [-].
         shadow_max_ratio: brightness ratio below which a same-chromaticity change is a shadow [-].
         shadow_chroma: largest relative spread of the channel ratios of a shadow [-].
-        thin_fraction: a seed whose eroded core keeps less than this fraction of it is a thin
-            structure; GrabCut (which erodes thin parts) is then skipped.
+        thin_fraction: a fine change mask (``thin_structure_mask``) whose 5x5-eroded core keeps less
+            than this fraction of it is a thin structure (a 2-3 px wire: hangers keep < 0.05, scissor
+            blades 0.16-0.31); GrabCut (which erodes thin parts) is then skipped and the fine mask is the answer.
         group_px: changed components within this distance [px] of the main one belong to the target.
+        thin_blur_px: Gaussian sigma [px] of the fine colour difference used for thin structures.
+        thin_band_px: a thin structure's mask stays within this distance [px] of its coarse seed.
+        thin_half_max: a thin-structure pixel must reach this fraction of the local peak difference [-].
+        thin_peak_px: window [px] over which the local peak difference of a thin structure is taken.
+        thin_noise_factor: a thin-structure pixel's fine difference must exceed this multiple of
+            the 95th percentile of the fine difference away from the structure [-].
+        thin_dark_ratio: a thin-structure component darker than this (edit / s0 brightness) and
+            of about the wall's chromaticity (spread below twice ``shadow_chroma``) and not of
+            the target's colours is a shadow outline [-].
     """
 
     change_threshold: float = 18.0
@@ -60,8 +70,14 @@ class SegmentationConfig:
     shadow_min_ratio: float = 0.15
     shadow_max_ratio: float = 0.93
     shadow_chroma: float = 0.12
-    thin_fraction: float = 0.35
+    thin_fraction: float = 0.1
     group_px: int = 15
+    thin_blur_px: float = 0.7
+    thin_band_px: int = 3
+    thin_half_max: float = 0.5
+    thin_peak_px: int = 7
+    thin_dark_ratio: float = 0.97
+    thin_noise_factor: float = 2.0
 
 
 def photometric_gain(edited: np.ndarray, s0: np.ndarray, ignore: np.ndarray | None = None) -> np.ndarray:
@@ -74,6 +90,29 @@ def photometric_gain(edited: np.ndarray, s0: np.ndarray, ignore: np.ndarray | No
     if ok.sum() < 100:
         return np.ones(3)
     return np.median(e[ok] / s[ok], axis=0)
+
+
+def matched_reference(edited: np.ndarray, s0: np.ndarray, sigmas: tuple[float, ...] = (0.0, 0.5, 0.8, 1.1)) -> np.ndarray:
+    """``s0`` as the edit would show it unchanged: gain-corrected and blurred like the edit ``(H, W, 3) float32``.
+
+    The edit's blur is unknown (up to 1 px); without matching it every sharp edge
+    of ``s0`` (the anchor's outline) reads as a change. The blur sigma [px] among
+    ``sigmas`` whose blurred ``s0`` differs least from the edit (median over pixels) is used.
+    """
+    gain = photometric_gain(edited, s0)
+    ref = np.clip(s0.astype(np.float32) * gain[None, None].astype(np.float32), 0, 255)
+    e = edited.astype(np.float32)
+    gy, gx = np.gradient(ref.mean(axis=2))
+    edges = np.hypot(gx, gy) > 8.0  # blur shows only at edges
+    if edges.sum() < 100:
+        return ref
+    best, best_err = ref, np.inf
+    for sg in sigmas:
+        r = cv2.GaussianBlur(ref, (0, 0), sg) if sg > 0 else ref
+        err = float(np.median(np.abs(r - e)[edges]))
+        if err < best_err:
+            best, best_err = r, err
+    return best
 
 
 def _remove_small(mask: np.ndarray, min_area: int) -> np.ndarray:
@@ -133,6 +172,64 @@ def change_mask(edited: np.ndarray, s0: np.ndarray, config: SegmentationConfig =
     # Small specks are removed by area, not by a morphological opening, which would
     # erase thin structures (a hanger's wire is 2-3 px wide).
     return _remove_small(m, config.min_area_px)
+
+
+def thin_structure_mask(edited: np.ndarray, s0: np.ndarray, seed: np.ndarray,
+                        config: SegmentationConfig = SegmentationConfig(),
+                        likely: np.ndarray | None = None) -> np.ndarray:
+    """Pixel-accurate ``(H, W)`` bool mask of a thin structure (a wire) around its coarse seed.
+
+    Change detection differences blurred images, which widens a 2-3 px wire by the
+    blur and by its anti-aliased, partly covered edge pixels: a mask from it is
+    twice the wire's width. Here a pixel belongs to the structure when its fine
+    colour difference (``thin_blur_px``) reaches ``thin_half_max`` of the local
+    peak difference (the full width at half maximum of the wire's profile, i.e.
+    the pixel is at least half covered) and stands out of the noise; pixels that
+    are a darker copy of ``s0`` (the wire's cast shadow) count only where they
+    are the local peak themselves (a grey wire on a grey wall is "shadow-like" too).
+
+    Args:
+        edited: ``(H, W, 3) uint8`` edited image.
+        s0: ``(H, W, 3) uint8`` original render.
+        seed: ``(H, W)`` bool coarse mask of the structure (from ``change_mask``).
+        config: ``thin_blur_px``, ``thin_band_px``, ``thin_half_max``, ``thin_peak_px``, noise settings.
+        likely: ``(H, W)`` bool pixels of the target's colours (appearance model); with it,
+            dark components not of the target's colours (shadow outlines) are dropped.
+    """
+    ref = matched_reference(edited, s0)
+    a = cv2.GaussianBlur(edited.astype(np.float32), (0, 0), config.thin_blur_px)
+    b = cv2.GaussianBlur(ref, (0, 0), config.thin_blur_px)
+    diff = np.linalg.norm(a - b, axis=2)
+    kb = np.ones((2 * config.thin_band_px + 1,) * 2, np.uint8)
+    band = cv2.dilate(seed.astype(np.uint8), kb).astype(bool)
+    far = ~cv2.dilate(band.astype(np.uint8), np.ones((31, 31), np.uint8)).astype(bool)
+    noise = float(np.percentile(diff[far], 95)) if far.any() else config.min_change_threshold
+    peak = cv2.dilate(np.where(band, diff, 0.0).astype(np.float32), np.ones((config.thin_peak_px,) * 2, np.uint8))
+    m = band & (diff > config.thin_noise_factor * noise) & (diff >= config.thin_half_max * peak)
+    # A shadow's soft edge is only slightly darker than the wall: next to a clear shadow,
+    # any same-chromaticity darkening belongs to it.
+    strict = shadow_mask(a, b, config)
+    soft = shadow_mask(a, b, replace(config, shadow_max_ratio=1.0, shadow_chroma=1.5 * config.shadow_chroma))
+    near = cv2.dilate(strict.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    shadow = (strict | (soft & near)) & (diff < 0.9 * peak)
+    m = _remove_small(m & ~shadow, config.min_area_px)
+    if likely is None:
+        return m
+    # What is left of a shadow are pieces of its outline: darker on average, about
+    # the wall's chromaticity, and not of the target's colours. Such components are dropped.
+    n, lab = cv2.connectedComponents(m.astype(np.uint8), connectivity=8)
+    ratio = (a + 1.0) / (b + 1.0)
+    bright = ratio.mean(axis=2)
+    spread = (ratio.max(axis=2) - ratio.min(axis=2)) / np.maximum(bright, 1e-3)
+    cnt = np.maximum(np.bincount(lab.ravel(), minlength=n), 1)
+
+    def comp_mean(x: np.ndarray) -> np.ndarray:
+        return np.bincount(lab.ravel(), weights=x.ravel().astype(float), minlength=n) / cnt
+
+    drop = ((comp_mean(bright) < config.thin_dark_ratio) & (comp_mean(spread) < 2.0 * config.shadow_chroma)
+            & (comp_mean(likely) < 0.5))
+    drop[0] = True
+    return ~drop[lab] & m
 
 
 class AppearanceModel:
@@ -221,9 +318,11 @@ def segment_target_classic(
         raise ImEngineError("segmentation: no changed region that looks like the target")
     seed = _grouped_component(seed, config.group_px, likely)
     core = cv2.erode(seed.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    if core.sum() < config.thin_fraction * seed.sum():
-        out = cv2.morphologyEx(seed.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
-        return _grouped_component(out, config.group_px)
+    # Thinness is judged on the fine mask: the blurred seed of a 2-3 px wire is wide enough to survive the erosion.
+    fine = thin_structure_mask(edited, s0, seed, config, likely)
+    fine_core = cv2.erode(fine.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    if fine.any() and fine_core.sum() < config.thin_fraction * fine.sum():
+        return _grouped_component(fine, config.group_px)
     ys, xs = np.nonzero(seed)
     H, W = seed.shape
     m = config.margin_px

@@ -69,3 +69,36 @@ def test_pose_from_simulated_aligned_depth(goal_scene, edited):
     assert dt < 0.003 and dr < 2.0, (dt, dr)
     # Time per scene is a benchmark figure (`imengine bench perception`), not a test: the
     # machine's load decides it.
+
+
+
+@pytest.fixture(scope="module")
+def hanger_scene(tmp_path_factory):
+    """Benchmark scene hanger-3 (a blue wire hanger with its shadow on the wall), rendered and edited."""
+    from pathlib import Path
+
+    from imengine_core.dataset.scene_manifest import load_manifest
+    from tasks.local import run_local
+
+    root = Path(__file__).resolve().parents[2]
+    scene = load_manifest(root / "assets/manifests/goal_benchmark.yaml").scene("hanger-3").model_dump(mode="json")
+    out = tmp_path_factory.mktemp("hanger")
+    run = run_local(scene, out, {}, only=("render", "edit"))
+    assert run.ok, run.reason
+    return scene, run.folder, out
+
+
+def test_hanger_mask_iou(hanger_scene):
+    """The wire is segmented at about its own width, without its cast shadow (IoU was 0.30 before)."""
+    from imengine_core.evaluation.record import read_record
+    from imengine_core.perception.goal import segment_goal_target
+    from tasks.scene_state import edited_of, layout_of, s0_of
+
+    scene, folder, out = hanger_scene
+    target = next(o.asset for o in layout_of(scene).objects if o.name == "target")
+    image, _ = edited_of(folder)
+    mask = segment_goal_target(image, s0_of(folder), target)
+    truth = read_record(out / "evaluation" / scene["id"]).target_mask  # evaluation side only
+    iou = mask_iou(mask, truth)
+    print(f"hanger-3 mask IoU {iou:.3f}")
+    assert iou >= 0.7, iou
