@@ -25,6 +25,7 @@ from functools import cached_property
 
 import numpy as np
 import trimesh
+from scipy.spatial.transform import Rotation
 
 from ..geometry.se3 import make_T, rot_y, rot_z, transform_points
 
@@ -127,34 +128,64 @@ class HandPose:
     palm_frame: np.ndarray
 
 
-def forward_kinematics(theta: np.ndarray, T_fh: np.ndarray | None = None, check: bool = True) -> HandPose:
-    """Joint positions and bone frames of pose ``theta`` ``(20,)`` [rad] with the hand frame at ``T_fh``.
-
-    Raises:
-        JointLimitError: ``check`` and a joint angle outside its limits.
-    """
-    theta = np.asarray(theta, dtype=float)
-    if check:
-        check_limits(theta)
-    T_fh = np.eye(4) if T_fh is None else np.asarray(T_fh, dtype=float)
-    joints = np.zeros((N_JOINTS, 3))
-    frames = np.zeros((15, 4, 4))
-    th = theta.reshape(5, 4)
+def _base_frames() -> np.ndarray:
+    """``(5, 4, 4)`` fixed frame of each finger's base joint in the hand frame."""
+    T = np.zeros((5, 4, 4))
     for f in range(5):
         R0 = rot_z(_BASE_YAW[f]) @ rot_y(_BASE_PITCH[f])
         if f == 0:
             R0 = R0 @ _roll_x(_THUMB_ROLL)
-        T = make_T(R0, _BASE[f])
-        angles = [(th[f, 0], th[f, 1]), (th[f, 2], 0.0), (th[f, 3], 0.0)]
-        joints[1 + 4 * f] = _BASE[f]
-        for b in range(3):
-            flex, abd = angles[b]
-            T = T @ make_T(rot_z(abd) @ rot_y(flex))
-            frames[3 * f + b] = T
-            T = T @ make_T(np.eye(3), [_BONES[f, b], 0.0, 0.0])
-            joints[2 + 4 * f + b] = T[:3, 3]
+        T[f] = make_T(R0, _BASE[f])
+    return T
+
+
+def _joint_frames(abd: np.ndarray, flex: np.ndarray) -> np.ndarray:
+    """``(n, 4, 4)`` frames ``Rz(abd) Ry(flex)`` for angle arrays ``(n,)`` [rad] (one batched
+    ``scipy`` call per axis: the same matrices as ``rot_z(abd) @ rot_y(flex)``)."""
+    z = np.zeros((len(abd), 3))
+    rz, ry = z.copy(), z.copy()
+    rz[:, 2], ry[:, 1] = abd, flex
+    M = np.zeros((len(abd), 4, 4))
+    M[:, :3, :3] = Rotation.from_rotvec(rz).as_matrix() @ Rotation.from_rotvec(ry).as_matrix()
+    M[:, 3, 3] = 1.0
+    return M
+
+
+_T_BASE = None
+
+
+def forward_kinematics(theta: np.ndarray, T_fh: np.ndarray | None = None, check: bool = True) -> HandPose:
+    """Joint positions and bone frames of pose ``theta`` ``(20,)`` [rad] with the hand frame at ``T_fh``.
+
+    The five fingers are chained together, one ``(5, 4, 4)`` product per bone.
+
+    Raises:
+        JointLimitError: ``check`` and a joint angle outside its limits.
+    """
+    global _T_BASE
+    if _T_BASE is None:
+        _T_BASE = _base_frames()
+    theta = np.asarray(theta, dtype=float)
+    if check:
+        check_limits(theta)
+    T_fh = np.eye(4) if T_fh is None else np.asarray(T_fh, dtype=float)
+    th = theta.reshape(5, 4)
+    flex = th[:, [0, 2, 3]]
+    abd = np.stack([th[:, 1], np.zeros(5), np.zeros(5)], axis=1)
+    joints = np.zeros((N_JOINTS, 3))
+    frames = np.zeros((5, 3, 4, 4))
+    joints[1::4] = _BASE
+    T = _T_BASE
+    M = _joint_frames(abd.T.ravel(), flex.T.ravel()).reshape(3, 5, 4, 4)
+    step = np.tile(np.eye(4), (5, 1, 1))
+    for b in range(3):
+        T = T @ M[b]
+        frames[:, b] = T
+        step[:, 0, 3] = _BONES[:, b]
+        T = T @ step
+        joints[2 + b::4] = T[:, :3, 3]
     joints_f = transform_points(T_fh, joints)
-    frames_f = np.einsum("ij,bjk->bik", T_fh, frames)
+    frames_f = np.einsum("ij,bjk->bik", T_fh, frames.reshape(15, 4, 4))
     return HandPose(joints_f, frames_f, T_fh)
 
 

@@ -38,6 +38,10 @@ def _hull_planes(hull: trimesh.Trimesh) -> np.ndarray:
     return np.unique(np.round(eq, 9), axis=0)
 
 
+# Convex pieces with more facets than this get their own raycasting scene (``ObjectSDF``).
+MANY_PLANES = 64
+
+
 class ObjectSDF:
     """Signed distance [m] to an asset's collision pieces posed at ``T_wo`` (negative inside).
 
@@ -62,6 +66,15 @@ class ObjectSDF:
             o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
         )
         self._scene = scene
+        # Pieces with many facets (smooth hulls): their inside depth from a raycasting scene of
+        # the (convex, watertight) piece alone, cheaper than the plane test.
+        self._piece_scenes = {}
+        for i, h in enumerate(hulls):
+            if len(self._planes[i]) > MANY_PLANES:
+                ps = o3d.t.geometry.RaycastingScene()
+                ps.add_triangles(o3d.core.Tensor(np.asarray(h.vertices, dtype=np.float32)),
+                                 o3d.core.Tensor(np.asarray(h.faces, dtype=np.uint32)))
+                self._piece_scenes[i] = ps
         lo, hi = mesh.bounds[0] - pad, mesh.bounds[1] + pad
         n = np.ceil((hi - lo) / grid_res).astype(int) + 1
         self.lo, self.res, self.shape = lo, grid_res, n
@@ -73,9 +86,20 @@ class ObjectSDF:
         self._far = float(np.max(vals))
 
     def inside_depth(self, points: np.ndarray) -> np.ndarray:
-        """``(N,)`` [m] plane-max signed distance to the union of pieces (exact inside; a lower bound outside)."""
-        p = np.concatenate([np.asarray(points, dtype=float), np.ones((len(points), 1))], axis=1)
-        return np.min([np.max(p @ P.T, axis=1) for P in self._planes], axis=0)
+        """``(N,)`` [m] min over the pieces of each piece's signed distance bound: exact inside (the
+        plane-max of a convex piece, or its raycast signed distance for many-faceted pieces), a
+        lower bound outside."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        ph = np.concatenate([p, np.ones((len(p), 1))], axis=1)
+        pt = None
+        out = []
+        for i, P in enumerate(self._planes):
+            if i in self._piece_scenes:
+                pt = o3d.core.Tensor(p.astype(np.float32)) if pt is None else pt
+                out.append(self._piece_scenes[i].compute_signed_distance(pt).numpy().astype(float))
+            else:
+                out.append(np.max(ph @ P.T, axis=1))
+        return np.min(out, axis=0)
 
     def query(self, points: np.ndarray) -> np.ndarray:
         """Exact signed distance ``(N,)`` [m] of world points ``(N, 3)``."""

@@ -5,11 +5,16 @@ refined 21 human joints that perception recovered (``perception.grasp.perceive_g
 and returns the validated ShadowHand grasp; ``functional_check`` scores the final
 grasp's contacts against the category's functional rule (asset annotations only).
 
+Fingertip contact targets (``predicted_contacts``): the perceived human fingertips projected
+onto the object's surface, the fingers that the category's grasp description names onto the
+named region (index on the trigger / pump button…). They give the search its contact term's
+predicted points and the initial mean its per-finger pre-grasp and closing targets.
+
 Methods (the grasp benchmark's rows, paper Table 1):
 - ``ours``: retarget, then the stochastic physics search (``grasp_search``).
 - ``direct``: the retargeted hand without the search: the single candidate the search
-  would start from (the retarget made collision-free, closing back to the retarget
-  plus the squeeze ``dq0``), rolled out once with the same hard filters.
+  would start from (``initial_mean``: fingertips in front of their contact targets,
+  collision-free, closing onto them), rolled out once with the same hard filters.
 - ``geometric``: semantics-free (DexGraspNet-style): wrist poses sampled on a ring and
   from above around the object's bounding box, palm facing the object centre, the
   hand open with the thumb opposed, closing fully; the same rollout and hard filters;
