@@ -36,7 +36,11 @@ def evaluate_trajectory_scene(scene, warm: bool = True, cold: bool = True, arm: 
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.scene import compile_scene
     from imengine_core.trajectory.escape import plan_escape
-    from imengine_core.trajectory.goal_trajectory import GoalTrajectorySettings, plan_arm_trajectory
+    from imengine_core.trajectory.goal_trajectory import (
+        GoalTrajectorySettings,
+        escape_and_insert,
+        plan_arm_trajectory,
+    )
     from imengine_core.trajectory.insertion import insert, straight_reference
 
     t0 = time.perf_counter()
@@ -63,18 +67,25 @@ def evaluate_trajectory_scene(scene, warm: bool = True, cold: bool = True, arm: 
     st = GoalTrajectorySettings()
 
     t = time.perf_counter()
-    esc = plan_escape(compile_scene(layout), "target", T_goal, "anchor", st.escape)
-    sec["escape"] = time.perf_counter() - t
+    if warm:
+        # Escape paths at the clearances of the settings, each checked by the warm-started MPC (the first
+        # that goes in is kept), as in ``plan_goal_trajectory``.
+        esc, ins, esc_tries = escape_and_insert(layout, T_goal, st, accept=relation)
+        row["insertion_warm_ok"] = bool(ins is not None and ins.ok)
+        row["insertion_warm_reason"] = ins.reason if ins is not None else "no escape path"
+        row["escape_tries"] = esc_tries
+    else:
+        esc = plan_escape(compile_scene(layout), "target", T_goal, "anchor", st.escape)
+    sec["escape_insertion_warm"] = time.perf_counter() - t
     row["escape_ok"], row["escape_steps"] = bool(esc.ok), int(esc.steps)
     path = esc.insertion()
-    for name, on, ref in (("warm", warm, path), ("cold", cold, straight_reference(path[0], T_goal))):
-        if not on:
-            continue
+    if cold:
         t = time.perf_counter()
-        ins = insert(layout, T_goal, ref, settings=st.insertion, accept=relation, warm_start=name == "warm")
-        sec[f"insertion_{name}"] = time.perf_counter() - t
-        row[f"insertion_{name}_ok"] = bool(ins.ok)
-        row[f"insertion_{name}_reason"] = ins.reason
+        ins = insert(layout, T_goal, straight_reference(path[0], T_goal), settings=st.insertion, accept=relation,
+                     warm_start=False)
+        sec["insertion_cold"] = time.perf_counter() - t
+        row["insertion_cold_ok"] = bool(ins.ok)
+        row["insertion_cold_reason"] = ins.reason
     if not esc.ok:
         row.update(arm_ok=False, failed_step="escape", reason=f"escape path did not clear the anchor "
                    f"(clearance {esc.clearance * 1000:.1f} mm)")

@@ -280,7 +280,8 @@ class IKSettings:
         dt: integration step of each QP velocity [s] (the tasks' errors are removed in one step at gain 1).
         damping: QP Levenberg-Marquardt damping.
         posture_cost: weight pulling the null space towards the seed posture.
-        min_distance: closest allowed distance between arm and environment [m].
+        min_distance: closest allowed distance between arm links and environment [m] (the replayed arm lags
+            its reference by a few mm: at 3 mm link4 rested on the mug tree while grasping on mug-0).
         detection_distance: distance at which collision avoidance becomes active [m].
         collision: use the collision-avoidance limit.
         finger_min_distance: closest allowed distance between the fingers and the environment [m]. The
@@ -298,7 +299,7 @@ class IKSettings:
     dt: float = 0.2
     damping: float = 1e-4
     posture_cost: float = 1e-3
-    min_distance: float = 0.01
+    min_distance: float = 0.005
     detection_distance: float = 0.03
     collision: bool = True
     finger_min_distance: float = 0.0

@@ -11,6 +11,7 @@ the goal relation.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -39,6 +40,9 @@ class EscapeSettings:
             follow every turn of the object).
         max_action_scale: each action's translation and rotation stay within this many standard deviations
             (the warm-started sequence otherwise keeps growing, up to 1 cm per step on the benchmark).
+        path_clearance: the path keeps this far from the anchor, table and wall [m] once it is that far
+            (from the goal, in contact, the gap may only open): a path that grazes them kinematically
+            jams once the contacts push back in simulation.
         seed: sampling seed.
     """
 
@@ -53,6 +57,7 @@ class EscapeSettings:
     w_length: float = 0.6
     w_rotation: float = 0.05
     max_action_scale: float = 4.0
+    path_clearance: float = 0.002
     seed: int = 0
 
 
@@ -80,8 +85,10 @@ class EscapePath:
 class _KinematicChecker:
     """Sets the free target's pose and asks MuJoCo for contacts and distances (no dynamics)."""
 
-    def __init__(self, scene: SimScene, target: str, anchor: str, max_penetration: float):
-        self.m, self.d = scene.model, mujoco.MjData(scene.model)
+    def __init__(self, scene: SimScene, target: str, anchor: str, max_penetration: float, margin: float = 0.0):
+        # A private copy of the model whose target geoms report contacts up to ``margin`` [m] apart.
+        self.m = copy.copy(scene.model)
+        self.d = mujoco.MjData(self.m)
         bid = scene.body_id(target)
         self.qadr = int(self.m.jnt_qposadr[self.m.body_jntadr[bid]])
         tid, aid = scene.object_ids[target], scene.object_ids[anchor]
@@ -91,6 +98,9 @@ class _KinematicChecker:
         self.is_target = np.zeros(self.m.ngeom, bool)
         self.is_target[self.target_geoms] = True
         self.max_pen = max_penetration
+        self.margin = margin
+        self.m.geom_margin[self.target_geoms] = margin
+        self.m.geom_gap[self.target_geoms] = 0.0
 
     def set_pose(self, T: np.ndarray) -> None:
         q = self.d.qpos
@@ -100,14 +110,19 @@ class _KinematicChecker:
         mujoco.mj_kinematics(self.m, self.d)
         mujoco.mj_collision(self.m, self.d)
 
-    def collides(self, T: np.ndarray) -> bool:
+    def min_distance(self, T: np.ndarray) -> float:
+        """Smallest signed distance [m] between the target at ``T`` and anything else, capped at ``margin``."""
         self.set_pose(T)
-        con = self.d.contact[: self.d.ncon]
         if self.d.ncon == 0:
-            return False
-        g1, g2, dist = con.geom1, con.geom2, con.dist
-        mine = self.is_target[g1] != self.is_target[g2]
-        return bool(np.any(dist[mine] < -self.max_pen))
+            return self.margin
+        con = self.d.contact[: self.d.ncon]
+        mine = self.is_target[con.geom1] != self.is_target[con.geom2]
+        return float(min(self.margin, con.dist[mine].min())) if mine.any() else self.margin
+
+    def collides(self, T: np.ndarray, floor: float | None = None) -> bool:
+        """Deeper than ``max_penetration``, or (with ``floor``) closer than ``floor`` [m]."""
+        d = self.min_distance(T)
+        return d < -self.max_pen or (floor is not None and d < floor)
 
     def anchor_distance(self, T: np.ndarray, cap: float) -> float:
         self.set_pose(T)
@@ -140,7 +155,7 @@ def plan_escape(
     """Predictive-sampling MPC that moves ``target`` from ``T_goal`` out of contact with ``anchor``."""
     st = settings
     rng = np.random.default_rng(st.seed)
-    chk = _KinematicChecker(scene, target, anchor, st.max_penetration)
+    chk = _KinematicChecker(scene, target, anchor, st.max_penetration, st.path_clearance)
     path = [np.asarray(T_goal, float).copy()]
     T = path[0]
     nominal = np.zeros((st.horizon, 6))  # warm start: the rest of the last best sequence
@@ -154,6 +169,7 @@ def plan_escape(
         seqs = np.empty((st.n_samples, st.horizon, 6))
         seqs[:, :, :3] = rng.normal(0, st.step_translation, (st.n_samples, st.horizon, 3))
         seqs[:, :, 3:] = rng.normal(0, np.radians(st.step_rotation_deg), (st.n_samples, st.horizon, 3))
+        d_now = chk.min_distance(T)
         seqs = seqs * scale + nominal[None]
         seqs[0] = nominal
         seqs[:, :, :3] = _clip_norm(seqs[:, :, :3], st.max_action_scale * st.step_translation)
@@ -161,12 +177,15 @@ def plan_escape(
         best, best_score = None, -np.inf
         for k in range(st.n_samples):
             # Score the collision-free prefix of each sequence (at least its first action).
-            Tk, n_free = T, 0
+            Tk, n_free, dk = T, 0, d_now
             for h in range(st.horizon):
                 Tn = _apply(Tk, seqs[k, h, :3], seqs[k, h, 3:])
-                if chk.collides(Tn):
+                # Never closer than ``path_clearance`` to anything, except that a pose already closer (the
+                # goal, in contact) may only open the gap: the reversed path then keeps that clearance.
+                dn = chk.min_distance(Tn)
+                if dn < -st.max_penetration or dn < min(st.path_clearance, dk) - 1e-4:
                     break
-                Tk, n_free = Tn, n_free + 1
+                Tk, n_free, dk = Tn, n_free + 1, dn
             if n_free == 0:
                 continue
             travelled = float(np.linalg.norm(seqs[k, :n_free, :3], axis=1).sum())

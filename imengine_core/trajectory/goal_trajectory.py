@@ -16,8 +16,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..sim.scene import SceneLayout, compile_scene
 from ..geometry.se3 import R_from_quat_wxyz, inv_T, make_T
+from ..sim.scene import SceneLayout, compile_scene
 from .arm import (
     PHASES,
     ArmPlan,
@@ -54,6 +54,7 @@ class GoalTrajectorySettings:
         max_bases: base placements tried per grasp (``grasp_base_poses`` order).
         ik_without_collision_avoidance: when the IK with the collision limit fails for a grasp, plan
             it again without the limit and let the replay judge.
+        escape_clearances: escape path clearances tried in turn (``escape_and_insert``) [m].
         replan_in_hand: when a replay fails after a grasp, re-plan the carry, insertion and release for the
             in-hand pose measured after the lift (``in_hand_pose``) and replay again.
         replan_pos_tol: re-plan only when the in-hand pose differs from the planned grasp by more than
@@ -73,6 +74,7 @@ class GoalTrajectorySettings:
     max_bases: int = 2
     ik_without_collision_avoidance: bool = True
     replan_in_hand: bool = True
+    escape_clearances: tuple = (0.002, 0.0)
     replan_pos_tol: float = 0.001
     replan_rot_tol_deg: float = 1.0
 
@@ -128,6 +130,36 @@ def plan_dwell(plan: ArmPlan, settings: GoalTrajectorySettings) -> np.ndarray:
     return dwell
 
 
+def escape_and_insert(
+    layout: SceneLayout, T_goal: np.ndarray, settings: GoalTrajectorySettings = GoalTrajectorySettings(),
+    accept=None, target: str = "target", anchor: str = "anchor",
+):
+    """Escape paths at the clearances ``settings.escape_clearances`` in turn, each checked by the warm-started
+    forward insertion MPC; the first that the MPC carries into the goal is kept (else the last one).
+
+    A path that keeps a few mm from the anchor is what lets a mug's handle thread onto its branch in
+    simulation (mug-0: the grazing path jammed 2 cm short, 2 mm clearance went in); a bottle sliding into a
+    tight cell needs the grazing one, so both are tried.
+
+    Returns:
+        ``(EscapePath, InsertionResult, tries)``, ``tries`` listing ``{clearance_mm, escape_ok, insertion_ok,
+        reason}`` per clearance tried.
+    """
+    tries = []
+    esc = ins = None
+    for c in settings.escape_clearances:
+        esc = plan_escape(compile_scene(layout), target, T_goal, anchor, replace(settings.escape, path_clearance=c))
+        if not esc.ok:
+            tries.append({"clearance_mm": c * 1e3, "escape_ok": False, "insertion_ok": False,
+                          "reason": f"escape clearance {esc.clearance * 1e3:.1f} mm after {esc.steps} steps"})
+            continue
+        ins = insert(layout, T_goal, esc.insertion(), target, settings.insertion, accept=accept)
+        tries.append({"clearance_mm": c * 1e3, "escape_ok": True, "insertion_ok": bool(ins.ok), "reason": ins.reason})
+        if ins.ok:
+            break
+    return esc, ins, tries
+
+
 def plan_goal_trajectory(
     layout: SceneLayout, T_goal: np.ndarray, settings: GoalTrajectorySettings = GoalTrajectorySettings(),
     accept=None, target: str = "target", anchor: str = "anchor",
@@ -142,20 +174,17 @@ def plan_goal_trajectory(
     """
     sec: dict[str, float] = {}
     t = time.perf_counter()
-    esc = plan_escape(compile_scene(layout), target, T_goal, anchor, settings.escape)
-    sec["escape"] = time.perf_counter() - t
+    esc, ins, esc_tries = escape_and_insert(layout, T_goal, settings, accept, target, anchor)
+    sec["escape_insertion"] = time.perf_counter() - t
     path = esc.insertion()
     if not esc.ok:
         return GoalTrajectory(False, "escape", f"escape path did not clear the anchor "
-                              f"(clearance {esc.clearance * 1000:.1f} mm after {esc.steps} steps)", path, seconds=sec)
-
-    t = time.perf_counter()
-    ins = insert(layout, T_goal, path, target, settings.insertion, accept=accept)
-    sec["insertion"] = time.perf_counter() - t
-
+                              f"(clearance {esc.clearance * 1000:.1f} mm after {esc.steps} steps)", path, seconds=sec,
+                              tries=esc_tries)
     arm_part = plan_arm_trajectory(layout, T_goal, path, settings, target, anchor)
-    arm_part.insertion_ok = ins.ok
+    arm_part.insertion_ok = bool(ins is not None and ins.ok)
     arm_part.seconds = {**sec, **arm_part.seconds}
+    arm_part.tries = esc_tries + arm_part.tries
     return arm_part
 
 

@@ -28,7 +28,7 @@ import trimesh
 
 from ..assets.asset import Asset
 from ..errors import ImEngineError
-from ..geometry.se3 import make_T, transform_points
+from ..geometry.se3 import inv_T, make_T, transform_points
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,14 @@ class GripperProxy:
     link_half: tuple = (0.011, 0.004, 0.02)
     link_z: float = -0.047
     link_y: float = 0.006
+
+    def boxes(self, opening: float) -> np.ndarray:
+        """``(B, 2, 3)`` centres and half extents of the proxy's boxes (pads, links, palm) in the TCP frame."""
+        ph, lh = np.array(self.pad_half), np.array(self.link_half)
+        out = [([0, s * (opening / 2 + ph[1]), self.pad_z], ph) for s in (-1, 1)]
+        out += [([0, s * (opening / 2 + self.link_y), self.link_z], lh) for s in (-1, 1)]
+        out.append(([0, 0, self.palm_z], self.palm_half))
+        return np.array(out, float)
 
     def points(self, opening: float, n: int = 6) -> np.ndarray:
         """``(P, 3)`` points filling the proxy with the jaws ``opening`` [m] apart (TCP frame)."""
@@ -238,6 +246,22 @@ def antipodal_pairs(
     return (p1[ok] + loc[ok]) / 2, d[ok]
 
 
+def _verts_in_boxes(v_g: np.ndarray, boxes: np.ndarray, inflate: float) -> bool:
+    """Whether any vertex ``(N, 3)`` (TCP frame) lies inside a proxy box grown by ``inflate`` [m]; with the
+    proxy's points inside the pieces this catches a thin rim or blade passing between the points."""
+    return any(np.all(np.abs(v_g - c) < h + inflate, axis=1).any() for c, h in boxes)
+
+
+def _swept_hits(T_og: np.ndarray, pts: np.ndarray, z: np.ndarray, back: float, tgt: "_Pieces", clearance: float,
+                T_wo_start: np.ndarray, z_min: float, v_g: np.ndarray, boxes: np.ndarray) -> bool:
+    """Whether the proxy ``pts`` (TCP frame), backed off ``back`` [m] along the approach ``z`` (object frame)
+    from the grasp ``T_og``, is within ``clearance`` of the target or below ``z_min`` at the start pose
+    (``v_g``: the target's collision vertices in the TCP frame of the grasp)."""
+    p_o = transform_points(T_og, pts) - back * z
+    return bool(np.any(transform_points(T_wo_start, p_o)[:, 2] < z_min) or _inside_any(p_o, tgt, -clearance)
+                or _verts_in_boxes(v_g + [0.0, 0.0, back], boxes, clearance))
+
+
 def _signed_clearance(pts: np.ndarray, pieces: _Pieces, cap: float) -> float:
     """Smallest over points and convex pieces of the largest plane distance (a lower bound on the
     Euclidean distance outside a piece, minus the depth inside) [m], capped at ``cap``."""
@@ -246,11 +270,12 @@ def _signed_clearance(pts: np.ndarray, pieces: _Pieces, cap: float) -> float:
 
 def sample_grasps(
     target: Asset, T_wo_start: np.ndarray, T_wo_goal: np.ndarray, anchor: Asset | None, T_wa: np.ndarray | None,
-    gripper: GripperProxy = GripperProxy(), n_points: int = 600, n_approach: int = 12, clearance: float = 0.004,
+    gripper: GripperProxy = GripperProxy(), n_points: int = 600, n_approach: int = 12, clearance: float = 0.001,
     table_z: float = 0.0, seed: int = 0, max_candidates: int = 20, depths: tuple = (0.0, 0.008, 0.016, 0.019),
     table_clearance: float = 0.001, anchor_clearance: float = 0.001,
     n_pairs: int = 150, per_pair: int = 3, proxy_n: int = 5, open_margins: tuple = (0.02, 0.006),
     w_anchor: float = 0.5, parts: bool = True, min_distance: float = 0.015, min_angle_deg: float = 30.0,
+    approach_sweep: tuple = (0.005, 0.015, 0.03, 0.05, 0.08),
 ) -> list[GraspCandidate]:
     """Scored collision-free grasps, best first.
 
@@ -270,7 +295,8 @@ def sample_grasps(
         gripper: gripper proxy geometry.
         n_points: surface samples for antipodal pairs.
         n_approach: approach directions tried around each closing axis.
-        clearance: the proxy must keep this far from the anchor and the target's pieces [m].
+        clearance: the open proxy must keep this far from the target's pieces [m] (at the grasp and along
+            the approach).
         table_z: height of the table top [m].
         seed: sampling seed.
         max_candidates: how many to return.
@@ -285,6 +311,8 @@ def sample_grasps(
         parts: apply the part model.
         min_distance: candidates whose TCP lies closer than this [m] to a better one's ...
         min_angle_deg: ... with approach axes within this angle go to the back of the list.
+        approach_sweep: back-offs along the approach axis [m] at which the open proxy must also be clear of
+            the target and the table (the straight approach from the pre-grasp; 8 cm in ``PlanSettings``).
 
     Returns:
         Candidates sorted by score (empty when none is feasible).
@@ -298,7 +326,8 @@ def sample_grasps(
                 (np.ones(len(centres), bool), np.zeros(len(centres)), np.full(len(centres), ""))
             out = _score_pairs(centres[allowed], d[allowed], bonus[allowed], part[allowed], target, T_wo_start,
                                T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z, table_clearance,
-                               anchor_clearance, depths, n_pairs, per_pair, proxy_n, open_margins, w_anchor)
+                               anchor_clearance, depths, n_pairs, per_pair, proxy_n, open_margins, w_anchor,
+                               approach_sweep)
         if out:
             break
     return _diverse(out, max_candidates, min_distance, min_angle_deg)
@@ -321,12 +350,13 @@ def _diverse(cands: list[GraspCandidate], n: int, min_distance: float, min_angle
 
 def _score_pairs(centres, d, bonus, part, target, T_wo_start, T_wo_goal, anchor, T_wa, gripper, n_approach,
                  clearance, table_z, table_clearance, anchor_clearance, depths, n_pairs, per_pair, proxy_n,
-                 open_margins, w_anchor) -> list[GraspCandidate]:
+                 open_margins, w_anchor, approach_sweep) -> list[GraspCandidate]:
     if len(centres) == 0:
         return []
     widths = np.linalg.norm(d, axis=1)
     y = d / widths[:, None]
     tgt_hs = _Pieces(target.collision)
+    tgt_v = np.concatenate([np.asarray(h.vertices) for h in target.collision])
     anc_hs = _Pieces(anchor.collision) if anchor is not None else _Pieces([])
     T_ao_goal = np.linalg.inv(T_wa) @ T_wo_goal if anchor is not None else None
     com = target.mesh.bounds.mean(axis=0)
@@ -364,8 +394,13 @@ def _score_pairs(centres, d, bonus, part, target, T_wo_start, T_wo_goal, anchor,
                     if any(np.any(transform_points(T, p_o)[:, 2] < table_z + table_clearance)
                            for T in (T_wo_start, T_wo_goal)):
                         continue
-                    # The open pads stand off the contacts, so no proxy point may be inside the target.
-                    if _inside_any(p_o, tgt_hs, clearance):
+                    # The open pads stand off the contacts, so the proxy must keep ``clearance`` from the target,
+                    # here and all along the straight approach from the pre-grasp stand-off: a pad that sweeps
+                    # through a plate's rim on the way in lifts the plate off the table before the jaws close.
+                    v_g = transform_points(inv_T(T_og), tgt_v)
+                    boxes = gripper.boxes(min(gripper.stroke, widths[i] + margin))
+                    if any(_swept_hits(T_og, pts, z, sweep, tgt_hs, clearance, T_wo_start, table_z + table_clearance,
+                                       v_g, boxes) for sweep in (0.0,) + tuple(approach_sweep)):
                         continue
                     c_anchor = cap
                     if anc_hs:

@@ -226,3 +226,23 @@ def test_ik_moves_only_the_arm(arm):
     q = ik.config.q
     others = ~np.isin(np.arange(len(q)), arm.qadr)
     assert np.allclose(q[others], ik.q_full[others])
+
+
+def test_replanning_the_place_keeps_the_pick_and_uses_the_in_hand_pose(arm):
+    cands = sample_grasps(arm.scene.layout.objects[1].asset, T_START, T_GOAL, arm.scene.layout.objects[0].asset, T_WA)
+    g = cands[0]
+    ins = vertical_insertion(T_GOAL)
+    plan = plan_pick_and_place(arm, T_START, ins, g.T_og, g.width)
+    assert plan.ok, plan.reason
+    # The object sits 3 mm off and 2 deg turned in the hand compared with the planned grasp.
+    T_meas = g.T_og @ make_T(rot_z(np.radians(2.0)), [0.003, -0.002, 0.0])
+    again = plan_pick_and_place(arm, T_START, ins, g.T_og, g.width, T_og_place=T_meas, pick_from=plan)
+    assert again.ok, again.reason
+    k = int(np.flatnonzero(plan.phase <= PHASES.index("lift"))[-1])
+    np.testing.assert_array_equal(again.q[:k + 1], plan.q[:k + 1])
+    np.testing.assert_array_equal(again.phase[:k + 1], plan.phase[:k + 1])
+    # At the release the TCP is where the measured grasp puts the object at its goal.
+    T_rel = again.T_wg[again.release_index]
+    dp, dr = pose_errors(T_rel, T_GOAL @ T_meas)
+    assert dp <= PlanSettings().insert_pos_tol and dr <= PlanSettings().insert_rot_tol_deg
+    assert pose_errors(plan.T_wg[plan.release_index], T_GOAL @ T_meas)[0] > 0.002

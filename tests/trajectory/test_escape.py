@@ -37,3 +37,18 @@ def test_running_out_of_steps_reports_failure(scene):
     goal = make_T(t=[0.0, 0.0, 0.0105])
     path = plan_escape(scene, "target", goal, settings=EscapeSettings(max_steps=3))
     assert not path.ok and len(path.poses) <= 4
+
+
+def test_escape_path_keeps_its_clearance_once_it_has_it(scene):
+    from imengine_core.trajectory.escape import _KinematicChecker
+
+    goal = make_T(t=[0.0, 0.0, 0.0105])
+    st = EscapeSettings(seed=1, path_clearance=0.002)
+    path = plan_escape(scene, "target", goal, settings=st)
+    assert path.ok
+    chk = _KinematicChecker(scene, "target", "anchor", st.max_penetration, st.path_clearance)
+    d = np.array([chk.min_distance(T) for T in path.poses])
+    assert d[0] < st.path_clearance  # the goal rests on the socket's floor
+    # The gap never closes: each pose is at least as far as min(clearance, the previous pose's gap).
+    assert np.all(d[1:] >= np.minimum(st.path_clearance, d[:-1]) - 2e-4)
+    assert d[-1] >= st.path_clearance - 1e-9

@@ -114,3 +114,13 @@ def test_velocity_feed_forward_tracks_the_trajectory_closer(planned):
                      settings=ReplaySettings(feed_forward=ff))
         errs[ff] = np.abs(res.q - traj.q).max()  # measured vs planned joints at the same samples [rad]
     assert errs[True] < 0.5 * errs[False], errs
+
+
+def test_the_weld_needs_both_fingers_on_the_object(planned):
+    arm, plan, traj = planned
+    open_all = np.full_like(plan.gripper, arm.robot.gripper_open)
+    res = replay(arm, traj, open_all, plan.grasp_index, plan.release_index, T_GOAL, T_START,
+                 settings=ReplaySettings(attach="weld"))
+    assert not res.ok and not res.grasped and "did not both touch" in res.reason
+    # The box was never attached: it is still at its start.
+    assert np.linalg.norm(res.object_pose[-1, :3] - T_START[:3, 3]) < 0.01
