@@ -361,12 +361,16 @@ def _score_pairs(centres, d, bonus, part, target, T_wo_start, T_wo_goal, anchor,
     T_ao_goal = np.linalg.inv(T_wa) @ T_wo_goal if anchor is not None else None
     com = target.mesh.bounds.mean(axis=0)
     size = float(np.linalg.norm(np.ptp(target.mesh.bounds, axis=0)))
-    # Preferred parts first, then a horizontal closing axis at the start, then near the centre; 5 mm grid dedup.
+    # A horizontal closing axis at the start first, then near the centre; 5 mm grid dedup. The preferred
+    # parts' best pairs are added on top, not instead: a bottle's neck may be blocked by the rack at the goal,
+    # and its body must still be tried (wine1-0 kept a single candidate when the neck took the whole budget).
     tilt = np.abs((y @ T_wo_start[:3, :3].T)[:, 2])
-    prio = tilt + np.linalg.norm(centres - com, axis=1) / max(size, 1e-6) - bonus
-    order = np.argsort(prio)
-    _, keep = np.unique(np.round(centres[order] / 0.005), axis=0, return_index=True)
-    idx = order[np.sort(keep)][:n_pairs]
+    prio = tilt + np.linalg.norm(centres - com, axis=1) / max(size, 1e-6)
+    idx: list[int] = []
+    for pr, n in ((prio, n_pairs), (prio - bonus, n_pairs // 2)):
+        order = np.argsort(pr, kind="stable")
+        _, keep = np.unique(np.round(centres[order] / 0.005), axis=0, return_index=True)
+        idx += [int(i) for i in order[np.sort(keep)][:n] if i not in idx]
     out: list[GraspCandidate] = []
     down = np.array([0.0, 0.0, -1.0])
     down_o = T_wo_start[:3, :3].T @ down
