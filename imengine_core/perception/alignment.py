@@ -317,8 +317,10 @@ def align_depth_field(
     w = np.ones(len(x))
     coef = np.zeros(K + 1)
     for _ in range(irls_iters):
-        sw = np.sqrt(w)
-        coef, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
+        # Weighted normal equations (K + 1 unknowns): far cheaper than an SVD of the tall system.
+        Aw = A * w[:, None]
+        N = A.T @ Aw + 1e-9 * np.eye(K + 1)
+        coef = np.linalg.solve(N, Aw.T @ y)
         r = A @ coef - y
         k = 4.685 * max(1.4826 * float(np.median(np.abs(r[w > 0]))), 1e-6)
         w = np.where(np.abs(r) < k, (1.0 - (r / k) ** 2) ** 2, 0.0)

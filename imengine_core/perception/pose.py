@@ -77,6 +77,9 @@ class PoseConfig:
         rc_icp: best distinct render-scored turns refined locally (ICP, then rotation and translation
             on the render score).
         rc_final: best of those refined at the final resolution.
+        rc_refine: best of the ICP-refined, slid turns searched locally in rotation and translation.
+        rc_keep_ratio: a basin scoring below this fraction of the best is not searched locally
+            nor refined at the final resolution (it stays a fallback hypothesis) [-].
         rc_search_side: crop side [px] of the coarse render-and-compare stages.
         rc_flip_ratio: a half turn of the best refined hypothesis is refined too when it scores at least
             this fraction of it.
@@ -110,7 +113,9 @@ class PoseConfig:
     rc_candidates: int = 3
     rc_step_deg: float = 30.0
     rc_icp: int = 6
-    rc_final: int = 3
+    rc_final: int = 2
+    rc_refine: int = 6
+    rc_keep_ratio: float = 0.5
     rc_search_side: int = 112
     rc_slide: float = 0.03
     rc_flip_ratio: float = 0.7
@@ -877,23 +882,30 @@ def render_compare_search(
                 Tt = recentre(T @ D)  # a turn about an axis through c: T · [R | c - R c]
                 cands.append((hr.score(Tt).total, Tt))
         cands.sort(key=lambda x: -x[0])
-        local = []
+        slid = []
         for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:
             T = icp_refine(h[1][1])
             # Slide along the long axis: a partly hidden, elongated target (a tube in its rack)
             # fits the depth about as well shifted along itself; the silhouette ends decide.
             axis_w = T[:3, :3] @ long_axis
             best = (hr.score(T).total, T)
-            for off in np.linspace(-config.rc_slide, config.rc_slide, 13):
+            for off in np.linspace(-config.rc_slide, config.rc_slide, 9):
                 Ts = T.copy()
                 Ts[:3, 3] += off * axis_w
                 sc_s = hr.score(Ts).total
                 if sc_s > best[0]:
                     best = (sc_s, Ts)
-            T = best[1]
-            T, _ = hr.refine_rotation(T, c_o, axes_o, steps_deg=(10.0, 5.0))
-            T, sc = hr.refine_translation(T, rounds=1)
-            local.append((sc.total, T))
+            slid.append(best)
+        slid.sort(key=lambda x: -x[0])
+        # Only basins that come close to the best one are worth the local search; the
+        # others stay as they are, as fallback hypotheses.
+        local = []
+        for i, (sc0, T) in enumerate(slid):
+            if i < config.rc_refine and sc0 >= config.rc_keep_ratio * slid[0][0]:
+                T, _ = hr.refine_rotation(T, c_o, axes_o, steps_deg=(10.0, 5.0))
+                T, sc = hr.refine_translation(T, rounds=1)
+                sc0 = sc.total
+            local.append((sc0, T))
         local.sort(key=lambda x: -x[0])
         # Symmetric alternatives of the best: its half turns about the turn axes, each
         # refined like the rest, so a flip is judged at its own optimum.
@@ -908,16 +920,18 @@ def render_compare_search(
                 T, sc = hr.refine_translation(T, rounds=1)
                 local.append((sc.total, T))
             local.sort(key=lambda x: -x[0])
-        local = [h[1] for h in _distinct([(0, h) for h in local])]
+        local = [(h[1][0], h[1][1]) for h in _distinct([(0, h) for h in local])]
         hr.set_resolution(config.rc_final_side)
         out = []
-        for _, T in local[: config.rc_final]:
+        finalists = [T for i, (sc0, T) in enumerate(local)
+                     if i < config.rc_final and sc0 >= config.rc_keep_ratio * local[0][0]]
+        for T in finalists:
             T, _ = hr.refine_translation(T)
             T, sc = hr.refine_rotation(T, c_o, axes_o, steps_deg=(4.0, 2.0, 1.0))
             out.append((sc.total, T, sc.silhouette))
         out.sort(key=lambda x: -x[0])
         # The other basins follow, scored at the final resolution as well.
-        for _, T in local[config.rc_final:]:
+        for _, T in local[len(finalists):]:
             sc = hr.score(T)
             out.append((min(sc.total, out[-1][0] - 1e-6) if out else sc.total, T, sc.silhouette))
     return out

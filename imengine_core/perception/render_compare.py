@@ -265,12 +265,13 @@ class HypothesisRenderer:
         return RenderScore(sil, dep, app, float(total), comp)
 
     def refine_translation(self, T_wo: np.ndarray, ray_range: float = 0.05, ray_steps: int = 11,
-                           rounds: int = 2) -> tuple[np.ndarray, RenderScore]:
+                           rounds: int = 2, max_sweeps: int = 4) -> tuple[np.ndarray, RenderScore]:
         """Moves ``T_wo`` along the viewing ray and in the image plane to maximise the score.
 
         A coordinate search: ``ray_steps`` offsets along the ray through the object origin
         within ``±ray_range`` [m], then image-plane shifts of 2 and 1 full-resolution pixels;
         each round the ray span shrinks threefold and the shifts halve. The rotation is kept.
+        Each shift size sweeps at most ``max_sweeps`` times.
 
         Returns:
             ``(T_wo (4, 4), RenderScore)`` of the best pose found (the input if nothing beats it).
@@ -295,9 +296,9 @@ class HypothesisRenderer:
             T_best, s_best = T_ray, s_ray
             px = dist / (f / self.scale)  # metres per full-resolution pixel at the object
             for step in (2.0 * px / (2 ** k), 1.0 * px / (2 ** k)):
-                improved = True
-                while improved:
-                    improved = False
+                improved, sweeps = True, 0
+                while improved and sweeps < max_sweeps:
+                    improved, sweeps = False, sweeps + 1
                     for axis in (0, 1):
                         for sign in (-1.0, 1.0):
                             T = T_best.copy()
@@ -309,10 +310,13 @@ class HypothesisRenderer:
 
 
     def refine_rotation(self, T_wo: np.ndarray, centre_o: np.ndarray, axes_o: np.ndarray,
-                        steps_deg: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0)) -> tuple[np.ndarray, RenderScore]:
+                        steps_deg: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0),
+                        max_sweeps: int = 3) -> tuple[np.ndarray, RenderScore]:
         """Coordinate search over small turns about ``axes_o`` through ``centre_o`` (``(3, K)`` columns, object frame).
 
         Texture fixes the turn about an axis of geometric symmetry, which the depth fit leaves free.
+        Each step [deg] sweeps all axes and signs until nothing improves, at most ``max_sweeps``
+        times (a longer drift is left to the next, finer step).
 
         Returns:
             ``(T_wo (4, 4), RenderScore)`` of the best pose found.
@@ -322,9 +326,9 @@ class HypothesisRenderer:
         T_best = np.asarray(T_wo, float).copy()
         s_best = self.score(T_best)
         for step in steps_deg:
-            improved = True
-            while improved:
-                improved = False
+            improved, sweeps = True, 0
+            while improved and sweeps < max_sweeps:
+                improved, sweeps = False, sweeps + 1
                 for k in range(axes_o.shape[1]):
                     for sign in (-1.0, 1.0):
                         R = Rotation.from_rotvec(np.radians(sign * step) * axes_o[:, k]).as_matrix()

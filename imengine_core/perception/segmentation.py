@@ -80,13 +80,18 @@ class SegmentationConfig:
     thin_noise_factor: float = 2.0
 
 
-def photometric_gain(edited: np.ndarray, s0: np.ndarray, ignore: np.ndarray | None = None) -> np.ndarray:
-    """Per-channel gain ``(3,)`` with ``edited ≈ gain · s0``: the median ratio over unchanged-looking pixels."""
-    e = edited.reshape(-1, 3).astype(np.float64)
-    s = s0.reshape(-1, 3).astype(np.float64)
+def photometric_gain(edited: np.ndarray, s0: np.ndarray, ignore: np.ndarray | None = None,
+                     stride: int = 3) -> np.ndarray:
+    """Per-channel gain ``(3,)`` with ``edited ≈ gain · s0``: the median ratio over unchanged-looking pixels.
+
+    The median is taken on every ``stride``-th pixel per direction (a robust statistic
+    of a global change needs no more).
+    """
+    e = edited[::stride, ::stride].reshape(-1, 3).astype(np.float64)
+    s = s0[::stride, ::stride].reshape(-1, 3).astype(np.float64)
     ok = (s > 20).all(axis=1) & (e > 5).all(axis=1)
     if ignore is not None:
-        ok &= ~ignore.reshape(-1)
+        ok &= ~np.asarray(ignore)[::stride, ::stride].reshape(-1)
     if ok.sum() < 100:
         return np.ones(3)
     return np.median(e[ok] / s[ok], axis=0)
@@ -319,7 +324,15 @@ def segment_target_classic(
     seed = _grouped_component(seed, config.group_px, likely)
     core = cv2.erode(seed.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     # Thinness is judged on the fine mask: the blurred seed of a 2-3 px wire is wide enough to survive the erosion.
-    fine = thin_structure_mask(edited, s0, seed, config, likely)
+    # In a crop round the seed (with room for the noise estimate away from it).
+    ys, xs = np.nonzero(seed)
+    H, W = seed.shape
+    pad = 64
+    cy0, cy1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, H)
+    cx0, cx1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, W)
+    cs = (slice(cy0, cy1), slice(cx0, cx1))
+    fine = np.zeros_like(seed)
+    fine[cs] = thin_structure_mask(edited[cs], s0[cs], seed[cs], config, likely[cs])
     fine_core = cv2.erode(fine.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     if fine.any() and fine_core.sum() < config.thin_fraction * fine.sum():
         return _grouped_component(fine, config.group_px)
