@@ -68,7 +68,9 @@ def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray,
     ``N_SURFACE`` area-uniform samples of the visual mesh, with its face normal); a
     finger whose contact region the category's grasp description names
     (``DESCRIBED_CONTACTS``) is projected onto that region's part of the surface instead,
-    when it lies within ``SNAP_MAX`` of the fingertip.
+    when it lies within ``SNAP_MAX`` of the fingertip. (The paper's search takes predicted
+    contact points from a learned contact model; here they come from the perceived hand and
+    the description's regions.)
 
     Args:
         asset: the object (visual meshes and annotations in its frame).

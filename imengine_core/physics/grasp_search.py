@@ -139,7 +139,8 @@ class Rollout:
 
     Attributes:
         x: the (clipped) candidate vector.
-        T_wr: wrist pose of the candidate; q_pre, q_post: joints [rad].
+        T_wr: wrist pose of the candidate; q_pre, q_post: joints [rad] (``q_post``: the servo
+            targets the guarded closing ended at, ``q_pre + Δq`` where no fingertip had to seek).
         C, L, K: collision-free, lifted, key-fingertip contact.
         z_lift: object rise [m] at the end of the lift.
         reward: ``R(x)``; terms: its parts.
