@@ -1,8 +1,11 @@
-"""Grasp-scene stages: grasp edit, hand perception, physics validation, functional evaluation, write.
+"""Grasp-scene stages: grasp edit, hand perception, physics validation, functional evaluation, write,
+and the xArm7 + ShadowHand rollout of the written grasp.
 
 IO only: each stage reads what earlier stages left in ``OUT/scenes/<id>/`` and calls
 one core function (``SimulatedGraspEditor.edit``, ``perceive_grasp``,
-``validate_grasp``, ``functional_check``, ``write_grasp``).
+``validate_grasp``, ``functional_check``, ``write_grasp``, ``plan_arm_hand_grasp``).
+The grasp is written before the arm-hand rollout: a grasp the arm cannot execute is
+still grasp supervision, and a rerun of the failed scene repeats only the rollout.
 """
 
 from __future__ import annotations
@@ -32,11 +35,16 @@ from .scene_state import edited_of, layout_of, s0_of, save_edit
 HAND_JOINTS = "hand_joints.npy"
 GRASP = "grasp.json"
 GRASP_EVAL = "grasp_evaluation.json"
+ARM_HAND = "arm_hand.json"
 DATASET = "dataset.zarr"
 
 
 class GraspRejected(ImEngineError):
     """No candidate passes the hard filters (collision-free, lifted, key fingertips in contact)."""
+
+
+class ArmHandFailed(ImEngineError):
+    """The xArm7 + ShadowHand could not execute the validated grasp (IK, disturbed object or no lift)."""
 
 
 @stage_task("grasp_edit", remote=True)
@@ -148,3 +156,36 @@ def grasp_write(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
         with _locked(folder.parent.parent / ".dataset.lock"):
             write_grasp(folder.parent.parent / DATASET, row)
     return StageResult("grasp_write", artifacts={}, metrics={}, seconds=t.seconds)
+
+
+@stage_task("grasp_trajectory")
+def grasp_trajectory(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
+    """xArm7 + ShadowHand: plan, time and replay the written grasp; the episode into ``dataset.zarr``.
+
+    Writes ``arm_hand.json`` (outcome, base placement, one line per base tried) either way;
+    the episode goes to ``OUT/dataset.zarr/arm_hand_episodes/`` only when the replay lifted the object.
+    """
+    from imengine_core.dataset.grasp_episodes import arm_hand_episode, write_arm_hand_episodes
+    from imengine_core.trajectory.arm_hand import HandGrasp, plan_arm_hand_grasp
+
+    from .write import _locked
+
+    folder = Path(scene_dir)
+    with Timer() as t:
+        g = json.loads((folder / GRASP).read_text())
+        obj = layout_of(scene).objects[0]
+        grasp = HandGrasp(np.asarray(g["T_wr"], float), np.asarray(g["q_pre"], float), np.asarray(g["q_post"], float))
+        res = plan_arm_hand_grasp(obj.asset, obj.T_wo, grasp)
+        atomic_write_json(folder / ARM_HAND, {
+            "ok": res.ok, "failed_step": res.failed_step, "reason": res.reason, "lift_height_m": res.lift_height,
+            "disturbed": res.disturbed, "T_wb": None if res.T_wb is None else res.T_wb.tolist(),
+            "bases_tried": res.bases_tried, "attempts": res.attempts, "seconds": res.seconds,
+        })
+        if not res.ok:
+            raise ArmHandFailed(f"{res.failed_step}: {res.reason}")
+        episode = arm_hand_episode(scene["id"], res.replay)
+        with _locked(folder.parent.parent / ".dataset.lock"):
+            write_arm_hand_episodes(folder.parent.parent / DATASET, [episode])
+    return StageResult("grasp_trajectory", artifacts={"arm_hand": ARM_HAND},
+                       metrics={"arm_hand_lift_m": res.lift_height, "episode_length": float(episode.length),
+                                "bases_tried": float(res.bases_tried)}, seconds=t.seconds)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from .common import Stage, register_pipeline
 from .edit import edit
 from .evaluate import evaluate
-from .grasp import grasp_edit, grasp_evaluate, grasp_perceive, grasp_validate, grasp_write
+from .grasp import grasp_edit, grasp_evaluate, grasp_perceive, grasp_trajectory, grasp_validate, grasp_write
 from .perceive import perceive
 from .render import render
 from .trajectory import trajectory
@@ -28,6 +28,7 @@ GRASP_STAGES = [
     Stage("grasp_validate", grasp_validate),
     Stage("grasp_evaluate", grasp_evaluate),
     Stage("grasp_write", grasp_write),
+    Stage("grasp_trajectory", grasp_trajectory),
 ]
 
 register_pipeline("default", goal=GOAL_STAGES, grasp=GRASP_STAGES)

@@ -1,5 +1,5 @@
 """The grasp stages on a benchmark scene, called as plain functions (``.fn``): edit, perception,
-physics validation, functional evaluation and the ``dataset.zarr/grasps`` row."""
+physics validation, functional evaluation, the ``dataset.zarr/grasps`` row and the arm-hand episode."""
 
 import json
 from pathlib import Path
@@ -10,7 +10,19 @@ import pytest
 from imengine_core.dataset.grasps import read_grasps
 from imengine_core.dataset.scene_manifest import load_manifest
 from tasks.common import evaluation_dir, scene_dir
-from tasks.grasp import GRASP, GraspRejected, grasp_edit, grasp_evaluate, grasp_perceive, grasp_validate, grasp_write
+from imengine_core.dataset.grasp_episodes import read_arm_hand_episodes
+from tasks.grasp import (
+    ARM_HAND,
+    GRASP,
+    ArmHandFailed,
+    GraspRejected,
+    grasp_edit,
+    grasp_evaluate,
+    grasp_perceive,
+    grasp_trajectory,
+    grasp_validate,
+    grasp_write,
+)
 from tasks.pipeline import GRASP_STAGES
 from tasks.render import render
 
@@ -20,7 +32,8 @@ MANIFEST = Path(__file__).resolve().parents[2] / "assets" / "manifests" / "grasp
 def test_grasp_stages_in_the_default_pipeline():
     names = [s.name for s in GRASP_STAGES]
     assert names[0] == "render"
-    assert names == ["render", "grasp_edit", "grasp_perceive", "grasp_validate", "grasp_evaluate", "grasp_write"]
+    assert names == ["render", "grasp_edit", "grasp_perceive", "grasp_validate", "grasp_evaluate", "grasp_write",
+                     "grasp_trajectory"]
 
 
 @pytest.mark.slow
@@ -48,3 +61,12 @@ def test_trigger_sprayer_grasp_into_the_dataset(tmp_path):
     assert rows["scene_id"].tolist() == [sid]
     assert rows["lift_height"][0] >= 0.15 and rows["tip_contacts"][0][:3].all()
     assert np.allclose(rows["T_wr"][0], g["T_wr"]) and rows["q_post"].shape == (1, 22)
+    try:
+        traj = grasp_trajectory.fn(**kw)
+    except ArmHandFailed as e:
+        pytest.fail(f"arm-hand rollout failed: {e}; {json.loads((folder / ARM_HAND).read_text())}")
+    assert traj.metrics["arm_hand_lift_m"] >= 0.15
+    store = read_arm_hand_episodes(tmp_path / "dataset.zarr")
+    assert store.scene_ids == [sid] and store.episode_ends[-1] == traj.metrics["episode_length"]
+    ep = store.episode(sid)
+    assert ep.data["object_pose"][-1, 2] - ep.data["object_pose"][0, 2] >= 0.15  # lifted in the recorded episode
