@@ -37,7 +37,8 @@ class EscapeSettings:
         w_length: cost per metre travelled along a sequence: of two sequences ending equally far from the
             goal the straighter one wins, so the path leaves along one direction instead of wandering.
         w_rotation: cost per radian the pose turns away from the goal orientation [m/rad] (the arm has to
-            follow every turn of the object).
+            follow every turn of the object). Off by default: at 0.05 the peg-in-socket escape (seed 1) gave
+            a path the warm insertion MPC stalled on 1.3 cm short of the goal.
         max_action_scale: each action's translation and rotation stay within this many standard deviations
             (the warm-started sequence otherwise keeps growing, up to 1 cm per step on the benchmark).
         path_clearance: the path keeps this far from the anchor, table and wall [m] once it is that far
@@ -55,9 +56,9 @@ class EscapeSettings:
     max_steps: int = 250
     w_up: float = 0.5
     w_length: float = 0.6
-    w_rotation: float = 0.05
+    w_rotation: float = 0.0
     max_action_scale: float = 4.0
-    path_clearance: float = 0.002
+    path_clearance: float = 0.0
     seed: int = 0
 
 

@@ -55,6 +55,7 @@ class GoalTrajectorySettings:
         ik_without_collision_avoidance: when the IK with the collision limit fails for a grasp, plan
             it again without the limit and let the replay judge.
         escape_clearances: escape path clearances tried in turn (``escape_and_insert``) [m].
+        escape_seeds: escape sampling seeds tried in turn, each with every clearance.
         replan_in_hand: when a replay fails after a grasp, re-plan the carry, insertion and release for the
             in-hand pose measured after the lift (``in_hand_pose``) and replay again.
         replan_pos_tol: re-plan only when the in-hand pose differs from the planned grasp by more than
@@ -75,6 +76,7 @@ class GoalTrajectorySettings:
     ik_without_collision_avoidance: bool = True
     replan_in_hand: bool = True
     escape_clearances: tuple = (0.002, 0.0)
+    escape_seeds: tuple = (0, 1)
     replan_pos_tol: float = 0.001
     replan_rot_tol_deg: float = 1.0
 
@@ -134,8 +136,9 @@ def escape_and_insert(
     layout: SceneLayout, T_goal: np.ndarray, settings: GoalTrajectorySettings = GoalTrajectorySettings(),
     accept=None, target: str = "target", anchor: str = "anchor",
 ):
-    """Escape paths at the clearances ``settings.escape_clearances`` in turn, each checked by the warm-started
-    forward insertion MPC; the first that the MPC carries into the goal is kept (else the last one).
+    """Escape paths at the clearances ``settings.escape_clearances`` (for each of ``settings.escape_seeds``) in
+    turn, each checked by the warm-started forward insertion MPC; the first that the MPC carries into the goal
+    is kept (else the first collision-free one: both searches are sampling-based, so restarts help).
 
     A path that keeps a few mm from the anchor is what lets a mug's handle thread onto its branch in
     simulation (mug-0: the grazing path jammed 2 cm short, 2 mm clearance went in); a bottle sliding into a
@@ -146,18 +149,24 @@ def escape_and_insert(
         reason}`` per clearance tried.
     """
     tries = []
-    esc = ins = None
-    for c in settings.escape_clearances:
-        esc = plan_escape(compile_scene(layout), target, T_goal, anchor, replace(settings.escape, path_clearance=c))
-        if not esc.ok:
-            tries.append({"clearance_mm": c * 1e3, "escape_ok": False, "insertion_ok": False,
-                          "reason": f"escape clearance {esc.clearance * 1e3:.1f} mm after {esc.steps} steps"})
-            continue
-        ins = insert(layout, T_goal, esc.insertion(), target, settings.insertion, accept=accept)
-        tries.append({"clearance_mm": c * 1e3, "escape_ok": True, "insertion_ok": bool(ins.ok), "reason": ins.reason})
-        if ins.ok:
-            break
-    return esc, ins, tries
+    first = None
+    for seed in settings.escape_seeds:
+        for c in settings.escape_clearances:
+            esc = plan_escape(compile_scene(layout), target, T_goal, anchor,
+                              replace(settings.escape, path_clearance=c, seed=seed))
+            if not esc.ok:
+                tries.append({"clearance_mm": c * 1e3, "seed": seed, "escape_ok": False, "insertion_ok": False,
+                              "reason": f"escape clearance {esc.clearance * 1e3:.1f} mm after {esc.steps} steps"})
+                first = first or (esc, None)
+                continue
+            ins = insert(layout, T_goal, esc.insertion(), target, settings.insertion, accept=accept)
+            tries.append({"clearance_mm": c * 1e3, "seed": seed, "escape_ok": True, "insertion_ok": bool(ins.ok),
+                          "reason": ins.reason})
+            if ins.ok:
+                return esc, ins, tries
+            if first is None or first[1] is None:
+                first = (esc, ins)
+    return first[0], first[1], tries
 
 
 def plan_goal_trajectory(

@@ -24,3 +24,31 @@ def test_tube_goal_trajectory_replays_into_the_rack():
     assert r.ok, f"{r.failed_step}: {r.reason}"
     assert r.replay.final_pos_err <= 0.01 and r.replay.final_rot_err_deg <= 5.0
     assert r.ik_collision_avoidance and r.replay.arm_penetration < 0.005
+
+
+def _validated(scene_id):
+    scene = load_manifest("assets/manifests/goal_benchmark.yaml").scene(scene_id)
+    layout = scene_layout(scene)
+    objs = {o.name: o for o in layout.objects}
+    T = get_relation(scene.relation).sample_goal(objs["target"].asset, objs["anchor"].asset, objs["anchor"].T_wo,
+                                                 np.random.default_rng(scene.seed))
+    v = validate_goal(compile_scene(layout), "target", [T])
+    assert v.ok
+    return scene, layout, v.T_validated
+
+
+@pytest.mark.slow
+def test_mug_is_held_by_its_cup_and_hung_on_the_tree():
+    from imengine_core.evaluation.relations import RelationState, check_relation
+
+    scene, layout, T_goal = _validated("mug-0")
+    r = plan_goal_trajectory(layout, T_goal)
+    assert r.ok, f"{r.failed_step}: {r.reason}"
+    objs = {o.name: o for o in layout.objects}
+    rel = check_relation(scene.relation, objs["target"].asset, objs["anchor"].asset,
+                         RelationState(r.replay.T_final, objs["anchor"].T_wo, r.replay.touching))
+    assert rel.ok
+    # The tries record the escape clearances searched and the grasp that worked, which was on the cup.
+    assert any("clearance_mm" in t for t in r.tries)
+    arm_tries = [t for t in r.tries if t.get("step") in ("replay", "replan")]
+    assert arm_tries and arm_tries[-1]["part"] == "cup_rim"
