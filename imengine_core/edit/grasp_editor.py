@@ -44,6 +44,7 @@ from .protocol import EditedImage, EditError
 
 MAX_PENETRATION = 0.002  # [m]
 CONTACT_TOL = 0.003  # a pad within this of a region touches it [m]
+BEARING_TOL = np.radians(5.0)  # a pad this far outside its bearing window still counts as on its side [rad]
 _CLEARANCE = 0.0008  # capsules are kept this far outside the object [m]
 # Balls of the capsule radius at this many points per capsule cover the capsule to within
 # r - sqrt(r^2 - (L / 2(n-1))^2) < 0.5 mm for the hand's bones.
@@ -54,11 +55,20 @@ SKIN_TONES = np.array([[0.92, 0.74, 0.63], [0.87, 0.66, 0.54], [0.76, 0.55, 0.42
 
 @dataclass(frozen=True)
 class FingerTarget:
-    """Where one finger's pad goes: an annotation point (``point``) or a region (``region``)."""
+    """Where one finger's pad goes: an annotation point (``point``) or a region (``region``).
+
+    ``bearing_deg``, when given, also fixes the side of the object the pad is on: its azimuth
+    about the grip axis through the grip point, measured in the spec's hand frame from the
+    back-of-hand direction (+z, 0°, where the palm lies) towards the distal direction (+x,
+    +90°, where the curled fingers end); the pad must lie within ``bearing_tol_deg`` of it
+    (a thumb on the far side from the fingers: a negative bearing).
+    """
 
     finger: str
     region: str
     point: str | None = None
+    bearing_deg: float | None = None
+    bearing_tol_deg: float = 25.0
 
 
 @dataclass(frozen=True)
@@ -139,12 +149,18 @@ GRASP_SPECS: dict[str, GraspSpec] = {
         _preshape((50.0, 70.0, 40.0), (40.0, 20.0, 20.0, 20.0)),
         approach_jitter_deg=20.0, palm_shift=(-0.02, -0.03), standoffs=(0.025, 0.035, 0.045),
     ),
-    # Side wrap: four fingers round the body, the thumb on the opposite side.
+    # Side wrap: four fingers round the body, the thumb on the opposite side (the paper's cup
+    # description): the index and middle curl round the distal side of the cup (bearing
+    # 75-145 deg from the palm), the thumb curls in on the proximal side (-70 to -20 deg; the
+    # hand's thumb cannot reach further round a 7 cm cup), so that thumb and fingers face each
+    # other across the cup; the thumb's pre-shape starts it on that side.
     "paper_cup": GraspSpec(
         "body_center", "up", None, 0.0,
-        (FingerTarget("index", "body"), FingerTarget("middle", "body"), FingerTarget("ring", "body"),
-         FingerTarget("pinky", "body"), FingerTarget("thumb", "body")),
-        _preshape((45.0, 50.0, 25.0), (35.0, 40.0, 20.0, 15.0)),
+        (FingerTarget("index", "body", bearing_deg=110.0, bearing_tol_deg=35.0),
+         FingerTarget("middle", "body", bearing_deg=110.0, bearing_tol_deg=35.0),
+         FingerTarget("ring", "body"), FingerTarget("pinky", "body"),
+         FingerTarget("thumb", "body", bearing_deg=-45.0, bearing_tol_deg=25.0)),
+        _preshape((45.0, 50.0, 25.0), (55.0, -15.0, 50.0, 60.0)),
         approach_jitter_deg=20.0, palm_shift=(-0.015, 0.008), standoffs=(0.002, 0.008),
     ),
 }
@@ -173,11 +189,13 @@ class GraspFit:
     target_errors: dict
     cost: float
     starts: int = 1
+    bearing_errors: dict = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
-        """Non-penetrating and every targeted pad on its region."""
-        return self.penetration <= MAX_PENETRATION and max(self.target_errors.values()) <= CONTACT_TOL
+        """Non-penetrating, every targeted pad on its region and on its side (``bearing_deg``)."""
+        return (self.penetration <= MAX_PENETRATION and max(self.target_errors.values()) <= CONTACT_TOL
+                and max(self.bearing_errors.values(), default=0.0) <= BEARING_TOL)
 
 
 def _hand_frame(spec: GraspSpec, ann: Annotations, approach_o, rng) -> np.ndarray:
@@ -244,6 +262,17 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
     tgt_pts = {t.finger: ann.points[t.point] for t, _ in targets if t.point is not None}
     regions = {t.finger: ann.regions[t.region] for t, _ in targets}
     fidx = np.array([f for _, f in targets])
+    centre, axis = ann.points[spec.grip_point], _unit(ann.axes[spec.grip_axis])
+
+    def bearing_error(t: FingerTarget, pad: np.ndarray) -> float:
+        """Angle [rad] by which ``pad`` lies outside its bearing window (0 inside or unset)."""
+        if t.bearing_deg is None:
+            return 0.0
+        r = pad - centre
+        r = r - axis * np.dot(r, axis)
+        phi = np.arctan2(np.dot(r, R_oh[:, 0]), np.dot(r, R_oh[:, 2]))
+        e = np.angle(np.exp(1j * (phi - np.radians(t.bearing_deg))))
+        return max(abs(e) - np.radians(t.bearing_tol_deg), 0.0)
 
     def unpack(x):
         return make_T(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]), x[6:]
@@ -265,6 +294,8 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
                 else:
                     res.append(np.maximum(regions[t.finger].distance(pads[f]) - slack, 0.0) / 0.004)
                 res.append(np.atleast_1d(np.sign(psd) * max(abs(psd) - slack, 0.0) / 0.002))
+                if t.bearing_deg is not None:
+                    res.append(np.atleast_1d(bearing_error(t, pads[f]) / np.radians(5.0)))
             res.append(np.maximum(0.0, r + _CLEARANCE - sd_q) / pen_scale)
             res.append((th - spec.preshape) / np.radians(60.0))
             return np.concatenate(res)
@@ -288,7 +319,8 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
         penetration = float(max(0.0, -sdf.query(model.surface.mesh.vertices).min()))
         pads = H.fingertip_pads(model.pose)
         errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
-        fit = GraspFit(th, T, penetration, errs, float(sol.cost), k + 1)
+        bear = {t.finger: bearing_error(t, pads[f]) for t, f in targets if t.bearing_deg is not None}
+        fit = GraspFit(th, T, penetration, errs, float(sol.cost), k + 1, bear)
         if best is None or (fit.ok, -fit.penetration, -fit.cost) > (best.ok, -best.penetration, -best.cost):
             best = fit
         if fit.ok:

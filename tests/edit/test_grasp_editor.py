@@ -98,3 +98,22 @@ def test_grasp_perception_hand_mask_and_grounding(drill_edit):
     m = hoi_metrics(gp.vertices_w, gp.model_w.capsules(), ObjectSDF(asset, T_wo))
     print("HOI", m.to_dict(), "median joint err [m]", float(np.median(err)))
     assert m.pdm_max_cm < 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_cup_fit_thumb_opposes_fingers(cache_dir, seed):
+    """The drawn cup wrap passes the paper's cup rule itself: thumb and fingers on the body, the
+    thumb's contact at least 90 deg about the cup axis from the fingers' mean contact."""
+    from imengine_core.assets import hand as H
+    from imengine_core.edit.grasp_editor import fit_grasp
+    from imengine_core.evaluation.functional import GraspContacts, functional_score
+
+    asset = build_asset("paper_cup", {"bottom_radius": 0.03, "top_radius": 0.04, "height": 0.1}, cache_dir=cache_dir)
+    fit = fit_grasp(asset, "paper_cup", np.random.default_rng(seed), approach_o=np.array([1.0, 0.0, 0.0]))
+    pads = H.fingertip_pads(H.HandModel(fit.theta, fit.T_oh).pose)
+    c = GraspContacts(points_o=pads, finger=np.arange(5), is_tip=np.ones(5, bool), lifted=True)
+    res = functional_score("paper_cup", c, asset.annotations)
+    assert fit.penetration <= MAX_PENETRATION
+    assert res.details["thumb_angle_deg"] >= 90.0, res
+    assert res.functional and res.details["wrap"], res
