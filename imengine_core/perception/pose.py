@@ -889,7 +889,7 @@ def render_compare_search(
             # fits the depth about as well shifted along itself; the silhouette ends decide.
             axis_w = T[:3, :3] @ long_axis
             best = (hr.score(T).total, T)
-            for off in np.linspace(-config.rc_slide, config.rc_slide, 9):
+            for off in np.linspace(-config.rc_slide, config.rc_slide, 13):
                 Ts = T.copy()
                 Ts[:3, 3] += off * axis_w
                 sc_s = hr.score(Ts).total
