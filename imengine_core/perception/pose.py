@@ -113,9 +113,9 @@ class PoseConfig:
     rc_candidates: int = 3
     rc_step_deg: float = 30.0
     rc_icp: int = 6
-    rc_final: int = 2
+    rc_final: int = 3
     rc_refine: int = 6
-    rc_keep_ratio: float = 0.5
+    rc_keep_ratio: float = 0.0
     rc_search_side: int = 112
     rc_slide: float = 0.03
     rc_flip_ratio: float = 0.7
