@@ -12,12 +12,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import dataclasses
+
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..assets.asset import Asset
 from ..assets import hand as H
 from ..geometry.camera import backproject_world
-from ..geometry.se3 import transform_points
+from ..geometry.se3 import make_T, transform_points
 from .alignment import AlignmentResult, align_depth, visible_anchor_mask
 from .hand import HandEstimate, HandEstimator
 from .hand_mask import HandMaskConfig, hand_mask
@@ -69,6 +72,84 @@ def visible_vertices(estimate: HandEstimate, mask: np.ndarray, K: np.ndarray, ce
     return front & mask[px[:, 1], px[:, 0]]
 
 
+@dataclass(frozen=True)
+class GroundingStarts:
+    """Multi-start schedule of the hand grounding (``ground_hand``).
+
+    Attributes:
+        depth_offsets: offsets [m] of the estimate's visible-surface median depth from the
+            hand cloud's median depth, one start each (weak-perspective: HaMeR's metric depth
+            is unknown, its image position is not).
+        roll_deg: rotations [deg] about the camera's optical axis through the visible
+            vertices' centroid, crossed with ``depth_offsets``.
+        screen_iters: Chamfer-only L-BFGS steps that rank the starts.
+        screen_points: cloud / vertex subsample of the ranking runs.
+        finalists: best-ranked starts refined with the full objective; the least total loss wins.
+        final_chamfer_iters: Chamfer-only steps before the full objective on a finalist (it
+            starts from its ranking run's fit).
+        final_points: cloud / vertex subsample of the finalists' runs.
+    """
+
+    depth_offsets: tuple = (-0.02, 0.0, 0.02)
+    roll_deg: tuple = (-15.0, 0.0, 15.0)
+    screen_iters: int = 12
+    screen_points: int = 400
+    finalists: int = 2
+    final_chamfer_iters: int = 10
+    final_points: int = 1200
+
+
+def _slid(est: HandEstimate, factor: float) -> HandEstimate:
+    """The estimate moved along its root's viewing ray, the root's depth times ``factor``."""
+    d = est.joints_c.mean(axis=0) * (factor - 1.0)
+    T = est.T_ch.copy()
+    T[:3, 3] += d
+    return HandEstimate(est.joints_c + d, est.vertices_c + d, est.labels, est.theta, T)
+
+
+def ground_hand(est: HandEstimate, hand_mask_: np.ndarray, cloud_w: np.ndarray, camera, sdf: ObjectSDF,
+                config: RefineConfig = RefineConfig(), starts: GroundingStarts = GroundingStarts()
+                ) -> RefineResult:
+    """``T_Δ`` (estimate camera frame → world) from several starts, the least full loss winning.
+
+    Each start slides the estimate along its root ray so that the median depth of its visible
+    vertices is the hand cloud's median depth plus an offset (``starts.depth_offsets``), then
+    recomputes which vertices are visible at that placement (the projected size changes with
+    depth), rolls it about the optical axis (``starts.roll_deg``) and centres it on the cloud's
+    median (``initial_translation``). A short Chamfer-only refinement ranks the starts; the
+    best ``starts.finalists`` get the full objective (``refine_hand``) and the one of least
+    total loss is returned, its ``T_delta`` composed back onto the unslid estimate.
+    """
+    cloud_c = transform_points(camera.T_cw, cloud_w)
+    z_cloud = float(np.median(cloud_c[:, 2]))
+    vis0 = visible_vertices(est, hand_mask_, camera.K)
+    z_est = float(np.median(est.vertices_c[vis0 if vis0.sum() >= 20 else slice(None), 2]))
+    screen = dataclasses.replace(config, chamfer_iters=starts.screen_iters, max_points=starts.screen_points)
+    ranked = []
+    for dz in starts.depth_offsets:
+        e = _slid(est, (z_cloud + dz) / z_est)
+        vis = visible_vertices(e, hand_mask_, camera.K)
+        if vis.sum() < 20:
+            continue
+        c = e.vertices_c[vis].mean(axis=0)
+        for roll in starts.roll_deg:
+            R = Rotation.from_rotvec(np.radians(roll) * np.array([0.0, 0.0, 1.0])).as_matrix()
+            T_init = initial_translation(e.vertices_c[vis], cloud_w, camera.T_wc @ make_T(R, c - R @ c))
+            r = refine_hand(e.vertices_c[vis], e.vertices_c, cloud_w, None, T_init, screen)
+            ranked.append((r.losses["total"], e, vis, r.T_delta))
+    if not ranked:
+        raise ValueError("hand_mask: fewer than 20 estimate vertices fall inside it at any start depth")
+    ranked.sort(key=lambda x: x[0])
+    final = dataclasses.replace(config, chamfer_iters=starts.final_chamfer_iters, max_points=starts.final_points)
+    best = None
+    for _, e, vis, T_d in ranked[: starts.finalists]:
+        r = refine_hand(e.vertices_c[vis], e.vertices_c, cloud_w, sdf, T_d, final, e.labels > 0)
+        r.T_delta = r.T_delta @ make_T(np.eye(3), e.joints_c[0] - est.joints_c[0])
+        if best is None or r.losses["total"] < best.losses["total"]:
+            best = r
+    return best
+
+
 def perceive_grasp(
     edited_image: np.ndarray,
     sidecar: dict,
@@ -82,6 +163,7 @@ def perceive_grasp(
     mask_config: HandMaskConfig = HandMaskConfig(),
     refine_config: RefineConfig = RefineConfig(),
     sdf: ObjectSDF | None = None,
+    starts: GroundingStarts = GroundingStarts(),
 ) -> GraspPerception:
     """Recovers the depicted hand in the world frame.
 
@@ -93,6 +175,7 @@ def perceive_grasp(
         hand_estimator: HaMeR or its simulated stand-in.
         depth_estimator: a ``DepthEstimator``.
         rng: randomness of the estimators.
+        starts: multi-start schedule of the grounding (``ground_hand``).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     cam = s0.camera
@@ -103,11 +186,9 @@ def perceive_grasp(
     d = al.apply(d_mono)
     cloud = backproject_world(d, cam, hm & np.isfinite(d) & (d > 0))
     est = hand_estimator.estimate(edited_image, hm, cam, rng)
-    vis = visible_vertices(est, hm, cam.K)
     sdf = sdf or ObjectSDF(object_asset, T_wo)
-    T_init = initial_translation(est.vertices_c[vis], cloud, cam.T_wc)
-    tips = est.labels > 0  # finger vertices may touch; the palm centre rarely does in these grasps
-    res = refine_hand(est.vertices_c[vis], est.vertices_c, cloud, sdf, T_init, refine_config, tips)
+    # Finger vertices may touch (``refine_hand``'s contact set); the palm centre rarely does.
+    res = ground_hand(est, hm, cloud, cam, sdf, refine_config, starts)
     model_w = H.HandModel(est.theta, res.T_delta @ est.T_ch)
     return GraspPerception(hm, obj_mask, al, cloud, est, res, transform_points(res.T_delta, est.joints_c),
                            transform_points(res.T_delta, est.vertices_c), model_w, {})

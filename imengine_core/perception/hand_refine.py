@@ -38,6 +38,8 @@ def _hull_planes(hull: trimesh.Trimesh) -> np.ndarray:
     return np.unique(np.round(eq, 9), axis=0)
 
 
+# Start of the robust Chamfer kernel's annealing, in multiples of ``RefineConfig.robust_scale``.
+GNC_START = 4.0
 # Convex pieces with more facets than this get their own raycasting scene (``ObjectSDF``).
 MANY_PLANES = 64
 
@@ -139,6 +141,12 @@ class RefineConfig:
         full_iters: L-BFGS steps of the full objective.
         max_points: cloud and vertex subsample sizes for the Chamfer term.
         seed: subsampling seed.
+        robust_scale: scale ``s`` [m] of the Geman-McClure kernel ``s² d² / (d² + s²)`` applied
+            to each squared Chamfer distance; ``None`` gives the paper's plain squared distances.
+            (A deliberate difference from the paper: the aligned hand cloud carries depth
+            bleeding at the hand's silhouette and the estimate's articulation noise moves
+            whole fingers, so a few-centimetre tail of both directions otherwise outweighs the
+            well-matched bulk and pulls the fit off by centimetres.)
     """
 
     lambda_ch: float = 1.0
@@ -149,6 +157,7 @@ class RefineConfig:
     full_iters: int = 40
     max_points: int = 1200
     seed: int = 0
+    robust_scale: float | None = 0.005
 
 
 @dataclass
@@ -225,9 +234,17 @@ def refine_hand(
         p = v @ T0[:3, :3].T + T0[:3, 3]
         return (p - c) @ R.T + c + t
 
+    # Kernel scale [m]; the Chamfer stage anneals it from ``GNC_START`` times the final scale
+    # (graduated non-convexity: a start centimetres off still sees a gradient).
+    scale = {"s2": None if config.robust_scale is None else float(config.robust_scale) ** 2}
+
     def chamfer() -> torch.Tensor:
         d = torch.cdist(transform(vis), cloud) ** 2
-        return d.min(dim=1).values.mean() + d.min(dim=0).values.mean()
+        a, b = d.min(dim=1).values, d.min(dim=0).values
+        s2 = scale["s2"]
+        if s2 is not None:
+            a, b = s2 * a / (a + s2), s2 * b / (b + s2)
+        return a.mean() + b.mean()
 
     history: list = []
 
@@ -244,7 +261,13 @@ def refine_hand(
         opt.step(closure)
         history.append(float(closure_terms()[0].detach()))
 
-    run(lambda: (config.lambda_ch * chamfer(),), config.chamfer_iters)
+    if config.robust_scale is not None and config.chamfer_iters >= 2:
+        scale["s2"] = (GNC_START * config.robust_scale) ** 2
+        run(lambda: (config.lambda_ch * chamfer(),), config.chamfer_iters // 2)
+        scale["s2"] = config.robust_scale ** 2
+        run(lambda: (config.lambda_ch * chamfer(),), config.chamfer_iters - config.chamfer_iters // 2)
+    else:
+        run(lambda: (config.lambda_ch * chamfer(),), config.chamfer_iters)
     n_contact = 0
     if sdf is not None:
         with torch.no_grad():
