@@ -301,7 +301,8 @@ def sample_grasps(
         seed: sampling seed.
         max_candidates: how many to return.
         table_clearance: the proxy must keep this far above the table [m].
-        anchor_clearance: and this far from the anchor's pieces at the goal [m].
+        anchor_clearance: and this far from the anchor's pieces at the goal [m]; when no candidate does,
+            grazing ones (outside the pieces, margin 0) are returned instead.
         depths: TCP offsets behind the contact midpoint along the approach axis [m].
         n_pairs: contact pairs tried (after deduplication on a 5 mm grid).
         per_pair: at most this many candidates (approach, depth) kept per contact pair.
@@ -319,15 +320,21 @@ def sample_grasps(
     """
     # Pairs along the inward normals first; tilted rays (rims, edges) only when those give nothing.
     out: list[GraspCandidate] = []
-    for n_tilt in (0, 6):
-        centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed, n_tilt=n_tilt)
-        if len(centres):
-            allowed, bonus, part = part_terms(target, centres, d) if parts else \
-                (np.ones(len(centres), bool), np.zeros(len(centres)), np.full(len(centres), ""))
-            out = _score_pairs(centres[allowed], d[allowed], bonus[allowed], part[allowed], target, T_wo_start,
-                               T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z, table_clearance,
-                               anchor_clearance, depths, n_pairs, per_pair, proxy_n, open_margins, w_anchor,
-                               approach_sweep)
+    # When nothing keeps ``anchor_clearance`` from the anchor at the goal, grazing grasps (proxy outside the
+    # anchor's pieces, closer than the margin) are tried: scissors hanging by one loop on a thin bar leave the
+    # other loop under 1 mm from the bar (scissor-0: the best had 0.7 mm), and the replay judges the contact.
+    for a_clear in dict.fromkeys((anchor_clearance, min(anchor_clearance, 0.0))):
+        for n_tilt in (0, 6):
+            centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed, n_tilt=n_tilt)
+            if len(centres):
+                allowed, bonus, part = part_terms(target, centres, d) if parts else \
+                    (np.ones(len(centres), bool), np.zeros(len(centres)), np.full(len(centres), ""))
+                out = _score_pairs(centres[allowed], d[allowed], bonus[allowed], part[allowed], target, T_wo_start,
+                                   T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z,
+                                   table_clearance, a_clear, depths, n_pairs, per_pair, proxy_n, open_margins,
+                                   w_anchor, approach_sweep)
+            if out:
+                break
         if out:
             break
     return _diverse(out, max_candidates, min_distance, min_angle_deg)

@@ -174,3 +174,27 @@ def test_plate_grasps_never_put_a_pad_through_the_rim(plate):
         v_g = transform_points(np.linalg.inv(g.T_og), v)
         assert not any(np.all(np.abs(v_g - c) < h, axis=1).any() for c, h in gp.boxes(g.width + g.open_margin))
         assert transform_points(T0 @ g.T_og, gp.points(g.width + g.open_margin))[:, 2].min() > 0.0
+
+
+if "_grasp_test_post" not in registry():
+    @register("_grasp_test_post", _Empty)
+    def _post(p) -> AssetDesign:
+        m = P.box([0.02, 0.02, 0.3], center=(0, 0, 0.15))
+        return AssetDesign([VisualPart(m)], [CollisionPart(m, convex=True)], mass=1.0)
+
+
+def test_grasps_that_only_graze_the_anchor_are_the_fallback(rod, cache_dir):
+    """With a margin to the anchor that no grasp keeps, the grasps outside the anchor's pieces (margin 0)
+    come back instead of none; with a margin some keep, only those do."""
+    post = build_asset("_grasp_test_post", {}, cache_dir)
+    T_wa = make_T(t=[0.05, 0.0, 0.0])  # a post 5 cm from the standing rod at the goal
+    kw = dict(n_pairs=40, n_approach=8)
+    grazing = sample_grasps(rod, T_START, T_GOAL, post, T_wa, anchor_clearance=0.0, **kw)
+    assert grazing and all(g.anchor_clearance >= 0.0 for g in grazing)
+    # Every proxy point is within 20 cm of the post, so no grasp keeps that margin: the grazing ones come back.
+    far = sample_grasps(rod, T_START, T_GOAL, post, T_wa, anchor_clearance=0.2, **kw)
+    assert [g.T_og.tolist() for g in far] == [g.T_og.tolist() for g in grazing]
+    # A margin that some grasps keep: only those, no fallback.
+    some = sample_grasps(rod, T_START, T_GOAL, post, T_wa, anchor_clearance=0.01, **kw)
+    assert some and all(g.anchor_clearance >= 0.01 - 1e-9 for g in some)
+    assert len(some) <= len(grazing)
