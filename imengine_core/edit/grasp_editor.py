@@ -161,7 +161,7 @@ GRASP_SPECS: dict[str, GraspSpec] = {
          FingerTarget("ring", "body"), FingerTarget("pinky", "body"),
          FingerTarget("thumb", "body", bearing_deg=-45.0, bearing_tol_deg=25.0)),
         _preshape((45.0, 50.0, 25.0), (55.0, -15.0, 50.0, 60.0)),
-        approach_jitter_deg=20.0, palm_shift=(-0.015, 0.008), standoffs=(0.002, 0.008),
+        approach_jitter_deg=20.0, palm_shift=(-0.015, 0.02), standoffs=(0.002, 0.008),
     ),
 }
 _FINGER_INDEX = {f: i for i, f in enumerate(H.FINGERS)}

@@ -110,7 +110,11 @@ def test_cup_fit_thumb_opposes_fingers(cache_dir, seed):
     from imengine_core.evaluation.functional import GraspContacts, functional_score
 
     asset = build_asset("paper_cup", {"bottom_radius": 0.03, "top_radius": 0.04, "height": 0.1}, cache_dir=cache_dir)
-    fit = fit_grasp(asset, "paper_cup", np.random.default_rng(seed), approach_o=np.array([1.0, 0.0, 0.0]))
+    rng = np.random.default_rng(seed)
+    for _ in range(4):  # the editor's attempts (``SimulatedGraspEditor.attempts``)
+        fit = fit_grasp(asset, "paper_cup", rng, approach_o=np.array([1.0, 0.0, 0.0]))
+        if fit.ok:
+            break
     pads = H.fingertip_pads(H.HandModel(fit.theta, fit.T_oh).pose)
     c = GraspContacts(points_o=pads, finger=np.arange(5), is_tip=np.ones(5, bool), lifted=True)
     res = functional_score("paper_cup", c, asset.annotations)
