@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import mink
 import mujoco
@@ -426,10 +426,6 @@ class PlanSettings:
         follow_clearance: the arm follows the insertion path from the goal back at least until the object is
             this far from the anchor, table and wall [m]; where the IK cannot follow it further the rest
             of the path is left to the free carry (the object is clear of the constraint there).
-        relax_fingers_at_goal: when no IK posture follows the insertion with the fingers in the collision
-            limit, solve the insertion, release and retreat with only the arm links in it, then with the
-            links ``relaxed_min_distance`` [m] from the environment instead of ``ik.min_distance``.
-        relaxed_min_distance: see ``relax_fingers_at_goal`` [m].
         free_pos_tol: IK position tolerance in free space (pre-grasp, carry, retreat) [m]; grasping,
             lifting and insertion use ``ik.pos_tol``.
         free_rot_tol_deg: IK rotation tolerance in free space [deg].
@@ -451,8 +447,6 @@ class PlanSettings:
     over_the_top: bool = True
     via_tries: int = 60
     follow_clearance: float = 0.02
-    relax_fingers_at_goal: bool = True
-    relaxed_min_distance: float = 0.001
     free_pos_tol: float = 0.03
     free_rot_tol_deg: float = 10.0
     insert_pos_tol: float = 0.003
@@ -753,31 +747,18 @@ def plan_pick_and_place(
     tight = (st.insert_pos_tol, st.insert_rot_tol_deg)
     ins_T = _resample(np.stack([T @ T_og for T in insertion]), st.step, st.step_rot_deg)[:-1] \
         if len(insertion) > 1 else []
-    # Each seed's goal configuration is followed back along the insertion in turn: near a rack the
-    # first solution's elbow or wrist may meet the anchor a few mm out while another posture
-    # (elbow or joint 1 turned the other way) follows the whole path (wine2, scissors stalled 5-23 mm).
-    # When no posture follows it with the fingers in the collision limit, the fingers are let off it
-    # for the insertion and release (the arm links keep ``min_distance``): a grasp that leaves the open
-    # pads grazing the anchor at the goal (scissors on a 5 mm bar) stalls the QP there, and the replay's
-    # contact physics judges what the pads' touch does.
-    def ik_ins_options():
-        yield ik
-        if st.ik.collision and st.relax_fingers_at_goal:
-            for relaxed in (replace(st.ik, finger_collision=False),
-                            replace(st.ik, finger_collision=False, min_distance=st.relaxed_min_distance)):
-                if relaxed != st.ik:
-                    ik_free = IKSolver(arm, relaxed, exclude=target)
-                    ik_free.set_opening(min(robot.stroke, grasp_width + st.open_margin))
-                    yield ik_free
-
+    # Each seed's goal configuration is followed back along the insertion in turn (the first one that
+    # reaches the goal used to be the only one tried). On wine2-1 every seed stalls at the same place,
+    # 5 mm short where the escape path's wobble brings the neck grasp 5 mm lower and link 6 meets the
+    # table; there the path, not the posture, is what blocks.
     first_fail = ""
     ins_r = None
-    for ik_ins, seed in ((k, s) for k in ik_ins_options() for s in ik_seeds(arm, T_goal)):
-        r_goal = ik_ins.solve(T_goal, seed, *tight)
+    for seed in ik_seeds(arm, T_goal):
+        r_goal = ik.solve(T_goal, seed, *tight)
         if not r_goal.ok:
             first_fail = first_fail or f"goal: {r_goal.reason}"
             continue
-        back, why = _chain(ik_ins, r_goal.q, ins_T[::-1], tight)
+        back, why = _chain(ik, r_goal.q, ins_T[::-1], tight)
         if why:
             # Following stopped at ins_T[-1 - len(back)]; the free carry may take over at the last
             # followed pose if the object is clear of everything there.
@@ -792,7 +773,7 @@ def plan_pick_and_place(
         return fail("insert", first_fail)
     T_ret = T_goal @ make_T(t=[0, 0, -st.retreat])
     ret_T = _interp(T_goal, T_ret, st.step, st.step_rot_deg)
-    ret_r, why = _chain(ik_ins, r_goal.q, ret_T, (st.free_pos_tol, st.free_rot_tol_deg))
+    ret_r, why = _chain(ik, r_goal.q, ret_T, (st.free_pos_tol, st.free_rot_tol_deg))
     if why:
         return fail("retreat", why)
     if pick_from is not None:

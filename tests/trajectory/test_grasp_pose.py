@@ -188,7 +188,7 @@ def test_grasps_that_only_graze_the_anchor_are_the_fallback(rod, cache_dir):
     come back instead of none; with a margin some keep, only those do."""
     post = build_asset("_grasp_test_post", {}, cache_dir)
     T_wa = make_T(t=[0.05, 0.0, 0.0])  # a post 5 cm from the standing rod at the goal
-    kw = dict(n_pairs=40, n_approach=8)
+    kw = {"n_pairs": 40, "n_approach": 8}
     grazing = sample_grasps(rod, T_START, T_GOAL, post, T_wa, anchor_clearance=0.0, **kw)
     assert grazing and all(g.anchor_clearance >= 0.0 for g in grazing)
     # Every proxy point is within 20 cm of the post, so no grasp keeps that margin: the grazing ones come back.
