@@ -9,9 +9,11 @@ accepts those whose drift stays under the thresholds. The accepted candidate
 nearest the estimate wins.
 
 Deliberate extension of the paper's single round of local sampling: when no
-candidate of a round is accepted, ``refine_rounds`` further rounds sample
-around the round's best candidates (least over a threshold: shallowest initial
-penetration, smallest drift) with the spread shrunk by 0.7 each round. An edit that
+candidate of a round drawn around the primary hypothesis is accepted,
+``refine_rounds`` further rounds sample around the round's best candidates of
+the primary (least over a threshold: shallowest initial penetration, smallest
+drift) with the spread shrunk by 0.7 each round; accepted alternatives (e.g. a
+symmetric flip) are the fallback, not a reason to stop. An edit that
 depicts the target a few millimetres off a tight rack slot (the editor's
 depiction error alone is σ = 5 mm per axis) otherwise starts in collision in
 all 64 candidates, although a valid pose lies within a centimetre.
@@ -227,8 +229,10 @@ def _simulate(sc: SimScene, target: str, candidates: np.ndarray, st: GoalValidat
 def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResult:
     """Rejects initial collisions, rolls out the rest in parallel, accepts low-drift candidates.
 
-    When a round accepts nothing, up to ``settings.refine_rounds`` more rounds of
-    ``n_candidates`` sample around that round's ``refine_elites`` best candidates.
+    When a round accepts no candidate of the primary (first) hypothesis, up to
+    ``settings.refine_rounds`` more rounds of ``n_candidates`` sample around that round's
+    ``refine_elites`` best candidates of the primary. The winner comes from the best-ranked
+    hypothesis with an accepted candidate (the primary unless it never got one).
     """
     t0 = time.perf_counter()
     sc, st = problem.scene, problem.settings
@@ -242,9 +246,11 @@ def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResul
         all_c.append(cands)
         all_src.append(src)
         rounds.append(res)
-        if np.any(res.reason == "") or r == st.refine_rounds:
+        # Refinement serves the best-ranked hypothesis: an accepted alternative (a symmetric
+        # flip, say) is the fallback once the primary has had every round, not a reason to stop.
+        if np.any((res.reason == "") & (src == 0)) or r == st.refine_rounds:
             break
-        cost = res.cost(st)
+        cost = np.where(src == 0, res.cost(st), np.inf)
         elite = np.argsort(cost, kind="stable")[: max(1, st.refine_elites)]
         elite = elite[np.isfinite(cost[elite])]
         if len(elite) == 0:
@@ -271,13 +277,16 @@ def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResul
                                     seconds=elapsed, candidates_per_s=n / elapsed, per_candidate=per,
                                     rounds=len(rounds))
 
-    # 4. nearest accepted candidate to the (first) estimate, in σ-normalised pose distance
-    ref = problem.estimates[0]
+    # 4. the best-ranked hypothesis with an accepted candidate; its accepted candidate nearest
+    # to it in σ-normalised pose distance
+    rank = int(source[accepted].min())
+    accepted_r = accepted[source[accepted] == rank]
+    ref = problem.estimates[rank]
     dist = []
-    for i in accepted:
+    for i in accepted_r:
         dt, dr = pose_error(ref, C[i])
         dist.append(dt / st.sigma_translation + dr / st.sigma_rotation_deg)
-    best = int(accepted[int(np.argmin(dist))])
+    best = int(accepted_r[int(np.argmin(dist))])
     mujoco.mj_resetData(m, d)
     sc.set_object_pose(problem.target, end_T[best])
     return GoalValidationResult(

@@ -92,3 +92,12 @@ def test_refinement_rounds_recover_a_shallowly_penetrating_goal(scene):
     assert res.per_candidate["round"][res.chosen] == res.rounds - 1
     assert abs(res.T_validated[2, 3] - 0.1) < 0.002  # settled on the shelf top
     assert np.linalg.norm(res.T_validated[:2, 3] - goal[:2, 3]) < 0.02  # and near the estimate
+
+
+def test_refinement_serves_the_primary_hypothesis_before_an_accepted_alternative(scene):
+    primary = make_T(t=[0.02, 0.0, 0.1 - 0.009])  # recoverable by the refinement rounds
+    alternative = make_T(t=[-0.05, 0.05, 0.1005])  # valid at once, elsewhere on the shelf
+    res = solve_goal_validation(build_goal_validation(scene, "target", [primary, alternative], SETTINGS))
+    assert res.ok and res.rounds > 1
+    assert res.per_candidate["source"][res.chosen] == 0
+    assert np.linalg.norm(res.T_validated[:2, 3] - primary[:2, 3]) < 0.02
