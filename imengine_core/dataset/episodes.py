@@ -22,15 +22,15 @@ store would append chunks in place instead.
 from __future__ import annotations
 
 import os
-import shutil
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import zarr
 
 from ..errors import ImEngineError
+from .zarr_groups import replace_group
 
 GROUP = "episodes"
 DATA_KEYS = ("timestamp", "joint_pos", "joint_vel", "action", "ee_pose", "object_pose", "gripper")
@@ -129,9 +129,9 @@ def check_invariants(data: dict[str, np.ndarray], episode_ends: np.ndarray, scen
                 raise EpisodeError(f"episodes/data/{k} is missing")
 
 
-def read_episodes(root: str | os.PathLike) -> EpisodeStore:
-    """Reads and checks ``root/episodes``; an absent group reads as empty."""
-    path = Path(root) / GROUP
+def read_episodes(root: str | os.PathLike, group: str = GROUP) -> EpisodeStore:
+    """Reads and checks ``root/<group>`` (default ``episodes``); an absent group reads as empty."""
+    path = Path(root) / group
     if not (path / "zarr.json").is_file():
         return EpisodeStore({}, np.zeros(0, np.int64), [])
     g = zarr.open_group(str(path), mode="r")
@@ -151,9 +151,8 @@ def _chunks(key: str, a: np.ndarray) -> tuple[int, ...]:
     return (max(1, min(t, len(a))), *a.shape[1:])
 
 
-def _write_group(path: Path, episodes: list[Episode]) -> None:
+def _fill_group(g: zarr.Group, episodes: list[Episode]) -> None:
     comp = [zarr.codecs.BloscCodec(cname="zstd", clevel=5, shuffle=zarr.codecs.BloscShuffle.shuffle)]
-    g = zarr.open_group(str(path), mode="w")
     dg, mg = g.create_group("data"), g.create_group("meta")
     keys = sorted(set().union(*[e.data.keys() for e in episodes])) if episodes else list(DATA_KEYS)
     for k in keys:
@@ -170,33 +169,22 @@ def _write_group(path: Path, episodes: list[Episode]) -> None:
         sid[:] = np.array([e.scene_id for e in episodes], dtype=object)
 
 
-def write_episodes(root: str | os.PathLike, new: list[Episode]) -> EpisodeStore:
-    """Adds ``new`` episodes to ``root/episodes``, replacing any with the same scene id; returns the store.
+def write_episodes(root: str | os.PathLike, new: list[Episode], group: str = GROUP,
+                   validate: Callable[[Episode], None] = Episode.validate) -> EpisodeStore:
+    """Adds ``new`` episodes to ``root/<group>``, replacing any with the same scene id; returns the store.
 
-    The group is rebuilt in ``root/.episodes-<uuid>`` and renamed into place.
+    ``validate`` checks each new episode (raises ``EpisodeError``). The group is rebuilt
+    beside the old one and swapped in by renames (``zarr_groups.replace_group``).
     """
     for e in new:
-        e.validate()
+        validate(e)
     ids = [e.scene_id for e in new]
     if len(set(ids)) != len(ids):
         raise EpisodeError(f"scene ids written twice in one call: {ids}")
-    root = Path(root)
-    zarr.open_group(str(root), mode="a")  # the dataset root group (other writers add goals/, grasps/)
-    old = read_episodes(root)
-    keep = [e for e in old.episodes() if e.scene_id not in set(ids)]
-    episodes = keep + list(new)
-    tmp = root / f".{GROUP}-{uuid.uuid4().hex}"
-    try:
-        _write_group(tmp, episodes)
-        final = root / GROUP
-        trash = root / f".{GROUP}-old-{uuid.uuid4().hex}"
-        if final.exists():
-            os.replace(final, trash)
-        os.replace(tmp, final)
-        shutil.rmtree(trash, ignore_errors=True)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return read_episodes(root)
+    old = read_episodes(root, group)
+    episodes = [e for e in old.episodes() if e.scene_id not in set(ids)] + list(new)
+    replace_group(root, group, lambda g: _fill_group(g, episodes))
+    return read_episodes(root, group)
 
 
 def write_episode(root: str | os.PathLike, episode: Episode) -> EpisodeStore:

@@ -18,21 +18,11 @@ hand's closing fraction, 0 at the pre-grasp, 1 at the closed grasp).
 from __future__ import annotations
 
 import os
-import shutil
-import uuid
 from pathlib import Path
 
 import numpy as np
-import zarr
 
-from .episodes import (
-    DATA_KEYS,
-    Episode,
-    EpisodeError,
-    EpisodeStore,
-    _write_group,
-    check_invariants,
-)
+from .episodes import DATA_KEYS, Episode, EpisodeError, EpisodeStore, read_episodes, write_episodes
 
 GROUP = "arm_hand_episodes"
 ARM_HAND_KEYS = (*DATA_KEYS, "hand_joint_pos")
@@ -77,50 +67,23 @@ def arm_hand_episode(scene_id: str, replay) -> Episode:
 
 def read_arm_hand_episodes(root: str | os.PathLike) -> EpisodeStore:
     """Reads and checks ``root/arm_hand_episodes``; an absent group reads as empty."""
-    path = Path(root) / GROUP
-    if not (path / "zarr.json").is_file():
-        return EpisodeStore({}, np.zeros(0, np.int64), [])
-    g = zarr.open_group(str(path), mode="r")
-    try:
-        ends = np.asarray(g["meta/episode_ends"][:], np.int64)
-        ids = [str(s) for s in g["meta/scene_id"][:]]
-        dg = g["data"]
-        data = {k: np.asarray(dg[k][:]) for k in dg.array_keys()}
-    except KeyError as e:
-        raise EpisodeError(f"{path}: missing {e}") from e
-    check_invariants(data, ends, ids)
-    if ends.size and "hand_joint_pos" not in data:
-        raise EpisodeError(f"{path}/data/hand_joint_pos is missing")
-    return EpisodeStore(data, ends, ids)
+    store = read_episodes(root, GROUP)
+    if store.episode_ends.size and "hand_joint_pos" not in store.data:
+        raise EpisodeError(f"{Path(root) / GROUP}/data/hand_joint_pos is missing")
+    return store
 
 
 def write_arm_hand_episodes(root: str | os.PathLike, new: list[Episode]) -> EpisodeStore:
     """Adds ``new`` episodes to ``root/arm_hand_episodes``, replacing any with the same scene id.
 
-    The group is rebuilt in a temporary sibling folder and renamed into place, so a killed
-    writer leaves the old group or the new one.
+    The group is rebuilt beside the old one and swapped in by renames, so a killed writer
+    leaves the old group or the new one.
     """
     for e in new:
         validate_arm_hand_episode(e)
-    ids = [e.scene_id for e in new]
-    if len(set(ids)) != len(ids):
-        raise EpisodeError(f"scene ids written twice in one call: {ids}")
-    root = Path(root)
-    zarr.open_group(str(root), mode="a")
-    old = read_arm_hand_episodes(root)
-    episodes = [e for e in old.episodes() if e.scene_id not in set(ids)] + list(new)
-    widths = {e.data["action"].shape[1] for e in episodes}
+    replaced = {e.scene_id for e in new}
+    kept = [e for e in read_arm_hand_episodes(root).episodes() if e.scene_id not in replaced]
+    widths = {e.data["action"].shape[1] for e in kept + list(new)}
     if len(widths) > 1:
         raise EpisodeError(f"{GROUP}/data/action: episodes of different widths {sorted(widths)}")
-    tmp = root / f".{GROUP}-{uuid.uuid4().hex}"
-    try:
-        _write_group(tmp, episodes)
-        final = root / GROUP
-        trash = root / f".{GROUP}-old-{uuid.uuid4().hex}"
-        if final.exists():
-            os.replace(final, trash)
-        os.replace(tmp, final)
-        shutil.rmtree(trash, ignore_errors=True)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return read_arm_hand_episodes(root)
+    return write_episodes(root, new, GROUP, validate_arm_hand_episode)
