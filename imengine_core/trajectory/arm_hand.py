@@ -56,6 +56,7 @@ from ..sim.scene import (
     build_spec,
     compile_scene,
 )
+from .arm import pose_errors
 from .robots import RobotModel, load_xarm7
 from .shadow_hand import ShadowHand, load_shadow_hand
 from .timing import TimedTrajectory, time_parameterize
@@ -410,13 +411,6 @@ class IKStep:
     pos_err: float
     rot_err_deg: float
     reason: str = ""
-
-
-def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
-    """Position [m] and rotation [deg] distance between two poses."""
-    dp = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
-    dr = float(np.degrees(Rotation.from_matrix(T_a[:3, :3].T @ T_b[:3, :3]).magnitude()))
-    return dp, dr
 
 
 class ArmHandIK:
