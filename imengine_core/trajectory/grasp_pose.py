@@ -29,6 +29,7 @@ import trimesh
 from ..assets.asset import Asset
 from ..errors import ImEngineError
 from ..geometry.se3 import inv_T, make_T, transform_points
+from .plate_grasp import rim_pinch_pairs
 
 
 @dataclass(frozen=True)
@@ -276,6 +277,7 @@ def sample_grasps(
     n_pairs: int = 150, per_pair: int = 3, proxy_n: int = 5, open_margins: tuple = (0.02, 0.006),
     w_anchor: float = 0.5, parts: bool = True, min_distance: float = 0.015, min_angle_deg: float = 30.0,
     approach_sweep: tuple = (0.005, 0.015, 0.03, 0.05, 0.08),
+    rim_pinch: bool = True, pinch_open_margins: tuple = (0.006, 0.004), pinch_table_clearance: float = 0.0,
 ) -> list[GraspCandidate]:
     """Scored collision-free grasps, best first.
 
@@ -314,6 +316,12 @@ def sample_grasps(
         min_angle_deg: ... with approach axes within this angle go to the back of the list.
         approach_sweep: back-offs along the approach axis [m] at which the open proxy must also be clear of
             the target and the table (the straight approach from the pre-grasp; 8 cm in ``PlanSettings``).
+        rim_pinch: on plates, also score the tilted rim pinches of ``plate_grasp.rim_pinch_pairs`` (part
+            ``rim_pinch``), whose edge contact face sampling cannot produce.
+        pinch_open_margins: jaw openings beyond the width tried for them [m] (a pinch 5 mm wide on an edge
+            10-18 mm above the table leaves no room for the 20 mm of ``open_margins[0]``).
+        pinch_table_clearance: their proxy's clearance above the table [m]: 0 lets the lower jaw's tip rest on
+            the table beside the rim (touching, not entering it), where it wedges under the edge.
 
     Returns:
         Candidates sorted by score (empty when none is feasible).
@@ -323,7 +331,15 @@ def sample_grasps(
     # When nothing keeps ``anchor_clearance`` from the anchor at the goal, grazing grasps (proxy outside the
     # anchor's pieces, closer than the margin) are tried: scissors hanging by one loop on a thin bar leave the
     # other loop under 1 mm from the bar (scissor-0: the best had 0.7 mm), and the replay judges the contact.
+    pinch = rim_pinch_pairs(target) if parts and rim_pinch and target.kind == "plate" else None
     for a_clear in dict.fromkeys((anchor_clearance, min(anchor_clearance, 0.0))):
+        extra: list[GraspCandidate] = []
+        if pinch is not None and len(pinch[0]):
+            c_p, d_p = pinch
+            extra = _score_pairs(c_p, d_p, np.zeros(len(c_p)), np.full(len(c_p), "rim_pinch"), target, T_wo_start,
+                                 T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z,
+                                 pinch_table_clearance, a_clear, depths, n_pairs, per_pair, proxy_n,
+                                 pinch_open_margins, w_anchor, approach_sweep)
         for n_tilt in (0, 6):
             centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed, n_tilt=n_tilt)
             if len(centres):
@@ -335,6 +351,7 @@ def sample_grasps(
                                    w_anchor, approach_sweep)
             if out:
                 break
+        out = sorted(out + extra, key=lambda c: -c.score)
         if out:
             break
     return _diverse(out, max_candidates, min_distance, min_angle_deg)

@@ -1,0 +1,119 @@
+"""Tilted rim pinches on a plate lying flat: the lower jaw on the rim's outer edge, the upper one on its top.
+
+A plate flat on the table offers no pair of opposing faces that a parallel gripper
+can reach: across the rim (closing axis horizontal) the inner jaw lands on the
+plate's top, and through the rim (closing axis vertical) the approach is
+horizontal, which puts the 120 mm palm into the table. The pinch that a person
+uses is tilted: the gripper comes from outside the plate, down and inwards at an
+angle ``tilt`` below the horizontal, so that the closing axis leans ``tilt`` from
+vertical; the lower jaw closes up and inwards onto the edge where the rim's outer
+face meets the underside (15-25 mm above the table on the benchmark's plates,
+with the table a few mm below the jaw's tip), and the upper jaw closes down and
+outwards onto the rim's top.
+
+The pairs come from the plate's collision hull (what the physics touches), read
+about its symmetry axis: the rim radius, the height of the edge under the rim,
+the height of the top and the slope of the underside from the foot to the rim.
+
+A pair is a valid pinch when the closing force at the edge points into the edge's
+cone of normals (between the underside's normal and the outer face's: ``tilt``
+at least the underside slope) and the upper jaw's force lies within the friction
+cone on the flat top (``tilt`` below ``atan(friction)`` less a margin). The
+friction used is the pads' own coefficient (1.5 in the fallback model, which
+MuJoCo takes as the pair's since it is the larger), less ``cone_margin_deg``,
+not the half of it that ``antipodal_pairs`` uses: the thinnest benchmark plates
+(edge 10.5 mm above the table) need 40-45 degrees of tilt for the lower jaw's
+10 mm pad to stay above the table, past the 37 degrees of the halved cone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..assets.asset import Asset
+from ..errors import ImEngineError
+
+
+@dataclass(frozen=True)
+class RimGeometry:
+    """A plate's rim in its object frame (z along the symmetry axis, the foot plane z = 0) [m].
+
+    Attributes:
+        radius: rim radius.
+        edge_z: height of the edge where the rim's outer face meets the underside.
+        top_z: height of the rim's top.
+        foot_radius: radius of the flat foot.
+        underside_slope: angle of the underside from the foot to the rim edge [rad].
+    """
+
+    radius: float
+    edge_z: float
+    top_z: float
+    foot_radius: float
+    underside_slope: float
+
+
+def rim_geometry(target: Asset, tol: float = 5e-4) -> RimGeometry:
+    """The rim of a plate-like target from its collision hulls.
+
+    Args:
+        target: an asset whose ``symmetry_axis`` annotation (default z) is its object z axis.
+        tol: radial and height tolerance that groups hull vertices into the rim ring and the foot [m].
+
+    Raises:
+        ImEngineError: the target has no collision hull or its symmetry axis is not the object z axis.
+    """
+    axis = np.asarray(target.annotations.axes.get("symmetry_axis", (0.0, 0.0, 1.0)), float)
+    if abs(axis @ [0.0, 0.0, 1.0]) < 1.0 - 1e-6:
+        raise ImEngineError(f"rim_geometry: '{target.kind}' symmetry_axis must be the object z axis, got {axis}")
+    if not target.collision:
+        raise ImEngineError(f"rim_geometry: '{target.kind}' has no collision hull")
+    v = np.concatenate([np.asarray(h.vertices) for h in target.collision])
+    rho = np.linalg.norm(v[:, :2], axis=1)
+    R = float(rho.max())
+    ring = v[rho > R - tol]
+    z0 = float(v[:, 2].min())
+    foot = rho[v[:, 2] < z0 + tol]
+    edge_z, top_z, rf = float(ring[:, 2].min()), float(v[:, 2].max()), float(foot.max())
+    slope = float(np.arctan2(edge_z - z0, max(R - rf, 1e-6)))
+    return RimGeometry(R, edge_z, top_z, rf, slope)
+
+
+def rim_pinch_pairs(
+    target: Asset, tilts_deg: tuple = (25.0, 29.0, 33.0, 37.0, 41.0, 45.0), n_azimuth: int = 36,
+    friction: float = 1.5, cone_margin_deg: float = 10.0, edge_margin_deg: float = 4.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Contact pairs of tilted rim pinches around the plate, in ``antipodal_pairs``' format.
+
+    For each azimuth ``phi`` (radial unit ``u``) and tilt ``b`` the first contact is the rim edge
+    ``radius * u + edge_z * z`` and the closing direction ``y = -sin(b) u + cos(b) z`` (up and
+    inwards); the second contact is where the line along ``y`` meets the top plane ``top_z``.
+
+    Args:
+        target: the plate.
+        tilts_deg: closing-axis tilts from vertical tried [deg] (equal to the approach's angle below the
+            horizontal for the top-down approach family of ``sample_grasps``).
+        n_azimuth: azimuths around the rim.
+        friction: the pads' friction coefficient.
+        cone_margin_deg: the upper jaw's force stays this far inside the friction cone [deg].
+        edge_margin_deg: and the lower jaw's this far inside the edge's normal cone [deg].
+
+    Returns:
+        ``centres (M, 3)``: pair midpoints, and ``d (M, 3)``: second contact minus first (object frame) [m].
+    """
+    g = rim_geometry(target)
+    lo = np.degrees(g.underside_slope) + edge_margin_deg
+    hi = np.degrees(np.arctan(friction)) - cone_margin_deg
+    tilts = np.radians([t for t in tilts_deg if lo <= t <= hi])
+    if len(tilts) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    phi = np.linspace(0.0, 2 * np.pi, n_azimuth, endpoint=False)
+    P, B = np.meshgrid(phi, tilts, indexing="ij")
+    P, B = P.ravel(), B.ravel()
+    u = np.stack([np.cos(P), np.sin(P), np.zeros_like(P)], axis=1)
+    y = -np.sin(B)[:, None] * u + np.cos(B)[:, None] * np.array([0.0, 0.0, 1.0])
+    c1 = g.radius * u + np.array([0.0, 0.0, g.edge_z])
+    d = ((g.top_z - g.edge_z) / np.cos(B))[:, None] * y
+    return c1 + d / 2, d
