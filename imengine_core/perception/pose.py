@@ -68,7 +68,11 @@ class PoseConfig:
         voxel: voxel size [m] of the FPFH clouds.
         dino_path: local folder of a DINOv2/DINOv3 model (``provider='dinov3'``).
         geo_points: mesh points of the ``geometric`` provider's ICP runs.
-        geo_icp_iters: ICP iterations per Hopf rotation (``geometric``).
+        geo_icp_iters: ICP iterations per Hopf rotation and stage (``geometric``).
+        geo_n_sphere: Hopf grid base points of the ``geometric`` provider's ICP starts.
+        geo_n_inplane: Hopf grid in-plane angles of those starts.
+        geo_icp_scales: ICP correspondence distances of the successive stages, as multiples of
+            ``icp_distance`` (a wide first stage widens the basin of each start).
         geo_silhouette_weight: weight of the silhouette IoU against the depth fit in the score.
         geo_refine_k: best coarse hypotheses of ``geometric`` refined further.
         rc_candidates: distinct coarse hypotheses expanded by the render-and-compare search
@@ -108,6 +112,12 @@ class PoseConfig:
     dino_path: str | None = None
     geo_points: int = 1000
     geo_icp_iters: int = 15
+    # Deviation from the paper: the 48 templates keep the paper's grid, but the depth-geometric
+    # ICP starts use 72 rotations and a wider first stage. The 48-grid leaves 10% of rotations
+    # more than 48 deg from every start, beyond the ~30 deg basin of point-to-point ICP (mug-1).
+    geo_n_sphere: int = 12
+    geo_n_inplane: int = 6
+    geo_icp_scales: tuple[float, ...] = (5.0, 2.0, 1.0)
     geo_silhouette_weight: float = 1.0
     geo_refine_k: int = 4
     rc_candidates: int = 3
@@ -725,7 +735,7 @@ def geometric_hypotheses(
 
     def run(T0: np.ndarray, coarse: bool) -> tuple[float, np.ndarray, float, float, float]:
         T = T0
-        for dist, iters in ((3 * config.icp_distance, config.geo_icp_iters), (config.icp_distance, config.geo_icp_iters)):
+        for dist, iters in ((f * config.icp_distance, config.geo_icp_iters) for f in config.geo_icp_scales):
             vis = unoccluded_points(pts, T, camera, scene_depth)
             if len(vis) < 10:
                 return 0.0, T, np.inf, 0.0, 0.0
@@ -745,7 +755,7 @@ def geometric_hypotheses(
 
     del tree
     starts = []
-    for R_co in hopf_grid(config.n_sphere, config.n_inplane):
+    for R_co in hopf_grid(config.geo_n_sphere, config.geo_n_inplane):
         R_wo = R_wc @ R_co
         T = make_T(R_wo, np.zeros(3))
         vis = unoccluded_points(pts, make_T(R_wo, centroid), camera, scene_depth)
@@ -799,6 +809,8 @@ def turn_axes(asset: Asset, min_deg: float = 10.0, min_offset: float = 0.005) ->
             axes.append(a)
             centres.append(c)
     return np.stack(centres, axis=1), np.stack(axes, axis=1)
+
+
 
 
 def render_compare_search(
@@ -879,12 +891,13 @@ def render_compare_search(
         cands = []
         for T in [h[1][1] for h in _distinct(hyps)[: config.rc_candidates]]:
             for D in turns:
-                Tt = recentre(T @ D)  # a turn about an axis through c: T · [R | c - R c]
+                # A turn about an axis through c: T · [R | c - R c], on the cloud, then on the mask.
+                Tt = hr.centre_on_mask(recentre(T @ D))
                 cands.append((hr.score(Tt).total, Tt))
         cands.sort(key=lambda x: -x[0])
         slid = []
         for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:
-            T = icp_refine(h[1][1])
+            T = hr.centre_on_mask(icp_refine(h[1][1]))
             # Slide along the long axis: a partly hidden, elongated target (a tube in its rack)
             # fits the depth about as well shifted along itself; the silhouette ends decide.
             axis_w = T[:3, :3] @ long_axis
@@ -941,7 +954,7 @@ def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, ini
                       image=None, depth=None, scene_rgb=None) -> PoseResult:
     t = time.perf_counter()
     hyps = geometric_hypotheses(cloud, mask, camera, asset, config, scene_depth, seed, initial)
-    n_grid = config.n_sphere * config.n_inplane
+    n_grid = config.geo_n_sphere * config.geo_n_inplane
     out = [PoseHypothesis(T, sc, rmse, fit, "geometric" if i_start < n_grid else "sift", i_start, 0, float("nan"))
            for i_start, (sc, T, rmse, fit, iou) in hyps]
     out.sort(key=lambda h: -h.score)

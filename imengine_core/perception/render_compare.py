@@ -122,7 +122,7 @@ class HypothesisRenderer:
         self.floor_z = floor_z
         self.set_resolution(max_side)
 
-    def set_resolution(self, max_side: int) -> None:
+    def set_resolution(self, max_side: int, blur: float = 1.0) -> None:
         """Renders and compares at most ``max_side`` [px] per crop side from now on (at most the
         constructor's ``max_side``): a coarse search can run at a low resolution, the final
         refinement at a higher one, with one GL context."""
@@ -144,21 +144,26 @@ class HypothesisRenderer:
             return a if (w, h) == (w0, h0) else cv2.resize(a, (w, h), interpolation=interp)
 
         inp = self._inputs
+        self.blur = float(blur)
         self.mask = crop(inp["mask"].astype(np.uint8), cv2.INTER_NEAREST).astype(bool)
         self.depth = crop(inp["depth"], cv2.INTER_NEAREST).astype(float)
         self.scene_depth = None if inp["scene_depth"] is None else crop(inp["scene_depth"], cv2.INTER_NEAREST).astype(float)
-        self.gray = crop(cv2.cvtColor(np.ascontiguousarray(inp["image"]), cv2.COLOR_RGB2GRAY),
-                         cv2.INTER_AREA).astype(np.float32)
+        self.gray = self._blur_gray(crop(cv2.cvtColor(np.ascontiguousarray(inp["image"]), cv2.COLOR_RGB2GRAY),
+                                         cv2.INTER_AREA).astype(np.float32))
         self.bg = None
         if inp["scene_rgb"] is not None:
             obs = crop(inp["image"], cv2.INTER_AREA).astype(np.float32) / self.gain[None, None]
-            self.obs_rgb = cv2.GaussianBlur(obs, (0, 0), 1.0)
+            self.obs_rgb = cv2.GaussianBlur(obs, (0, 0), self.blur)
             self.bg = crop(inp["scene_rgb"], cv2.INTER_AREA).astype(np.float32)
             self.bg_cost = np.minimum(np.abs(self.bg - self.obs_rgb).sum(axis=2), self.composite_cap)
             # The studio background behind a transparent target in the template render.
             far = np.eye(4)
             far[:3, 3] = self.camera.T_wc[:3, 3] - 100.0 * self.camera.T_wc[:3, 2]
             self.sky = self._render_rgb(far)[0].astype(np.float32)
+
+    def _blur_gray(self, g: np.ndarray) -> np.ndarray:
+        # Grey levels for the NCC: sharp at the default blur (1 px), low-passed like the composite above it.
+        return cv2.GaussianBlur(g, (0, 0), self.blur) if self.blur > 1.0 else g
 
     def close(self) -> None:
         self.renderer.close()
@@ -227,7 +232,7 @@ class HypothesisRenderer:
             tr = float(np.clip((dv * res).sum() / den, 0.0, 1.0)) if den > 1e-6 else self.transmission
             r = r + tr * (self.bg - self.sky)
         c = np.where(seen[..., None], r, self.bg)
-        return cv2.GaussianBlur(c, (0, 0), 1.0)
+        return cv2.GaussianBlur(c, (0, 0), self.blur)
 
     def composite_score(self, rgb: np.ndarray, seen: np.ndarray) -> float:
         """Fraction of the edit's change from ``s0`` (robust colour cost) that the composite explains, in [-1, 1]."""
@@ -241,7 +246,7 @@ class HypothesisRenderer:
     def score(self, T_wo: np.ndarray) -> RenderScore:
         """Silhouette, depth, appearance (and composite) agreement of the pose ``T_wo``."""
         rgb, d_r, m_r = self._render_rgb(T_wo)
-        g_r = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        g_r = self._blur_gray(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32))
         m_o = self.mask
         if self.scene_depth is None:
             seen = m_r
@@ -263,6 +268,43 @@ class HypothesisRenderer:
             comp = self.composite_score(rgb, front)
             total *= 1.0 + self.composite_weight * max(comp, 0.0)
         return RenderScore(sil, dep, app, float(total), comp)
+
+    def seen_mask(self, d_r: np.ndarray, m_r: np.ndarray, tolerance: float | None = None) -> np.ndarray:
+        """``(h, w)`` bool: rendered target pixels in front of the static scene (all of ``m_r`` without ``scene_depth``)."""
+        if self.scene_depth is None:
+            return m_r
+        tol = self.occlusion_tolerance if tolerance is None else tolerance
+        return m_r & ((self.scene_depth <= 0) | (d_r < self.scene_depth - tol))
+
+    def centre_on_mask(self, T_wo: np.ndarray, iterations: int = 1) -> np.ndarray:
+        """Shifts ``T_wo`` parallel to the image plane so that its seen silhouette's centroid falls on the observed mask's.
+
+        A coarse hypothesis centred on the goal cloud in 3D inherits the cloud's bias (depth
+        bleeding at the silhouette of thin parts); the texture and silhouette cues are so
+        sharp that a few millimetres hide a right rotation behind wrong ones. Centring in the
+        image, where they are compared, lets coarse rotations be ranked on their shape.
+
+        Args:
+            T_wo: ``(4, 4)`` pose.
+            iterations: render-and-shift rounds.
+
+        Returns:
+            ``(4, 4)`` the shifted pose (the input when less than 5 rendered pixels are seen).
+        """
+        T = np.asarray(T_wo, float).copy()
+        ys_o, xs_o = np.nonzero(self.mask)
+        if not len(ys_o):
+            return T
+        R_wc = self.camera.T_wc[:3, :3]
+        for _ in range(iterations):
+            _, d_r, m_r = self._render_rgb(T)
+            ys, xs = np.nonzero(self.seen_mask(d_r, m_r))
+            if len(ys) < 5:
+                break
+            z = float((self.camera.T_cw @ np.append(T[:3, 3], 1.0))[2])  # depth of the origin [m]
+            px = z / float(self.camera.K[0, 0])  # metres per crop pixel at that depth
+            T[:3, 3] += px * ((xs_o.mean() - xs.mean()) * R_wc[:, 0] + (ys_o.mean() - ys.mean()) * R_wc[:, 1])
+        return T
 
     def refine_translation(self, T_wo: np.ndarray, ray_range: float = 0.05, ray_steps: int = 11,
                            rounds: int = 2, max_sweeps: int = 4) -> tuple[np.ndarray, RenderScore]:
