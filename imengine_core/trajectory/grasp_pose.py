@@ -15,8 +15,12 @@ bottle's neck; the scissors' finger loops, never the 2 mm blades; a plate's rim)
 and candidates are ranked by the gripper's clearance to the anchor at the goal,
 where the grasp must still fit. Each candidate is tried with the jaws open wide
 (``open_margins[0]`` past the width) and, where that collides, barely open, which
-is what lets the lower finger slip under a plate's rim. The best candidates go to
-IK, which decides reachability.
+is what lets the lower finger slip under a plate's rim. A plate lying flat has no
+antipodal pair that the gripper can reach unless its rim stands high (22 mm on the
+benchmark), so its tilted rim pinches (``plate_grasp``: the lower jaw on the edge
+under the rim, the upper one on its top) are scored with the same checks and
+ranked with the antipodal candidates. The best candidates go to IK, which decides
+reachability.
 """
 
 from __future__ import annotations
@@ -331,14 +335,16 @@ def sample_grasps(
     # When nothing keeps ``anchor_clearance`` from the anchor at the goal, grazing grasps (proxy outside the
     # anchor's pieces, closer than the margin) are tried: scissors hanging by one loop on a thin bar leave the
     # other loop under 1 mm from the bar (scissor-0: the best had 0.7 mm), and the replay judges the contact.
-    pinch = rim_pinch_pairs(target) if parts and rim_pinch and target.kind == "plate" else None
+    pinch = None
+    if parts and rim_pinch and target.kind == "plate":
+        pinch = rim_pinch_pairs(target, gripper.pad_z + gripper.pad_half[2])
     for a_clear in dict.fromkeys((anchor_clearance, min(anchor_clearance, 0.0))):
         extra: list[GraspCandidate] = []
         if pinch is not None and len(pinch[0]):
-            c_p, d_p = pinch
+            c_p, d_p, depth_p = pinch
             extra = _score_pairs(c_p, d_p, np.zeros(len(c_p)), np.full(len(c_p), "rim_pinch"), target, T_wo_start,
                                  T_wo_goal, anchor, T_wa, gripper, n_approach, clearance, table_z,
-                                 pinch_table_clearance, a_clear, depths, n_pairs, per_pair, proxy_n,
+                                 pinch_table_clearance, a_clear, (depth_p,), n_pairs, per_pair, proxy_n,
                                  pinch_open_margins, w_anchor, approach_sweep)
         for n_tilt in (0, 6):
             centres, d = antipodal_pairs(target, n_points, gripper.stroke, seed=seed, n_tilt=n_tilt)

@@ -82,38 +82,54 @@ def rim_geometry(target: Asset, tol: float = 5e-4) -> RimGeometry:
 
 
 def rim_pinch_pairs(
-    target: Asset, tilts_deg: tuple = (25.0, 29.0, 33.0, 37.0, 41.0, 45.0), n_azimuth: int = 36,
-    friction: float = 1.5, cone_margin_deg: float = 10.0, edge_margin_deg: float = 4.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Contact pairs of tilted rim pinches around the plate, in ``antipodal_pairs``' format.
+    target: Asset, tip_reach: float, tilts_deg: tuple = (25.0, 29.0, 33.0, 37.0, 41.0, 45.0), n_azimuth: int = 36,
+    edge_inset: float = 0.002, lead: float = 0.0, friction: float = 1.5, cone_margin_deg: float = 10.0,
+    edge_margin_deg: float = 4.0,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Contact pairs of tilted rim pinches around the plate, in ``antipodal_pairs``' format, and their depth.
 
-    For each azimuth ``phi`` (radial unit ``u``) and tilt ``b`` the first contact is the rim edge
-    ``radius * u + edge_z * z`` and the closing direction ``y = -sin(b) u + cos(b) z`` (up and
-    inwards); the second contact is where the line along ``y`` meets the top plane ``top_z``.
+    For each azimuth ``phi`` (radial unit ``u``) and tilt ``b`` the closing direction is
+    ``y = -sin(b) u + cos(b) z`` (up and inwards) and the approach ``-cos(b) u - sin(b) z``. The
+    lower jaw's face meets the rim edge ``radius * u + edge_z * z`` ``edge_inset`` short of the
+    pad's tip. The upper jaw, sloping down towards its tip, meets the flat top first with its tip
+    edge, not at the point of its face opposite the edge contact, so the opening at which it touches
+    is ``w = ((top_z - edge_z) + edge_inset sin b) / cos b``, which is the pair's width, so both
+    jaws touch at the same opening. The jaws are coupled and squeeze with about 2 N (the fallback
+    gripper's kp of 400 N/m over a few mm), so whichever touches first stalls the other: an upper jaw
+    presses the plate onto the table, and a lower one cannot tilt it (lifting the rim of a 0.45-0.6 kg
+    plate about its foot takes about 2 N). ``lead`` [m] moves the TCP towards the upper contact
+    (negative: the lower); on dish1-0/1 a lead of +0.5 mm or -0.5 mm each missed a pinch that the
+    balanced one (0) made, so the default is 0 and the grasp relies on the TCP being on target to a
+    fraction of a millimetre (the replay reports a miss, and the next candidate or base is tried).
 
     Args:
         target: the plate.
+        tip_reach: how far the pads' tips reach past the TCP along the approach axis [m].
         tilts_deg: closing-axis tilts from vertical tried [deg] (equal to the approach's angle below the
             horizontal for the top-down approach family of ``sample_grasps``).
         n_azimuth: azimuths around the rim.
+        edge_inset: distance of the lower contact from the lower pad's tip [m].
+        lead: TCP offset from the balanced position towards the upper contact [m].
         friction: the pads' friction coefficient.
         cone_margin_deg: the upper jaw's force stays this far inside the friction cone [deg].
         edge_margin_deg: and the lower jaw's this far inside the edge's normal cone [deg].
 
     Returns:
-        ``centres (M, 3)``: pair midpoints, and ``d (M, 3)``: second contact minus first (object frame) [m].
+        ``centres (M, 3)`` and ``d (M, 3)`` (closing direction times the width) in the object frame [m], and
+        the depth [m] at which ``sample_grasps`` must place the TCP behind ``centres`` along the approach.
     """
     g = rim_geometry(target)
     lo = np.degrees(g.underside_slope) + edge_margin_deg
     hi = np.degrees(np.arctan(friction)) - cone_margin_deg
     tilts = np.radians([t for t in tilts_deg if lo <= t <= hi])
+    depth = float(tip_reach - edge_inset)
     if len(tilts) == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3))
+        return np.zeros((0, 3)), np.zeros((0, 3)), depth
     phi = np.linspace(0.0, 2 * np.pi, n_azimuth, endpoint=False)
     P, B = np.meshgrid(phi, tilts, indexing="ij")
     P, B = P.ravel(), B.ravel()
     u = np.stack([np.cos(P), np.sin(P), np.zeros_like(P)], axis=1)
     y = -np.sin(B)[:, None] * u + np.cos(B)[:, None] * np.array([0.0, 0.0, 1.0])
     c1 = g.radius * u + np.array([0.0, 0.0, g.edge_z])
-    d = ((g.top_z - g.edge_z) / np.cos(B))[:, None] * y
-    return c1 + d / 2, d
+    w = ((g.top_z - g.edge_z) + edge_inset * np.sin(B)) / np.cos(B)
+    return c1 + (w / 2 + lead)[:, None] * y, w[:, None] * y, depth

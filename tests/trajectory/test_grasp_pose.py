@@ -159,18 +159,22 @@ def test_a_thin_rim_between_proxy_points_is_caught_by_the_vertex_check():
 def test_plate_grasps_never_put_a_pad_through_the_rim(plate):
     """A plate flat on the table: every grasp returned keeps the open pads out of the plate and above the
     table along the whole approach. (With the 10 mm pads, the 120 mm palm and the rim's underside 16 mm
-    above the table none is left on the default plate: the candidates that the point-only check let
-    through all have plate vertices inside a pad.)"""
+    above the table no antipodal grasp is left on the default plate: the candidates that the point-only
+    check let through all have plate vertices inside a pad. The tilted rim pinches are what remain.)"""
     T0 = _on_table(plate)
     goal = make_T(rot_x(np.pi / 2), [0.0, 0.0, 0.2])
     gp = GripperProxy()
     v = np.concatenate([h.vertices for h in plate.collision])
-    loose = sample_grasps(plate, T0, goal, None, None, clearance=-0.004, approach_sweep=(), n_pairs=60)
+    loose = sample_grasps(plate, T0, goal, None, None, clearance=-0.004, approach_sweep=(), n_pairs=60,
+                          rim_pinch=False)
     assert loose, "without the vertex check the sampler finds penetrating rim grasps"
     for g in loose:
         v_g = transform_points(np.linalg.inv(g.T_og), v)
         assert any(np.all(np.abs(v_g - c) < h, axis=1).any() for c, h in gp.boxes(g.width + g.open_margin))
-    for g in sample_grasps(plate, T0, goal, None, None, n_pairs=60):
+    assert sample_grasps(plate, T0, goal, None, None, n_pairs=60, rim_pinch=False) == []
+    clean = sample_grasps(plate, T0, goal, None, None, n_pairs=60)
+    assert clean and all(g.part == "rim_pinch" for g in clean)
+    for g in clean:
         v_g = transform_points(np.linalg.inv(g.T_og), v)
         assert not any(np.all(np.abs(v_g - c) < h, axis=1).any() for c, h in gp.boxes(g.width + g.open_margin))
         assert transform_points(T0 @ g.T_og, gp.points(g.width + g.open_margin))[:, 2].min() > 0.0
