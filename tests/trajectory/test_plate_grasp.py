@@ -98,7 +98,10 @@ def carried(cache_dir, thin):
     """The xArm7 picks the thin plate off the table by a rim pinch and lays it flat on the test shelf."""
     from imengine_core.sim.scene import SceneLayout, SceneObject
     from imengine_core.trajectory.goal_trajectory import plan_arm_trajectory
-    from tests.trajectory.test_arm import T_WA, vertical_insertion  # registers the test shelf
+    from tests.trajectory.test_arm import (  # registers the test shelf
+        T_WA,
+        vertical_insertion,
+    )
 
     shelf = build_asset("_arm_test_shelf", {}, cache_dir)
     T_start = _flat(thin, (0.16, 0.16))
@@ -115,4 +118,4 @@ def test_the_arm_picks_a_flat_plate_by_the_rim_and_places_it(carried):
     # Carried, not pushed: lifted above the shelf top while held, and far from its start.
     assert rep.object_pose[:, 2].max() > T_goal[2, 3] + 0.03
     assert np.linalg.norm(rep.object_pose[-1, :3] - T_start[:3, 3]) > 0.2
-    assert [t for t in res.tries if t["step"] == "replay" and not t["reason"]][0]["part"] == "rim_pinch"
+    assert next(t for t in res.tries if t["step"] == "replay" and not t["reason"])["part"] == "rim_pinch"
