@@ -209,11 +209,16 @@ def thin_structure_mask(edited: np.ndarray, s0: np.ndarray, seed: np.ndarray,
     band = cv2.dilate(seed.astype(np.uint8), kb).astype(bool)
     far = ~cv2.dilate(band.astype(np.uint8), np.ones((31, 31), np.uint8)).astype(bool)
     noise = float(np.percentile(diff[far], 95)) if far.any() else config.min_change_threshold
-    peak = cv2.dilate(np.where(band, diff, 0.0).astype(np.float32), np.ones((config.thin_peak_px,) * 2, np.uint8))
-    m = band & (diff > config.thin_noise_factor * noise) & (diff >= config.thin_half_max * peak)
     # A shadow's soft edge is only slightly darker than the wall: next to a clear shadow,
     # any same-chromaticity darkening belongs to it.
     strict = shadow_mask(a, b, config)
+    # The local peak is the structure's, not its cast shadow's: a dark shadow a few pixels
+    # beside a light wire differs more from the wall than the wire does and would put the
+    # wire below half of the peak.
+    kp = np.ones((config.thin_peak_px,) * 2, np.uint8)
+    peak = cv2.dilate(np.where(band, diff, 0.0).astype(np.float32), kp)
+    peak_own = cv2.dilate(np.where(band & ~strict, diff, 0.0).astype(np.float32), kp)
+    m = band & (diff > config.thin_noise_factor * noise) & (diff >= config.thin_half_max * peak_own)
     soft = shadow_mask(a, b, replace(config, shadow_max_ratio=1.0, shadow_chroma=1.5 * config.shadow_chroma))
     near = cv2.dilate(strict.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     shadow = (strict | (soft & near)) & (diff < 0.9 * peak)

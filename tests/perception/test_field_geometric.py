@@ -146,3 +146,29 @@ def test_composite_cue_and_scene_priors(goal_scene):
         hr.set_resolution(96)
         assert max(hr.camera.width, hr.camera.height) <= 96 and hr.mask.shape == (hr.camera.height, hr.camera.width)
         assert hr.score(g.T_wo_goal).total > hr.score(turned).total
+
+
+def test_centre_on_mask_removes_image_plane_offset(goal_scene):
+    """A pose off by 8 mm across the view and 1 cm along it is brought back onto the viewing ray of
+    the true pose (where its silhouette covers the observed mask), moving parallel to the image
+    plane only; a turned pose gains score by it."""
+    from imengine_core.perception.render_compare import HypothesisRenderer
+
+    g = goal_scene
+    R_wc, c = g.camera.T_wc[:3, :3], g.camera.T_wc[:3, 3]
+    ray = (g.T_wo_goal[:3, 3] - c) / np.linalg.norm(g.T_wo_goal[:3, 3] - c)
+
+    def off_ray(T: np.ndarray) -> float:
+        v = T[:3, 3] - c
+        return float(np.linalg.norm(v - (v @ ray) * ray))
+
+    T0 = make_T(t=0.006 * R_wc[:, 0] - 0.005 * R_wc[:, 1] + 0.01 * R_wc[:, 2]) @ g.T_wo_goal
+    with HypothesisRenderer(g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth,
+                            scene_rgb=g.s0.rgb) as hr:
+        T1 = hr.centre_on_mask(T0, iterations=2)
+        assert off_ray(T0) > 0.006 and off_ray(T1) < 0.0015, (off_ray(T0), off_ray(T1))
+        assert abs(R_wc[:, 2] @ (T1[:3, 3] - T0[:3, 3])) < 1e-9  # only parallel to the image plane
+        np.testing.assert_allclose(T1[:3, :3], T0[:3, :3])
+        hr.set_resolution(112)
+        turned = T0 @ make_T(rot_z(np.radians(10.0)))
+        assert hr.score(hr.centre_on_mask(turned)).total > hr.score(turned).total
