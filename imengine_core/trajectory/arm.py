@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
 
 import mink
 import mujoco
@@ -221,13 +222,22 @@ def grasp_base_poses(layout: SceneLayout, T_wg: np.ndarray, n: int = 3, radii: t
     return out
 
 
+# Time constant [s] and damping ratio of the grasp weld. MuJoCo's default (0.02 s) let a held
+# 80 g clothes hanger sag 3 mm / 1 deg in the hand while carried and give way 18 mm / 7 deg when
+# it brushed the hook and the wall on hanger-0, so that it was released beside the hook and fell;
+# two physics steps (the stiffest MuJoCo keeps stable) hold it like a firm grasp.
+WELD_SOLREF = (0.004, 1.0)
+
+
 def build_arm_scene(
     layout: SceneLayout, robot: RobotModel, T_wb: np.ndarray | None = None, weld_target: str | None = "target",
+    weld_solref: tuple[float, float] = WELD_SOLREF,
 ) -> ArmScene:
     """Compiles ``layout`` with ``robot`` attached at ``T_wb`` (default ``default_base_pose``).
 
-    With ``weld_target`` an inactive weld between the robot's last link and that object
-    is added; ``replay`` activates it while the gripper holds the object.
+    With ``weld_target`` an inactive weld (``weld_solref``: time constant [s], damping ratio)
+    between the robot's last link and that object is added; ``replay`` activates it while the
+    gripper holds the object.
     """
     T_wb = default_base_pose(layout) if T_wb is None else np.asarray(T_wb, float)
     spec = build_spec(layout)
@@ -237,7 +247,7 @@ def build_arm_scene(
     if weld_target is not None:
         spec.add_equality(
             name="grasp_weld", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-            name1=PREFIX + "link7", name2=weld_target, active=False,
+            name1=PREFIX + "link7", name2=weld_target, active=False, solref=list(weld_solref),
         )
     sc = compile_scene(layout, spec)
     m = sc.model
@@ -656,6 +666,23 @@ def ik_seeds(arm: ArmScene, T_wg: np.ndarray, extra: list[np.ndarray] = ()) -> l
     return out
 
 
+def _goal_seeds(arm: ArmScene, ik: "IKSolver", T_wg: np.ndarray, tol) -> Iterator[np.ndarray]:
+    """``ik_seeds`` for ``T_wg``, then, for a solver with the collision limit, the configurations that the IK
+    without it reaches from each of them: from a seed whose straight way to a high goal by a wall (hanger-2,
+    hanger-3) runs into the wall or the anchor, the limit stalls the IK at the first contact, whereas the
+    posture it then starts from is already on the far side."""
+    seeds = ik_seeds(arm, T_wg)
+    yield from seeds
+    if not ik.st.collision:
+        return
+    free = IKSolver(arm, replace(ik.st, collision=False), exclude=None)
+    free.q_full[:] = ik.q_full
+    for s in seeds:
+        r = free.solve(T_wg, s, *tol)
+        if r.ok:
+            yield r.q
+
+
 def _solve_any(ik: "IKSolver", T: np.ndarray, seeds: list[np.ndarray], check: ArmCollisionChecker | None = None,
                T_og: np.ndarray | None = None, pos_tol: float | None = None, rot_tol: float | None = None) -> IKResult:
     """The first seed whose IK reaches ``T`` (and, with ``check``, ends collision-free); else the closest try."""
@@ -753,7 +780,7 @@ def plan_pick_and_place(
     # table; there the path, not the posture, is what blocks.
     first_fail = ""
     ins_r = None
-    for seed in ik_seeds(arm, T_goal):
+    for seed in _goal_seeds(arm, ik, T_goal, tight):
         r_goal = ik.solve(T_goal, seed, *tight)
         if not r_goal.ok:
             first_fail = first_fail or f"goal: {r_goal.reason}"
@@ -799,11 +826,15 @@ def plan_pick_and_place(
     # 3. free segments
     z_over = over_the_top_height(arm, insertion[0], T_og, target, st.carry_clearance)
     q_pre = app_back[-1].q if app_back else r_grasp.q
-    to_pre, why = _free_path(ik, check, fk, q0, q_pre, None, max(z_over, st.hover_z), st)
+    to_pre, why = _free_path(ik, check, fk, q0, q_pre, None,
+                             _over_heights(max(z_over, st.hover_z), fk(q0)[2, 3], fk(q_pre)[2, 3],
+                                           clearance=st.carry_clearance), st)
     if why:
         return fail("pregrasp", why)
     q_lift = lift_r[-1].q if lift_r else r_grasp.q
-    carry, why = _free_path(ik, check, fk, q_lift, ins_r[0].q, T_og, z_over, st)
+    carry, why = _free_path(ik, check, fk, q_lift, ins_r[0].q, T_og,
+                            _over_heights(z_over, fk(q_lift)[2, 3], fk(ins_r[0].q)[2, 3],
+                                          clearance=st.carry_clearance), st)
     if why:
         return fail("carry", why)
 
@@ -833,7 +864,9 @@ def _replan_place(pick: ArmPlan, wps, ins_r, ret_r, r_goal, ik, check, fk, arm, 
         wps.append((pick.q[i], pick.T_wg[i], int(pick.phase[i]), float(pick.ik_seconds[i]),
                     float(pick.pos_err[i]), float(pick.rot_err_deg[i])))
     z_over = over_the_top_height(arm, insertion[0], T_og, target, st.carry_clearance)
-    carry, why = _free_path(ik, check, fk, pick.q[k_end], ins_r[0].q, T_og, z_over, st)
+    carry, why = _free_path(ik, check, fk, pick.q[k_end], ins_r[0].q, T_og,
+                            _over_heights(z_over, fk(pick.q[k_end])[2, 3], fk(ins_r[0].q)[2, 3],
+                                          clearance=st.carry_clearance), st)
     if why:
         return _plan_from(wps, q0, T_home, robot, st, grasp_width, f"IK failed (carry): {why}")
     secs = float(np.mean(pick.ik_seconds))
@@ -846,9 +879,16 @@ def _replan_place(pick: ArmPlan, wps, ins_r, ret_r, r_goal, ik, check, fk, arm, 
 
 
 def _free_path(ik: "IKSolver", check: ArmCollisionChecker, fk, qa: np.ndarray, qb: np.ndarray,
-               T_og: np.ndarray | None, z_over: float, st: PlanSettings, max_step: float = 0.25):
+               T_og: np.ndarray | None, z_over, st: PlanSettings, max_step: float = 0.25):
     """Configurations from ``qa`` (excluded) to ``qb`` (included): straight in joint space when that is
-    collision-free, else up to TCP height ``z_over`` [m], across and down (Cartesian, chain-seeded IK).
+    collision-free, else through a random via configuration, else up to a TCP height, across and down
+    (Cartesian, chain-seeded IK).
+
+    Args:
+        z_over: TCP height [m] of the path over the top, or several tried in turn (the first over which
+            a collision-free path is found is used): the height that clears the fixed objects' tops is
+            out of reach when the anchor hangs high on a wall (hanger-2: up to 0.8 m with the hanger held),
+            where passing just above the two ends is enough.
 
     Returns:
         ``(configurations, reason)``; the reason is empty on success.
@@ -858,6 +898,17 @@ def _free_path(ik: "IKSolver", check: ArmCollisionChecker, fk, qa: np.ndarray, q
     via = _random_via(check, qa, qb, T_og, st.via_tries)
     if via is not None:
         return joint_segment(qa, via, max_step) + joint_segment(via, qb, max_step), ""
+    why = "no height to pass over"
+    for z in np.atleast_1d(np.asarray(z_over, float)):
+        path, why = _over_the_top(ik, check, fk, qa, qb, T_og, float(z), st, max_step)
+        if not why:
+            return path, ""
+    return [], why
+
+
+def _over_the_top(ik: "IKSolver", check: ArmCollisionChecker, fk, qa: np.ndarray, qb: np.ndarray,
+                  T_og: np.ndarray | None, z_over: float, st: PlanSettings, max_step: float):
+    """``_free_path``'s path up to TCP height ``z_over`` [m] (at least both ends' heights), across and down."""
     Ta, Tb = fk(qa), fk(qb)
     z = max(z_over, Ta[2, 3], Tb[2, 3])
     Ta_up, Tb_up = Ta.copy(), Tb.copy()
@@ -865,24 +916,31 @@ def _free_path(ik: "IKSolver", check: ArmCollisionChecker, fk, qa: np.ndarray, q
     tol = (st.free_pos_tol, st.free_rot_tol_deg)
     up, why = _chain(ik, qa, _interp(Ta, Ta_up, 4 * st.step, 4 * st.step_rot_deg), tol)
     if why:
-        return [], f"up: {why}"
+        return [], f"up to {z:.2f} m: {why}"
     down_back, why = _chain(ik, qb, _interp(Tb, Tb_up, 4 * st.step, 4 * st.step_rot_deg), tol)
     if why:
-        return [], f"down: {why}"
+        return [], f"down from {z:.2f} m: {why}"
     q_up_a = up[-1].q if up else qa
     q_up_b = down_back[-1].q if down_back else qb
     if check.segment_collides(q_up_a, q_up_b, T_og):
         across, why = _chain(ik, q_up_a, _interp(Ta_up, Tb_up, 4 * st.step, 4 * st.step_rot_deg), tol)
         if why:
-            return [], f"across: {why}"
+            return [], f"across at {z:.2f} m: {why}"
         mid = [r.q for r in across]
         if check.segment_collides(mid[-1], q_up_b, T_og):
-            return [], "no collision-free path over the top"
+            return [], f"no collision-free path over the top at {z:.2f} m"
         mid += joint_segment(mid[-1], q_up_b, max_step)
     else:
         mid = joint_segment(q_up_a, q_up_b, max_step)
     down = [r.q for r in down_back[::-1][1:]] + [qb]
     return [r.q for r in up] + mid + down, ""
+
+
+def _over_heights(z_over: float, *floors: float, clearance: float) -> list[float]:
+    """Heights [m] for ``_free_path``: ``z_over`` first, then ``clearance`` above the highest of ``floors``
+    when that is lower."""
+    low = max(floors) + clearance
+    return [z_over] if low >= z_over else [z_over, low]
 
 
 def _random_via(check: ArmCollisionChecker, qa: np.ndarray, qb: np.ndarray, T_og: np.ndarray | None,

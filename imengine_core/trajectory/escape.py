@@ -18,7 +18,8 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..sim.scene import SimScene
+from ..geometry.se3 import quat_wxyz_from_R
+from ..sim.scene import SceneLayout, SimScene, build_spec, compile_scene
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,10 @@ class EscapeSettings:
         path_clearance: the path keeps this far from the anchor, table and wall [m] once it is that far
             (from the goal, in contact, the gap may only open): a path that grazes them kinematically
             jams once the contacts push back in simulation.
+        direction: optional world direction (unit vector) the path is drawn towards ...
+        w_direction: ... with this reward per metre of displacement along it (``held_gripper_path`` sends a
+            held gripper away from the anchor: on wine2-1 the undirected search slid the bottle out of the
+            back of its cell until the gripper on its neck met the rack's front).
         seed: sampling seed.
     """
 
@@ -59,6 +64,8 @@ class EscapeSettings:
     w_rotation: float = 0.0
     max_action_scale: float = 4.0
     path_clearance: float = 0.0
+    direction: tuple[float, float, float] | None = None
+    w_direction: float = 0.0
     seed: int = 0
 
 
@@ -161,6 +168,7 @@ def plan_escape(
     T = path[0]
     nominal = np.zeros((st.horizon, 6))  # warm start: the rest of the last best sequence
     clear = chk.anchor_distance(T, st.clearance)
+    u = np.zeros(3) if st.direction is None else np.asarray(st.direction, float) / np.linalg.norm(st.direction)
     for step in range(st.max_steps):
         if clear >= st.clearance:
             return EscapePath(True, np.stack(path), clear, step)
@@ -183,8 +191,10 @@ def plan_escape(
                 Tn = _apply(Tk, seqs[k, h, :3], seqs[k, h, 3:])
                 # Never closer than ``path_clearance`` to anything, except that a pose already closer (the
                 # goal, in contact) may only open the gap: the reversed path then keeps that clearance.
+                # A start deeper than ``max_penetration`` (a held gripper's pads graze the anchor at the goal,
+                # ``scene_with_held_gripper``) may only get shallower.
                 dn = chk.min_distance(Tn)
-                if dn < -st.max_penetration or dn < min(st.path_clearance, dk) - 1e-4:
+                if dn < min(st.path_clearance, dk) - 1e-4 or (dn < -st.max_penetration and dn < dk - 1e-4):
                     break
                 Tk, n_free, dk = Tn, n_free + 1, dn
             if n_free == 0:
@@ -192,7 +202,7 @@ def plan_escape(
             travelled = float(np.linalg.norm(seqs[k, :n_free, :3], axis=1).sum())
             turned = float(Rotation.from_matrix(T_goal[:3, :3].T @ Tk[:3, :3]).magnitude())
             score = np.linalg.norm(Tk[:3, 3] - T_goal[:3, 3]) + st.w_up * (Tk[2, 3] - T_goal[2, 3]) \
-                - st.w_length * travelled - st.w_rotation * turned
+                - st.w_length * travelled - st.w_rotation * turned + st.w_direction * float(u @ (Tk[:3, 3] - T_goal[:3, 3]))
             if score > best_score:
                 best, best_score = k, score
         if best is None:
@@ -209,3 +219,38 @@ def path_collision_free(scene: SimScene, target: str, poses: np.ndarray, max_pen
     """Whether every pose of a path is free of collision (within ``max_penetration``)."""
     chk = _KinematicChecker(scene, target, "anchor" if "anchor" in scene.object_ids else target, max_penetration)
     return not any(chk.collides(T) for T in poses)
+
+
+def scene_with_held_gripper(layout: SceneLayout, T_og: np.ndarray, boxes: np.ndarray, target: str = "target",
+                            wrist: tuple[float, float, float] | None = None) -> SimScene:
+    """The scene with a gripper's collision boxes fixed to ``target`` at grasp ``T_og``.
+
+    Planned in this scene, the escape path is collision-free for the object *and* the gripper that
+    holds it. The plain escape path only keeps the object clear, and on the benchmark the arm then
+    could not follow it: the palm of a loop grasp is 0.3 mm from the scissors' bar at the goal, and
+    along the bar it would have to pass through it (scissor-0); the wrist dips into the table where
+    a bottle's path wobbles 1-2 cm in height (wine2-1).
+
+    Args:
+        layout: the scene.
+        T_og: ``(4, 4)`` gripper TCP in the object frame.
+        boxes: ``(B, 2, 3)`` centres and half extents of the gripper's boxes in the TCP frame [m]
+            (``GripperProxy.boxes``).
+        target: the held object.
+        wrist: optional ``(radius, half_length, centre_z)`` [m] of a wrist cylinder along the TCP z axis.
+
+    Returns:
+        A compiled ``SimScene``; the added geoms belong to ``target`` (massless, colliding).
+    """
+    spec = build_spec(layout)
+    body = spec.body(target)
+    T_og = np.asarray(T_og, float)
+    q = quat_wxyz_from_R(T_og[:3, :3]).tolist()
+    for i, (c, h) in enumerate(np.asarray(boxes, float)):
+        body.add_geom(name=f"{target}_held_gripper{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=h.tolist(),
+                      pos=(T_og[:3, :3] @ c + T_og[:3, 3]).tolist(), quat=q, density=0.0)
+    if wrist is not None:
+        r, hl, z = wrist
+        body.add_geom(name=f"{target}_held_wrist", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, hl, 0.0],
+                      pos=(T_og[:3, :3] @ np.array([0.0, 0.0, z]) + T_og[:3, 3]).tolist(), quat=q, density=0.0)
+    return compile_scene(layout, spec)

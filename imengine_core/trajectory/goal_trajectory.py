@@ -27,8 +27,8 @@ from .arm import (
     plan_pick_and_place,
     pose_errors,
 )
-from .escape import EscapeSettings, plan_escape
-from .grasp_pose import sample_grasps
+from .escape import EscapeSettings, plan_escape, scene_with_held_gripper
+from .grasp_pose import GripperProxy, sample_grasps
 from .insertion import InsertionSettings, insert
 from .replay import ReplayResult, ReplaySettings, replay
 from .robots import load_xarm7
@@ -61,6 +61,10 @@ class GoalTrajectorySettings:
         replan_pos_tol: re-plan only when the in-hand pose differs from the planned grasp by more than
             this [m] ...
         replan_rot_tol_deg: ... or this [deg].
+        held_gripper_escape: when the collision-avoiding IK cannot follow the insertion path with a grasp,
+            plan the escape again with that grasp's gripper held on the object (``held_gripper_path``) and
+            follow that path instead.
+        held_direction_weight: reward per metre that path moves away from the anchor (``EscapeSettings.w_direction``).
     """
 
     escape: EscapeSettings = field(default_factory=EscapeSettings)
@@ -79,6 +83,8 @@ class GoalTrajectorySettings:
     escape_seeds: tuple = (0, 1)
     replan_pos_tol: float = 0.001
     replan_rot_tol_deg: float = 1.0
+    held_gripper_escape: bool = True
+    held_direction_weight: float = 1.0
 
 
 @dataclass
@@ -169,6 +175,37 @@ def escape_and_insert(
     return first[0], first[1], tries
 
 
+def held_gripper_path(
+    layout: SceneLayout, T_goal: np.ndarray, T_og: np.ndarray, opening: float,
+    settings: GoalTrajectorySettings = GoalTrajectorySettings(), target: str = "target", anchor: str = "anchor",
+    proxy: GripperProxy = GripperProxy(),
+) -> np.ndarray | None:
+    """``(K, 4, 4)`` insertion path (free space -> ``T_goal``) of the object together with the gripper that
+    holds it at ``T_og`` (jaws ``opening`` [m] apart, as in the IK's collision model), or ``None`` when no
+    escape at the settings' clearances and seeds clears the anchor.
+
+    The gripper is the grasp sampler's proxy (pads, finger links, palm and wrist column), fixed to the
+    object (``scene_with_held_gripper``), so the path keeps the gripper, not only the object, off the
+    anchor, table and wall.
+    """
+    wrist = (proxy.wrist_radius, proxy.wrist_length / 2,
+             proxy.palm_z - proxy.palm_half[2] - proxy.wrist_length / 2)
+    scene = scene_with_held_gripper(layout, T_og, proxy.boxes(opening), target, wrist)
+    # Drawn away from the anchor (its bounding-box centre towards the goal's TCP), then undirected.
+    anc = {o.name: o for o in layout.objects}[anchor]
+    centre = anc.T_wo[:3, :3] @ anc.asset.bounds.mean(axis=0) + anc.T_wo[:3, 3]
+    away = (T_goal @ T_og)[:3, 3] - centre
+    directed = dict(direction=tuple(away / max(np.linalg.norm(away), 1e-9)), w_direction=settings.held_direction_weight)
+    for extra in (directed, {}):
+        for seed in settings.escape_seeds:
+            for c in settings.escape_clearances:
+                esc = plan_escape(scene, target, T_goal, anchor,
+                                  replace(settings.escape, path_clearance=c, seed=seed, **extra))
+                if esc.ok:
+                    return esc.insertion()
+    return None
+
+
 def plan_goal_trajectory(
     layout: SceneLayout, T_goal: np.ndarray, settings: GoalTrajectorySettings = GoalTrajectorySettings(),
     accept=None, target: str = "target", anchor: str = "anchor",
@@ -230,8 +267,10 @@ def plan_arm_trajectory(
     failed_step = "ik"
     last_rep = None
     arms: dict[tuple, object] = {}
+    base_path = path
     for gi, g in enumerate(grasps[: settings.max_grasps]):
-        T_reach = np.stack([T_start @ g.T_og, T_goal @ g.T_og, path[0] @ g.T_og])
+        held_path: np.ndarray | None | bool = False  # not planned yet
+        T_reach = np.stack([T_start @ g.T_og, T_goal @ g.T_og, base_path[0] @ g.T_og])
         # The jaws open only as far as the sampler checked them clear of the table and anchor.
         plan_st = replace(settings.plan, open_margin=g.open_margin)
         for b, T_wb in enumerate(grasp_base_poses(layout, T_reach, n=settings.max_bases)):
@@ -240,8 +279,26 @@ def plan_arm_trajectory(
             if key not in arms:
                 arms[key] = build_arm_scene(layout, robot, T_wb)
             arm = arms[key]
+            path = base_path
             plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, plan_st, target=target)
             avoided = True
+            if not plan.ok and settings.held_gripper_escape and "IK failed (insert): at step" in plan.reason:
+                # The arm could not follow the object's path: plan the path of object and gripper together.
+                reasons.append(plan.reason)
+                tries.append({"grasp": gi, "base": b, "step": "ik", "reason": plan.reason})
+                t_h = time.perf_counter()
+                if held_path is False:
+                    held_path = held_gripper_path(layout, T_goal, g.T_og, min(robot.stroke, g.width + plan_st.open_margin),
+                                                  settings, target, anchor)
+                    sec["held_gripper_escape"] = sec.get("held_gripper_escape", 0.0) + time.perf_counter() - t_h
+                if held_path is not None:
+                    plan_h = plan_pick_and_place(arm, T_start, held_path, g.T_og, g.width, plan_st, target=target)
+                    tries.append({"grasp": gi, "base": b, "step": "held_gripper_ik", "reason": plan_h.reason})
+                    if plan_h.ok or "(insert)" not in plan_h.reason:
+                        plan, path = plan_h, held_path
+                else:
+                    tries.append({"grasp": gi, "base": b, "step": "held_gripper_escape",
+                                  "reason": "no escape path of object and gripper"})
             if not plan.ok and settings.ik_without_collision_avoidance:
                 reasons.append(plan.reason)
                 # The replay's contact physics then judges whether arm-anchor contacts spoil it;
@@ -296,14 +353,15 @@ def plan_arm_trajectory(
                                     in_hand_repeat_mm=None if repeat is None else round(repeat * 1e3, 2))
                         rep = rep2
                     tries.append(try_)
+            tries[-1]["held_gripper_path"] = path is not base_path
             if rep.ok:
                 return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec, ik_collision_avoidance=avoided,
                                       tries=tries)
             failed_step, last_rep = "replay", rep
             reasons.append(f"replay: {rep.reason}")
     if not tries:
-        return GoalTrajectory(False, "ik", "no base placement reaches both the grasp and the goal", path,
+        return GoalTrajectory(False, "ik", "no base placement reaches both the grasp and the goal", base_path,
                               seconds=sec, tries=tries)
     n = len(reasons)
     return GoalTrajectory(False, failed_step, f"{n} base/grasp tries failed; first: {reasons[0] if reasons else ''}; "
-                          f"last: {reasons[-1] if reasons else ''}", path, replay=last_rep, seconds=sec, tries=tries)
+                          f"last: {reasons[-1] if reasons else ''}", base_path, replay=last_rep, seconds=sec, tries=tries)

@@ -52,3 +52,27 @@ def test_escape_path_keeps_its_clearance_once_it_has_it(scene):
     # The gap never closes: each pose is at least as far as min(clearance, the previous pose's gap).
     assert np.all(d[1:] >= np.minimum(st.path_clearance, d[:-1]) - 2e-4)
     assert d[-1] >= st.path_clearance - 1e-9
+
+
+def test_escape_with_a_held_gripper_keeps_the_gripper_clear(cache_dir):
+    from imengine_core.trajectory.escape import scene_with_held_gripper
+
+    layout = SceneLayout([
+        SceneObject("anchor", build_asset(SOCKET, {}, cache_dir), make_T(), fixed=True),
+        SceneObject("target", build_asset(PEG, {}, cache_dir), make_T(t=[0.3, 0, 0])),
+    ])
+    plain = compile_scene(layout)
+    # A "finger" held 5 mm outside the socket's base plate, reaching 5 mm below the peg's base.
+    finger = np.array([[[0.045, 0.0, 0.025], [0.005, 0.01, 0.03]]])
+    held = scene_with_held_gripper(layout, make_T(), finger)
+    tid = held.object_ids["target"]
+    assert np.sum(held.geom_object_id == tid) == np.sum(plain.geom_object_id == tid) + 1
+    goal = make_T(t=[0.0, 0.0, 0.0105])
+    assert path_collision_free(held, "target", goal[None])
+    # Lifted clear of the socket and moved 2 cm towards -x: the peg is free, the finger is in the +x wall.
+    T = make_T(t=[-0.02, 0.0, 0.0105 + 0.061])
+    assert path_collision_free(plain, "target", T[None])
+    assert not path_collision_free(held, "target", T[None])
+    path = plan_escape(held, "target", goal, settings=EscapeSettings(seed=1))
+    assert path.ok
+    assert path_collision_free(held, "target", path.poses)
