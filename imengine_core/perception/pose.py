@@ -92,6 +92,11 @@ class PoseConfig:
         rc_appearance_weight: weight of the grey-level NCC in the render score.
         rc_composite_weight: weight of the composite cue (the hypothesis rendered over ``s0``
             against the edited image) in the render score.
+        rc_depth_smoothing_px: width [px] over which the depth model smooths across depth
+            discontinuities, as the render score predicts it (``HypothesisRenderer.expected_depth``; 0: off).
+        rc_scale_range: sizes [-] of the drawn target relative to its mesh the finalists are fitted over
+            (``HypothesisRenderer.fit_scale``; ``(1, 1)``: off).
+        rc_scale_steps: scales tried in ``rc_scale_range``.
     """
 
     n_sphere: int = 6
@@ -132,6 +137,9 @@ class PoseConfig:
     rc_final_side: int = 288
     rc_appearance_weight: float = 1.0
     rc_composite_weight: float = 2.0
+    rc_depth_smoothing_px: float = 3.0
+    rc_scale_range: tuple[float, float] = (0.95, 1.05)
+    rc_scale_steps: int = 21
 
 
 @dataclass
@@ -886,7 +894,8 @@ def render_compare_search(
 
     with HypothesisRenderer(asset, camera, image, mask, depth, scene_depth, max_side=config.rc_final_side,
                             appearance_weight=config.rc_appearance_weight, scene_rgb=scene_rgb,
-                            composite_weight=config.rc_composite_weight) as hr:
+                            composite_weight=config.rc_composite_weight,
+                            depth_smoothing_px=config.rc_depth_smoothing_px) as hr:
         hr.set_resolution(config.rc_search_side)
         cands = []
         for T in [h[1][1] for h in _distinct(hyps)[: config.rc_candidates]]:
@@ -938,9 +947,13 @@ def render_compare_search(
         out = []
         finalists = [T for i, (sc0, T) in enumerate(local)
                      if i < config.rc_final and sc0 >= config.rc_keep_ratio * local[0][0]]
+        scales = np.linspace(*config.rc_scale_range, max(config.rc_scale_steps, 1))
         for T in finalists:
             T, _ = hr.refine_translation(T)
             T, sc = hr.refine_rotation(T, c_o, axes_o, steps_deg=(4.0, 2.0, 1.0))
+            # The edit may draw the target slightly larger or smaller than its mesh: the
+            # silhouette fits the size over the distance, the depth decides the distance.
+            T, _, _ = hr.fit_scale(T, scales)
             out.append((sc.total, T, sc.silhouette))
         out.sort(key=lambda x: -x[0])
         # The other basins follow, scored at the final resolution as well.

@@ -83,7 +83,7 @@ class HypothesisRenderer:
                  scene_depth: np.ndarray | None = None, pad: float = 0.6, depth_tolerance: float = 0.01,
                  occlusion_tolerance: float = 0.01, appearance_weight: float = 1.0, max_side: int = 320,
                  scene_rgb: np.ndarray | None = None, composite_weight: float = 2.0, composite_cap: float = 90.0,
-                 floor_z: float | None = 0.0):
+                 floor_z: float | None = 0.0, depth_smoothing_px: float = 0.0):
         H, W = mask.shape
         ys, xs = np.nonzero(mask)
         side = max(ys.max() - ys.min(), xs.max() - xs.min()) + 1
@@ -97,6 +97,7 @@ class HypothesisRenderer:
         self.composite_weight = composite_weight
         self.composite_cap = composite_cap
         self.depth_tolerance = depth_tolerance
+        self.depth_smoothing_px = float(depth_smoothing_px)
         self.occlusion_tolerance = occlusion_tolerance
         self.appearance_weight = appearance_weight
         self.gain = None
@@ -258,7 +259,8 @@ class HypothesisRenderer:
         sil = float(inter.sum() / union) if union else 0.0
         sil *= max(1.0 - self.outside_fraction(T_wo) - self.below_floor_fraction(T_wo), 0.0)
         ov = inter & (self.depth > 0)
-        dep = float((np.abs(d_r[ov] - self.depth[ov]) < self.depth_tolerance).mean()) if ov.sum() > 10 else 0.0
+        d_m = self.expected_depth(d_r, seen)
+        dep = float((np.abs(d_m[ov] - self.depth[ov]) < self.depth_tolerance).mean()) if ov.sum() > 10 else 0.0
         app = _ncc(g_r[inter], self.gray[inter]) if inter.sum() > 20 else 0.0
         total = sil * (0.5 + 0.5 * dep) * (1.0 + self.appearance_weight * max(app, 0.0))
         comp = 0.0
@@ -268,6 +270,58 @@ class HypothesisRenderer:
             comp = self.composite_score(rgb, front)
             total *= 1.0 + self.composite_weight * max(comp, 0.0)
         return RenderScore(sil, dep, app, float(total), comp)
+
+    def expected_depth(self, d_r: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """``(h, w)`` depth [m] the monocular estimate should show with the target at the rendered pose.
+
+        With ``depth_smoothing_px`` > 0 (and ``scene_depth`` given) the rendered target is laid over the
+        static scene's depth and smoothed across the depth discontinuities over that many full-resolution
+        pixels, as monocular networks do: a 2-3 px wire in front of a wall then reads partly as the wall,
+        so its observed depth is compared with what the pose predicts there, not with its own surface.
+        """
+        if self.depth_smoothing_px <= 0 or self.scene_depth is None:
+            return d_r
+        sd = self.scene_depth
+        comp = np.where(seen, d_r, np.where(sd > 0, sd, d_r)).astype(np.float32)
+        r = self.depth_smoothing_px * self.scale
+        k3 = np.ones((3, 3), np.uint8)
+        edges = (cv2.dilate(comp, k3) - cv2.erode(comp, k3)) > 2.0 * self.depth_tolerance
+        n = max(int(round(r)), 1)
+        band = cv2.dilate(edges.astype(np.uint8), np.ones((2 * n + 1,) * 2, np.uint8)).astype(bool)
+        blurred = cv2.GaussianBlur(comp, (0, 0), max(r / 1.5, 0.5))
+        return np.where(band, blurred, d_r)
+
+    def fit_scale(self, T_wo: np.ndarray, scales: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """Rescales the pose along the view to the size the depth shows; the image stays the same.
+
+        An edit may draw the target a few percent larger or smaller than the mesh. The target
+        scaled by ``s`` about its origin with its camera-frame translation scaled by ``s`` projects
+        to the same image (silhouette, texture) with depths times ``s``: silhouette and texture fit
+        only the ratio of size to distance, the depth fixes the distance. Of ``scales`` the one
+        whose scaled depth (``expected_depth``) agrees with the goal depth on most overlap pixels
+        is kept (ties: the one nearest 1).
+
+        Args:
+            T_wo: ``(4, 4)`` pose of the unscaled mesh (the silhouette and texture fit).
+            scales: ``(S,)`` candidate scales [-].
+
+        Returns:
+            ``(T_wo (4, 4) with the camera-frame translation times s, s, depth agreement at s)``.
+        """
+        T = np.asarray(T_wo, float)
+        _, d_r, m_r = self._render_rgb(T)
+        seen = self.seen_mask(d_r, m_r)
+        ov = m_r & self.mask & (self.depth > 0)
+        if ov.sum() <= 10:
+            return T.copy(), 1.0, 0.0
+        scales = np.asarray(scales, float)
+        agree = np.array([(np.abs(self.expected_depth(s * d_r, seen)[ov] - self.depth[ov]) < self.depth_tolerance).mean()
+                          for s in scales])
+        best = np.flatnonzero(agree >= agree.max() - 1e-9)
+        k = int(best[np.argmin(np.abs(scales[best] - 1.0))])
+        T_co = self.camera.T_cw @ T
+        T_co[:3, 3] *= scales[k]
+        return self.camera.T_wc @ T_co, float(scales[k]), float(agree[k])
 
     def seen_mask(self, d_r: np.ndarray, m_r: np.ndarray, tolerance: float | None = None) -> np.ndarray:
         """``(h, w)`` bool: rendered target pixels in front of the static scene (all of ``m_r`` without ``scene_depth``)."""

@@ -172,3 +172,25 @@ def test_centre_on_mask_removes_image_plane_offset(goal_scene):
         hr.set_resolution(112)
         turned = T0 @ make_T(rot_z(np.radians(10.0)))
         assert hr.score(hr.centre_on_mask(turned)).total > hr.score(turned).total
+
+
+def test_depth_model_and_scale_fit(goal_scene):
+    """The render score predicts the depth smoothed across the silhouette (as the depth model does),
+    and a pose fitted by its image alone at the wrong distance is moved back by the depth."""
+    from imengine_core.perception.depth import bleed_edges
+    from imengine_core.perception.render_compare import HypothesisRenderer
+
+    g = goal_scene
+    bled = bleed_edges(g.goal.depth, 3, 0.02)
+    args = (g.target, g.camera, g.goal.rgb, g.goal.mask("target"), bled, g.s0.depth)
+    with HypothesisRenderer(*args, depth_tolerance=0.003) as plain, \
+            HypothesisRenderer(*args, depth_tolerance=0.003, depth_smoothing_px=3.0) as model:
+        assert model.score(g.T_wo_goal).depth > plain.score(g.T_wo_goal).depth + 0.05
+        c = g.camera.T_wc[:3, 3]
+        T_far = g.T_wo_goal.copy()
+        T_far[:3, 3] = c + 1.04 * (g.T_wo_goal[:3, 3] - c)  # 4% farther along its ray: the image of a 4% larger target
+        T_fit, s, agree = model.fit_scale(T_far, np.linspace(0.93, 1.07, 29))
+        assert abs(s - 1 / 1.04) < 0.011, s
+        assert np.linalg.norm(T_fit[:3, 3] - g.T_wo_goal[:3, 3]) < 0.006
+        np.testing.assert_allclose(T_fit[:3, :3], g.T_wo_goal[:3, :3], atol=1e-9)
+        assert model.fit_scale(g.T_wo_goal, np.linspace(0.93, 1.07, 29))[1] == pytest.approx(1.0, abs=0.006)
