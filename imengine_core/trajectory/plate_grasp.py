@@ -8,12 +8,15 @@ uses is tilted: the gripper comes from outside the plate, down and inwards at an
 angle ``tilt`` below the horizontal, so that the closing axis leans ``tilt`` from
 vertical; the lower jaw closes up and inwards onto the edge where the rim's outer
 face meets the underside (15-25 mm above the table on the benchmark's plates,
-with the table a few mm below the jaw's tip), and the upper jaw closes down and
-outwards onto the rim's top.
+with the table 0.5-5 mm below the open jaw's tip on the benchmark), and the upper
+jaw closes down and outwards onto the rim's top.
 
 The pairs come from the plate's collision hull (what the physics touches), read
 about its symmetry axis: the rim radius, the height of the edge under the rim,
 the height of the top and the slope of the underside from the foot to the rim.
+The hull's top is flat (it lids the well), and the upper jaw's tip lands on it
+7-9 mm inside the rim, 1-5 mm inside the visual mesh's flat rim ring: on the
+visual surface it would sit on the start of the well's slope, slightly lower.
 
 A pair is a valid pinch when the closing force at the edge points into the edge's
 cone of normals (between the underside's normal and the outer face's: ``tilt``
@@ -95,12 +98,12 @@ def rim_pinch_pairs(
     edge, not at the point of its face opposite the edge contact, so the opening at which it touches
     is ``w = ((top_z - edge_z) + edge_inset sin b) / cos b``, which is the pair's width, so both
     jaws touch at the same opening. The jaws are coupled and squeeze with about 2 N (the fallback
-    gripper's kp of 400 N/m over a few mm), so whichever touches first stalls the other: an upper jaw
-    presses the plate onto the table, and a lower one cannot tilt it (lifting the rim of a 0.45-0.6 kg
-    plate about its foot takes about 2 N). ``lead`` [m] moves the TCP towards the upper contact
-    (negative: the lower); on dish1-0/1 a lead of +0.5 mm or -0.5 mm each missed a pinch that the
-    balanced one (0) made, so the default is 0 and the grasp relies on the TCP being on target to a
-    fraction of a millimetre (the replay reports a miss, and the next candidate or base is tried).
+    gripper's kp of 400 N/m over a few mm), so whichever touches first holds the other off: an upper
+    jaw presses the plate onto the table, and a lower one cannot tilt it (lifting the rim of a
+    0.45-0.6 kg plate about its foot takes about 2 N). ``lead`` [m] moves the TCP from the balanced
+    position towards the upper contact (negative: the lower). Replaying the best 3 grasps on 2 bases
+    each of the 8 flat-plate scenes of the goal benchmark, both jaws touched in 47 of 47 tries with
+    lead 0, 41 of 46 with +0.5 mm and 39 of 46 with -0.5 mm (IK residuals at the grasp up to 0.9 mm).
 
     Args:
         target: the plate.
