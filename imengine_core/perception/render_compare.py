@@ -298,8 +298,8 @@ class HypothesisRenderer:
         scaled by ``s`` about its origin with its camera-frame translation scaled by ``s`` projects
         to the same image (silhouette, texture) with depths times ``s``: silhouette and texture fit
         only the ratio of size to distance, the depth fixes the distance. Of ``scales`` the one
-        whose scaled depth (``expected_depth``) agrees with the goal depth on most overlap pixels
-        is kept (ties: the one nearest 1).
+        whose scaled depth (``expected_depth``) has the least truncated mean absolute difference
+        (``depth_tolerance``) from the goal depth on the overlap pixels is kept.
 
         Args:
             T_wo: ``(4, 4)`` pose of the unscaled mesh (the silhouette and texture fit).
@@ -315,13 +315,12 @@ class HypothesisRenderer:
         if ov.sum() <= 10:
             return T.copy(), 1.0, 0.0
         scales = np.asarray(scales, float)
-        agree = np.array([(np.abs(self.expected_depth(s * d_r, seen)[ov] - self.depth[ov]) < self.depth_tolerance).mean()
-                          for s in scales])
-        best = np.flatnonzero(agree >= agree.max() - 1e-9)
-        k = int(best[np.argmin(np.abs(scales[best] - 1.0))])
+        res = [np.abs(self.expected_depth(s * d_r, seen)[ov] - self.depth[ov]) for s in scales]
+        cost = np.array([np.minimum(r, self.depth_tolerance).mean() for r in res])
+        k = int(np.argmin(cost))
         T_co = self.camera.T_cw @ T
         T_co[:3, 3] *= scales[k]
-        return self.camera.T_wc @ T_co, float(scales[k]), float(agree[k])
+        return self.camera.T_wc @ T_co, float(scales[k]), float((res[k] < self.depth_tolerance).mean())
 
     def seen_mask(self, d_r: np.ndarray, m_r: np.ndarray, tolerance: float | None = None) -> np.ndarray:
         """``(h, w)`` bool: rendered target pixels in front of the static scene (all of ``m_r`` without ``scene_depth``)."""
