@@ -246,3 +246,45 @@ def test_replanning_the_place_keeps_the_pick_and_uses_the_in_hand_pose(arm):
     dp, dr = pose_errors(T_rel, T_GOAL @ T_meas)
     assert dp <= PlanSettings().insert_pos_tol and dr <= PlanSettings().insert_rot_tol_deg
     assert pose_errors(plan.T_wg[plan.release_index], T_GOAL @ T_meas)[0] > 0.002
+
+
+def _weld_sag(arm, solref, seconds=0.5):
+    """Drift [m] of the object held 12 cm out from link7 by the grasp weld while the arm holds still."""
+    import mujoco
+
+    from imengine_core.geometry.se3 import inv_T
+    from imengine_core.trajectory.replay import _set_weld
+
+    m = arm.model
+    saved = m.eq_solref[arm.weld].copy()
+    m.eq_solref[arm.weld] = solref
+    try:
+        d = mujoco.MjData(m)
+        set_arm(arm, d, arm.robot.home, arm.robot.gripper_open)
+        b7 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "robot/link7")
+        bid = arm.scene.body_id("target")
+        T7 = make_T(d.xmat[b7].reshape(3, 3), d.xpos[b7])
+        qadr = m.jnt_qposadr[m.body_jntadr[bid]]
+        d.qpos[qadr:qadr + 3] = (T7 @ make_T(t=[0.12, 0.0, 0.2]))[:3, 3]  # clear of the gripper
+        d.qpos[qadr + 3:qadr + 7] = [1.0, 0.0, 0.0, 0.0]
+        mujoco.mj_forward(m, d)
+
+        def rel():
+            return inv_T(make_T(d.xmat[b7].reshape(3, 3), d.xpos[b7])) @ make_T(d.xmat[bid].reshape(3, 3), d.xpos[bid])
+
+        _set_weld(arm, d, bid)
+        T0 = rel()
+        while d.time < seconds:
+            mujoco.mj_step(m, d)
+        return pose_errors(rel(), T0)[0]
+    finally:
+        m.eq_solref[arm.weld] = saved
+
+
+def test_grasp_weld_holds_the_object_firmly(arm):
+    from imengine_core.trajectory.arm import WELD_SOLREF
+
+    np.testing.assert_allclose(arm.model.eq_solref[arm.weld], WELD_SOLREF)
+    # Under its own weight the 100 g box sags 0.37 mm on MuJoCo's default weld, 20 times less on the grasp weld.
+    assert _weld_sag(arm, [0.02, 1.0]) > 0.0002
+    assert _weld_sag(arm, WELD_SOLREF) < 0.00005

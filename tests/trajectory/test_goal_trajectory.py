@@ -52,3 +52,31 @@ def test_mug_is_held_by_its_cup_and_hung_on_the_tree():
     assert any("clearance_mm" in t for t in r.tries)
     arm_tries = [t for t in r.tries if t.get("step") in ("replay", "replan")]
     assert arm_tries and arm_tries[-1]["part"] == "cup_rim"
+
+
+def test_held_gripper_path_keeps_object_and_gripper_clear(cache_dir):
+    from imengine_core.assets.registry import build_asset
+    from imengine_core.geometry.se3 import make_T, rot_x
+    from imengine_core.sim.scene import SceneLayout, SceneObject
+    from imengine_core.trajectory.escape import path_collision_free, scene_with_held_gripper
+    from imengine_core.trajectory.goal_trajectory import held_gripper_path
+    from imengine_core.trajectory.grasp_pose import GripperProxy
+    from tests.trajectory.peg_socket import GOAL, PEG, SOCKET
+
+    layout = SceneLayout([
+        SceneObject("anchor", build_asset(SOCKET, {}, cache_dir), make_T(), fixed=True),
+        SceneObject("target", build_asset(PEG, {}, cache_dir), make_T(t=[0.3, 0, 0])),
+    ])
+    # Grasped from above by the peg's top, the pads 6 mm above the socket's rim at the goal.
+    T_og = make_T(rot_x(np.pi), [0.0, 0.0, 0.085])
+    opening = 0.046
+    path = held_gripper_path(layout, GOAL, T_og, opening)
+    assert path is not None
+    np.testing.assert_allclose(path[-1], GOAL)
+    pr = GripperProxy()
+    held = scene_with_held_gripper(layout, T_og, pr.boxes(opening), "target",
+                                   (pr.wrist_radius, pr.wrist_length / 2,
+                                    pr.palm_z - pr.palm_half[2] - pr.wrist_length / 2))
+    assert path_collision_free(held, "target", path)
+    # Out of a socket the only way is up.
+    assert path[0][2, 3] > GOAL[2, 3] + 0.06
