@@ -29,7 +29,7 @@ import numpy as np
 from mujoco import rollout
 from scipy.spatial.transform import Rotation
 
-from ..geometry.se3 import make_T, pose_error, quat_wxyz_from_R, R_from_quat_wxyz
+from ..geometry.se3 import make_T, pose_error, R_from_quat_wxyz
 from ..sim.contacts import max_penetration, touching
 from ..sim.scene import SimScene
 

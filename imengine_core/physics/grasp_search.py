@@ -23,7 +23,8 @@ Rollout of one candidate:
 4. ``L = C ∧ z_lift ≥ lift_min`` (0.15 m) both at the end of the lift and after a
    ``hold_s`` hold with the object's vertical speed under ``held_speed`` (a thrown
    object does not count); ``K``: thumb, index and middle fingertips
-   touch the object (contact distance ≤ ``contact_dist``) at the end of the lift.
+   touch the object (a contact, or a fingertip geom within ``contact_dist`` = 2 mm of it by
+   ``mj_geomDistance``: a soft fingertip pad resting on the surface) at the end of the lift.
 
 Reward (exactly the appendix):
 ``R = 0.30 C + 0.20 L + λ_per (0.10 r_2D + 0.02 r_ori + 0.02 r_pos + 0.10 r_dof + 0.10 r_3D) + w_c r_c``
@@ -67,6 +68,7 @@ from ..geometry.se3 import inv_T, make_T, rotation_angle
 from ..sim.scene import SceneLayout, SceneObject, Table, build_spec
 from ..trajectory.retarget import TIP_IDX, RetargetResult, fingertip_ik
 from ..trajectory.shadow_hand import ShadowHand, set_wrist
+from .pregrasp_ik import pregrasp_ik
 
 HAND_PREFIX = "hand/"
 OBJECT_NAME = "object"
@@ -101,7 +103,7 @@ class GraspSearchConfig:
     waypoint_s: float = 0.06
     lift_min: float = 0.15
     held_speed: float = 0.05
-    contact_dist: float = 0.004
+    contact_dist: float = 0.002
     penetration_tol: float = 0.002
     lambda_per: float = 0.5
     w_c: float = 0.20
@@ -259,6 +261,9 @@ class GraspSimulator:
         self.geom_tip = np.array([tip_bodies.index(m.geom_bodyid[g]) if m.geom_bodyid[g] in tip_bodies else -1
                                   for g in range(m.ngeom)])
         self.tip_site = np.array([m.site(f"{p}kp{i:02d}").id for i in TIP_IDX])
+        collides = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        self._tip_geoms = np.flatnonzero((self.geom_tip >= 0) & collides)
+        self._object_geoms = np.flatnonzero(self.geom_object & collides)
         self._local = threading.local()
 
     def teleport(self, d: mujoco.MjData, T_w_root: np.ndarray) -> None:
@@ -305,7 +310,30 @@ class GraspSimulator:
                 worst = max(worst, -c.dist)
         return worst
 
+    def _near_tips(self, d: mujoco.MjData, tol: float) -> dict[int, list[np.ndarray]]:
+        """Fingertip ``f -> [points]``: fingertip geoms within ``tol`` [m] of the object.
+
+        MuJoCo lists a contact only once two geoms are closer than their margin (0 to 0.5 mm
+        here), so a fingertip resting 1 mm from the object is in no contact; its distance comes
+        from ``mj_geomDistance`` instead (the model's margins are left alone: widening them
+        changes the contact set the solver sees). The point is the middle of the closest pair.
+        """
+        out: dict[int, list[np.ndarray]] = {}
+        fromto = np.zeros(6)
+        for g in self._tip_geoms:
+            for go in self._object_geoms:
+                # ``distmax`` is returned for pairs farther than it: ask a little beyond ``tol``.
+                dist = mujoco.mj_geomDistance(self.model, d, int(g), int(go), tol + 1e-4, fromto)
+                if dist <= tol:
+                    out.setdefault(int(self.geom_tip[g]), []).append(0.5 * (fromto[:3] + fromto[3:]))
+        return out
+
     def _contacts(self, d: mujoco.MjData, tol: float):
+        """Hand-object contact points ``(N, 3)``, their fingers ``(N,)`` and fingertip ``f -> [points]``.
+
+        Fingertips within ``tol`` of the object without a listed contact add their closest point
+        (``_near_tips``).
+        """
         pts, fing, tip_pts = [], [], {}
         for c in d.contact[:d.ncon]:
             g1, g2 = c.geom1, c.geom2
@@ -317,6 +345,11 @@ class GraspSimulator:
             fing.append(self.geom_finger[g1])
             if self.geom_tip[g1] >= 0:
                 tip_pts.setdefault(int(self.geom_tip[g1]), []).append(c.pos.copy())
+        for f, near in self._near_tips(d, tol).items():
+            if f not in tip_pts:
+                tip_pts[f] = near
+                pts += near
+                fing += [f] * len(near)
         return np.array(pts).reshape(-1, 3), np.array(fing, dtype=int), tip_pts
 
     def _run(self, d: mujoco.MjData, seconds: float, ctrl_fn=None, mocap_fn=None) -> None:
@@ -551,7 +584,7 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
         ``(T_wr_pre, q_pre)``: the first collision-free pre-grasp, or the last one tried.
     """
     h = sim.hand
-    m, d = sim.model, sim._data()
+    d = sim._data()
     T = np.array(T_wr, dtype=float)
     q = h.couple(q)
     THUMB_CURL = _thumb_curl_joints(h)
@@ -586,9 +619,11 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
     """Search mean from the retarget.
 
     With predicted contacts and their normals (``GraspTarget.contact_normals_w``), each
-    finger is placed and closed onto its own contact point: the pre-grasp joints put the
-    fingertips ``pre_gap`` [m] outside their contacts along the surface normals at the
-    retargeted wrist (``fingertip_ik``), made collision-free (``collision_free_pregrasp``;
+    finger is placed and closed onto its own contact point: the wrist pose and pre-grasp joints
+    put the fingertips ``pre_gap`` [m] outside their contacts along the surface normals while
+    keeping every hand link out of the object, the table and the other fingers
+    (``pregrasp_ik``: the wrist moves away from the retarget where the larger robot hand does
+    not fit), then whatever still penetrates is opened (``collision_free_pregrasp``;
     a penetrating thumb opens its two curl joints before its base, so it keeps its opposition,
     a thumb touching another finger is left as it is; a finger in the table opens rather than
     tilting the hand) and opened by ``pre_open`` [rad]
@@ -605,11 +640,9 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
         c = np.asarray(target.contacts_w, float)
         n = np.asarray(target.contact_normals_w, float)
         w = np.asarray(cfg.tip_weights, float)
-        T_pre, q_pre = ret.T_wr, ret.q
-        for _ in range(2):  # a wrist the pre-grasp moved (tilted off the table) gets its fingers re-aimed
-            q_open = fingertip_ik(h, T_pre, c + cfg.pre_gap * n, q_pre, tip_weights=w)
-            T_pre, q_pre = collision_free_pregrasp(sim, T_pre, q_open, cfg.penetration_tol,
-                                                   thumb_in_fingers=False, fingers_in_table=True)
+        pre = pregrasp_ik(sim, ret.T_wr, ret.q, c + cfg.pre_gap * n, w)
+        T_pre, q_pre = collision_free_pregrasp(sim, pre.T_wr, pre.q, cfg.penetration_tol,
+                                               thumb_in_fingers=False, fingers_in_table=True)
         # Clearance: open the flexion joints by ``pre_open`` more (the thumb's outer two only), so
         # that the search's perturbations of the mean do not start in collision; the guarded
         # closing closes them again until the tips touch.

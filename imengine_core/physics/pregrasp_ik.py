@@ -1,0 +1,136 @@
+"""Collision-aware pre-grasp: wrist pose and finger joints that put the fingertips on their
+targets without the hand's links inside the object, the table or each other.
+
+The retargeted human grasp gives a wrist pose and fingertip targets, but the ShadowHand is
+larger than the hand it is retargeted from: with the fingertips on their targets, a base link
+often sits inside the object (the thumb's proximal phalanx under a drill's motor housing, the
+palm in a wine glass's stem). Fingertip IK at a fixed wrist cannot fix that, and opening the
+finger that penetrates throws its tip far from its contact. Here the wrist moves too:
+``scipy.optimize.least_squares`` over ``[δp (3), δr (3), q_free]`` on
+
+- the weighted fingertip errors to the targets (``tip_scale`` [m] per unit residual),
+- per hand body, the deepest intrusion closer than ``clearance`` [m] to the object, the table
+  or another finger (MuJoCo's contacts, on a copy of the model whose hand geoms have their
+  margin raised to ``clearance`` so that near pairs are listed; ``pen_scale`` [m] per unit residual, so 1 mm of penetration costs as much as
+  ``tip_scale / pen_scale`` mm of fingertip error),
+- a weak pull towards the initial wrist pose and joints.
+
+Penetration depth is piecewise smooth in the variables; the Jacobian is by finite differences
+(``diff_step``) over one ``mj_forward`` per evaluation.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:  # grasp_search builds its initial mean with this solve
+    from .grasp_search import GraspSimulator
+
+
+@dataclass(frozen=True)
+class PregraspIKSettings:
+    """Scales [m, rad] and limits of the solve."""
+
+    clearance: float = 0.001
+    tip_scale: float = 0.01
+    pen_scale: float = 0.0005
+    reg_pos: float = 0.05
+    reg_rot: float = 0.5
+    reg_q: float = 2.0
+    max_shift: float = 0.04
+    max_turn: float = 0.5
+    diff_step: float = 1e-3
+    max_nfev: int = 40
+
+
+@dataclass
+class PregraspIKResult:
+    """Solved wrist pose ``T_wr``, joints ``q`` [rad], fingertip errors [m] and deepest intrusion [m]."""
+
+    T_wr: np.ndarray
+    q: np.ndarray
+    tip_errors: np.ndarray
+    max_penetration: float
+    nfev: int
+
+
+def _compose(T0: np.ndarray, x6: np.ndarray) -> np.ndarray:
+    T = T0.copy()
+    T[:3, :3] = Rotation.from_rotvec(x6[3:6]).as_matrix() @ T0[:3, :3]
+    T[:3, 3] = T0[:3, 3] + x6[:3]
+    return T
+
+
+def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w: np.ndarray,
+                tip_weights: np.ndarray, settings: PregraspIKSettings = PregraspIKSettings()) -> PregraspIKResult:
+    """Wrist pose and joints with the fingertips at ``tips_w (5, 3)`` [m] and the hand clear.
+
+    Args:
+        sim: the simulator (object, table and hand); its model is not changed.
+        T_wr0: ``(4, 4)`` initial wrist (palm) pose.
+        q0: ``(nq,)`` initial joints [rad].
+        tips_w: fingertip targets, thumb..little.
+        tip_weights: ``(5,)`` weights of the fingertip errors.
+        settings: scales and limits.
+
+    Returns:
+        ``PregraspIKResult`` (tendon-coupled joints follow their source).
+    """
+    h, st = sim.hand, settings
+    m = copy.copy(sim.model)  # a private copy: margins widened so that near pairs are listed
+    g = sim.geom_hand & ((m.geom_contype != 0) | (m.geom_conaffinity != 0))
+    m.geom_margin[g] = np.maximum(m.geom_margin[g], st.clearance)
+    d = mujoco.MjData(m)
+    free = ~h.coupled
+    nf = int(free.sum())
+    q0 = h.couple(q0)
+    w = np.sqrt(np.asarray(tip_weights, float))[:, None]
+    hand_body = np.unique(m.geom_bodyid[sim.geom_hand])
+    body_slot = -np.ones(m.nbody, int)
+    body_slot[hand_body] = np.arange(len(hand_body))
+    tips_w = np.asarray(tips_w, float)
+
+    def state(x):
+        T = _compose(T_wr0, x[:6])
+        q = q0.copy()
+        q[free] = x[6:]
+        return T, h.couple(q)
+
+    def residual(x):
+        T, q = state(x)
+        mujoco.mj_resetData(m, d)
+        sim.teleport(d, h.T_w_root(T))
+        d.qpos[sim.q_adr] = q
+        mujoco.mj_forward(m, d)
+        intr = np.zeros(len(hand_body))
+        for c in d.contact[:d.ncon]:
+            depth = st.clearance - c.dist
+            if depth <= 0.0:
+                continue
+            for g in (c.geom1, c.geom2):
+                if sim.geom_hand[g]:
+                    k = body_slot[m.geom_bodyid[g]]
+                    intr[k] = max(intr[k], depth)
+        tips = d.site_xpos[sim.tip_site]
+        return np.concatenate([((tips - tips_w) * w).ravel() / st.tip_scale, intr / st.pen_scale,
+                               x[:3] / st.reg_pos, x[3:6] / st.reg_rot, (x[6:] - q0[free]) / st.reg_q])
+
+    lo = np.concatenate([np.full(3, -st.max_shift), np.full(3, -st.max_turn), h.q_lower[free]])
+    hi = np.concatenate([np.full(3, st.max_shift), np.full(3, st.max_turn), h.q_upper[free]])
+    span = hi - lo
+    x0 = np.concatenate([np.zeros(6), np.clip(q0[free], h.q_lower[free] + 0.02 * span[6:],
+                                               h.q_upper[free] - 0.02 * span[6:])])
+    sol = least_squares(residual, x0, bounds=(lo, hi), diff_step=st.diff_step, max_nfev=st.max_nfev,
+                        x_scale=np.concatenate([np.full(3, 0.01), np.full(3, 0.1), np.full(nf, 0.1)]))
+    T, q = state(sol.x)
+    r = residual(sol.x)
+    tip_err = np.linalg.norm((r[:15].reshape(5, 3) / w) * st.tip_scale, axis=1)
+    pen = float(max(0.0, (r[15:15 + len(hand_body)] * st.pen_scale).max(initial=0.0) - st.clearance))
+    return PregraspIKResult(T, q, tip_err, pen, int(sol.nfev))

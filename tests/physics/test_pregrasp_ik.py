@@ -1,0 +1,70 @@
+import numpy as np
+import mujoco
+import pytest
+
+import imengine_core  # noqa: F401
+import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
+from imengine_core.assets.registry import build_asset
+from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, collision_free_pregrasp,
+                                                pregrasp_penetration)
+from imengine_core.physics.pregrasp_ik import pregrasp_ik
+from imengine_core.trajectory.retarget import TIP_IDX
+from imengine_core.trajectory.shadow_hand import load_shadow_hand
+
+from .test_grasp_search import side_grasp
+
+
+@pytest.fixture(scope="module")
+def setup(cache_dir):
+    hand = load_shadow_hand()
+    return hand, GraspSimulator(hand, build_asset("spray_bottle", None, cache_dir))
+
+
+def test_palm_inside_the_object_is_moved_out_with_fingertips_kept_near_their_targets(setup):
+    hand, sim = setup
+    cfg = GraspSearchConfig()
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033, gap=0.004)
+    T, q = collision_free_pregrasp(sim, T, hand.couple(q + 0.2 * hand.closing_dir), cfg.penetration_tol)
+    assert pregrasp_penetration(sim, T, q) <= cfg.penetration_tol
+    tips = hand.keypoints_w(T, q)[list(TIP_IDX)]  # fingertip targets of a clear grasp
+    T_in = T.copy()
+    T_in[:3, 3] -= 0.012 * T[:3, 1]  # the palm pushed 12 mm towards the bottle
+    assert pregrasp_penetration(sim, T_in, q) > 0.005
+    margins = sim.model.geom_margin.copy()
+    r = pregrasp_ik(sim, T_in, q, tips, np.array(cfg.tip_weights))
+    assert pregrasp_penetration(sim, r.T_wr, r.q) <= cfg.penetration_tol
+    assert r.max_penetration <= cfg.penetration_tol
+    # The wrist went back out (along +y, the palm normal) instead of the fingers opening away.
+    assert (r.T_wr[:3, 3] - T_in[:3, 3]) @ T[:3, 1] > 0.005
+    assert np.all(r.tip_errors < 0.01)  # the fingertips still at their targets
+    assert np.array_equal(sim.model.geom_margin, margins)  # the simulator's model is untouched
+
+
+def test_fingertip_resting_within_tolerance_counts_as_touching(setup):
+    hand, sim = setup
+    cfg = GraspSearchConfig()
+    d = sim._data()
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033, gap=0.004)
+    pregrasp_penetration(sim, T, q)
+    g_obj = sim._object_geoms
+    tip = [g for g in sim._tip_geoms if sim.geom_tip[g] == 1][0]  # the index fingertip
+    fromto = np.zeros(6)
+
+    def gap_of(T_):
+        pregrasp_penetration(sim, T_, q)
+        dist = [mujoco.mj_geomDistance(sim.model, d, int(tip), int(g), 0.2, fromto) for g in g_obj]
+        k = int(np.argmin(dist))
+        mujoco.mj_geomDistance(sim.model, d, int(tip), int(g_obj[k]), 0.2, fromto)
+        return dist[k], fromto[3:] - fromto[:3]
+
+    # Translate the hand towards the bottle until the index fingertip is 1 mm from it.
+    gap, v = gap_of(T)
+    T_ = T.copy()
+    T_[:3, 3] += (gap - 0.001) * v / np.linalg.norm(v)
+    gap, _ = gap_of(T_)
+    assert 0.0005 < gap < 0.0015
+    assert not any(sim.geom_tip[c.geom1] == 1 or sim.geom_tip[c.geom2] == 1 for c in d.contact[:d.ncon])
+    _, _, near = sim._contacts(d, cfg.contact_dist)
+    assert 1 in near
+    _, _, strict = sim._contacts(d, 0.0005)
+    assert 1 not in strict
