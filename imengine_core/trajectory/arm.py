@@ -442,6 +442,8 @@ class PlanSettings:
         insert_pos_tol: IK position tolerance accepted along the insertion path and at the goal when the
             iteration stalls short of ``ik.pos_tol`` (e.g. at the fingers' collision limit) [m].
         insert_rot_tol_deg: the same for rotation [deg].
+        grasp_postures: distinct arm configurations at the grasp tried for the pick (approach, lift and the
+            free segments) before the plan fails.
         ik: IK settings.
     """
 
@@ -461,6 +463,7 @@ class PlanSettings:
     free_rot_tol_deg: float = 10.0
     insert_pos_tol: float = 0.003
     insert_rot_tol_deg: float = 2.0
+    grasp_postures: int = 3
     ik: IKSettings = field(default_factory=IKSettings)
 
 
@@ -810,33 +813,52 @@ def plan_pick_and_place(
     T_grasp = T_wo_start @ T_og_pick
     T_pre = T_grasp @ make_T(t=[0, 0, -st.pregrasp])
     T_lift = make_T(t=[0, 0, st.lift]) @ T_grasp
-    r_grasp = _solve_any(ik, T_grasp, ik_seeds(arm, T_grasp, [ins_r[0].q]), None, None, *tight)
-    if not r_grasp.ok:
-        return fail("approach", f"grasp: {r_grasp.reason}")
-    app_T = _interp(T_grasp, T_pre, st.step, st.step_rot_deg)
-    app_back, why = _chain(ik, r_grasp.q, app_T, tight)
-    if why:
-        return fail("approach", why)
-    lift_T = _interp(T_grasp, T_lift, st.step, st.step_rot_deg)
-    lift_r, why = _chain(ik, r_grasp.q, lift_T, tight)
-    if why:
-        return fail("lift", why)
-    secs = (time.perf_counter() - t) / max(1, len(ins_r) + len(ret_r) + len(app_back) + len(lift_r) + 2)
-
-    # 3. free segments
     z_over = over_the_top_height(arm, insertion[0], T_og, target, st.carry_clearance)
-    q_pre = app_back[-1].q if app_back else r_grasp.q
-    to_pre, why = _free_path(ik, check, fk, q0, q_pre, None,
-                             _over_heights(max(z_over, st.hover_z), fk(q0)[2, 3], fk(q_pre)[2, 3],
-                                           clearance=st.carry_clearance), st)
-    if why:
-        return fail("pregrasp", why)
-    q_lift = lift_r[-1].q if lift_r else r_grasp.q
-    carry, why = _free_path(ik, check, fk, q_lift, ins_r[0].q, T_og,
-                            _over_heights(z_over, fk(q_lift)[2, 3], fk(ins_r[0].q)[2, 3],
-                                          clearance=st.carry_clearance), st)
-    if why:
-        return fail("carry", why)
+    # Grasp postures (from the insertion start's configuration and ``ik_seeds``) are tried in turn until
+    # the approach, lift and both free segments are solved from one: the first posture that reaches the
+    # grasp used to be the only one, and with another insertion path (``held_gripper_path``) the elbow it
+    # gives met the table on the approach (wine2-3) or had no way over the top from home (scissor-0).
+    pick_fail, tried, picked = "", [], False
+    for seed in ik_seeds(arm, T_grasp, [ins_r[0].q]):
+        if len(tried) >= st.grasp_postures:
+            break
+        r_grasp = ik.solve(T_grasp, seed, *tight)
+        if not r_grasp.ok:
+            pick_fail = pick_fail or f"(approach): grasp: {r_grasp.reason}"
+            continue
+        if any(np.abs(r_grasp.q - q).max() < 0.05 for q in tried):
+            continue
+        tried.append(r_grasp.q)
+        app_T = _interp(T_grasp, T_pre, st.step, st.step_rot_deg)
+        app_back, why = _chain(ik, r_grasp.q, app_T, tight)
+        if why:
+            pick_fail = pick_fail or f"(approach): {why}"
+            continue
+        lift_T = _interp(T_grasp, T_lift, st.step, st.step_rot_deg)
+        lift_r, why = _chain(ik, r_grasp.q, lift_T, tight)
+        if why:
+            pick_fail = pick_fail or f"(lift): {why}"
+            continue
+        # 3. free segments
+        q_pre = app_back[-1].q if app_back else r_grasp.q
+        to_pre, why = _free_path(ik, check, fk, q0, q_pre, None,
+                                 _over_heights(max(z_over, st.hover_z), fk(q0)[2, 3], fk(q_pre)[2, 3],
+                                               clearance=st.carry_clearance), st)
+        if why:
+            pick_fail = pick_fail or f"(pregrasp): {why}"
+            continue
+        q_lift = lift_r[-1].q if lift_r else r_grasp.q
+        carry, why = _free_path(ik, check, fk, q_lift, ins_r[0].q, T_og,
+                                _over_heights(z_over, fk(q_lift)[2, 3], fk(ins_r[0].q)[2, 3],
+                                              clearance=st.carry_clearance), st)
+        if why:
+            pick_fail = pick_fail or f"(carry): {why}"
+            continue
+        picked = True
+        break
+    if not picked:
+        return _plan_from(wps, q0, T_home, robot, st, grasp_width, f"IK failed {pick_fail or '(approach): no seed'}")
+    secs = (time.perf_counter() - t) / max(1, len(ins_r) + len(ret_r) + len(app_back) + len(lift_r) + 2)
 
     def add(qs, phase, results=None):
         for i, q in enumerate(qs):

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..geometry.se3 import R_from_quat_wxyz, inv_T, make_T
+from ..geometry.se3 import R_from_quat_wxyz, inv_T, make_T, transform_points
 from ..sim.scene import SceneLayout, compile_scene
 from .arm import (
     PHASES,
@@ -175,10 +175,24 @@ def escape_and_insert(
     return first[0], first[1], tries
 
 
+def gripper_clear_of_wall(layout: SceneLayout, T_wg: np.ndarray, opening: float, margin: float = 0.002,
+                          proxy: GripperProxy | None = None) -> bool:
+    """Whether the gripper proxy (jaws ``opening`` [m] apart) at TCP pose ``T_wg`` stays ``margin`` [m] in
+    front of the scene's wall (always, without a wall).
+
+    ``sample_grasps`` checks the proxy against the table and the anchor but not the wall, so on the hanger
+    scenes most of its grasps hold the wire from behind, the palm and wrist inside the wall at the goal.
+    """
+    if layout.wall is None:
+        return True
+    proxy = proxy or GripperProxy()
+    return bool(transform_points(T_wg, proxy.points(opening))[:, 0].min() >= layout.wall.x + margin)
+
+
 def held_gripper_path(
     layout: SceneLayout, T_goal: np.ndarray, T_og: np.ndarray, opening: float,
     settings: GoalTrajectorySettings = GoalTrajectorySettings(), target: str = "target", anchor: str = "anchor",
-    proxy: GripperProxy = GripperProxy(),
+    proxy: GripperProxy | None = None,
 ) -> np.ndarray | None:
     """``(K, 4, 4)`` insertion path (free space -> ``T_goal``) of the object together with the gripper that
     holds it at ``T_og`` (jaws ``opening`` [m] apart, as in the IK's collision model), or ``None`` when no
@@ -188,6 +202,7 @@ def held_gripper_path(
     object (``scene_with_held_gripper``), so the path keeps the gripper, not only the object, off the
     anchor, table and wall.
     """
+    proxy = proxy or GripperProxy()
     wrist = (proxy.wrist_radius, proxy.wrist_length / 2,
              proxy.palm_z - proxy.palm_half[2] - proxy.wrist_length / 2)
     scene = scene_with_held_gripper(layout, T_og, proxy.boxes(opening), target, wrist)
@@ -195,7 +210,8 @@ def held_gripper_path(
     anc = {o.name: o for o in layout.objects}[anchor]
     centre = anc.T_wo[:3, :3] @ anc.asset.bounds.mean(axis=0) + anc.T_wo[:3, 3]
     away = (T_goal @ T_og)[:3, 3] - centre
-    directed = dict(direction=tuple(away / max(np.linalg.norm(away), 1e-9)), w_direction=settings.held_direction_weight)
+    directed = {"direction": tuple(away / max(np.linalg.norm(away), 1e-9)),
+                "w_direction": settings.held_direction_weight}
     for extra in (directed, {}):
         for seed in settings.escape_seeds:
             for c in settings.escape_clearances:
@@ -259,9 +275,14 @@ def plan_arm_trajectory(
     t = time.perf_counter()
     robot = load_xarm7()
     grasps = sample_grasps(objs[target].asset, T_start, T_goal, objs[anchor].asset, objs[anchor].T_wo)
+    n_sampled = len(grasps)
+    grasps = [g for g in grasps if gripper_clear_of_wall(
+        layout, T_goal @ g.T_og, min(robot.stroke, g.width + g.open_margin))]
     sec["grasp"] = time.perf_counter() - t
     if not grasps:
-        return GoalTrajectory(False, "grasp", "no collision-free parallel-jaw grasp on the target", path, seconds=sec)
+        why = (f"all {n_sampled} parallel-jaw grasps put the gripper inside the wall at the goal" if n_sampled
+               else "no collision-free parallel-jaw grasp on the target")
+        return GoalTrajectory(False, "grasp", why, path, seconds=sec)
     reasons: list[str] = []
     tries: list[dict] = []
     failed_step = "ik"

@@ -187,7 +187,12 @@ def test_midpoint_bases_face_the_points_to_reach(arm):
 
 
 def test_grasp_bases_reach_every_pose_and_stand_clear(arm):
-    from imengine_core.trajectory.arm import COMFORT_REACH, SHOULDER_Z, TCP_OFFSET, grasp_base_poses
+    from imengine_core.trajectory.arm import (
+        COMFORT_REACH,
+        SHOULDER_Z,
+        TCP_OFFSET,
+        grasp_base_poses,
+    )
 
     layout = arm.scene.layout
     down = np.diag([1.0, -1.0, -1.0])

@@ -6,8 +6,12 @@ import pytest
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
 from imengine_core.sim.scene import SceneLayout, SceneObject, compile_scene
+from imengine_core.trajectory.escape import (
+    EscapeSettings,
+    path_collision_free,
+    plan_escape,
+)
 from tests.trajectory.peg_socket import PEG, SOCKET
-from imengine_core.trajectory.escape import EscapeSettings, path_collision_free, plan_escape
 
 
 @pytest.fixture(scope="module")

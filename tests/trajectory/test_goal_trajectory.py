@@ -58,7 +58,10 @@ def test_held_gripper_path_keeps_object_and_gripper_clear(cache_dir):
     from imengine_core.assets.registry import build_asset
     from imengine_core.geometry.se3 import make_T, rot_x
     from imengine_core.sim.scene import SceneLayout, SceneObject
-    from imengine_core.trajectory.escape import path_collision_free, scene_with_held_gripper
+    from imengine_core.trajectory.escape import (
+        path_collision_free,
+        scene_with_held_gripper,
+    )
     from imengine_core.trajectory.goal_trajectory import held_gripper_path
     from imengine_core.trajectory.grasp_pose import GripperProxy
     from tests.trajectory.peg_socket import GOAL, PEG, SOCKET
