@@ -60,6 +60,7 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from ..assets.asset import Asset
@@ -96,6 +97,7 @@ class GraspSearchConfig:
     pre_open: float = 0.15
     seek_max: float = 1.2
     squeeze_depth: float = 0.015
+    squeeze_min: float = 0.003
     close_s: float = 0.4
     hold_s: float = 0.15
     lift_height: float = 0.2
@@ -108,6 +110,8 @@ class GraspSearchConfig:
     lambda_per: float = 0.5
     w_c: float = 0.20
     tip_weights: tuple = (3.0, 3.0, 1.0, 1.0, 1.0)
+    collision_shrink_above: float = 0.75
+    shrink_min: float = 0.125
     n_threads: int = 2
     chunk: int = 10
 
@@ -228,6 +232,7 @@ class GraspSimulator:
             timestep: physics step [s].
         """
         self.hand = hand
+        self.asset = asset
         self.T_wo0 = make_T(asset.rest_rotation, np.zeros(3)) if T_wo is None else np.asarray(T_wo, float)
         layout = SceneLayout(objects=[SceneObject(OBJECT_NAME, asset, self.T_wo0)], table=Table(), timestep=timestep)
         spec = build_spec(layout, offscreen=(64, 48))
@@ -265,6 +270,11 @@ class GraspSimulator:
         self._tip_geoms = np.flatnonzero((self.geom_tip >= 0) & collides)
         self._object_geoms = np.flatnonzero(self.geom_object & collides)
         self._local = threading.local()
+
+    def _visual_mesh(self) -> trimesh.Trimesh:
+        if getattr(self, "_mesh", None) is None:
+            self._mesh = trimesh.util.concatenate([p.mesh for p in self.asset.visual])
+        return self._mesh
 
     def teleport(self, d: mujoco.MjData, T_w_root: np.ndarray) -> None:
         """Puts the mocap target and the welded hand root at ``T_w_root`` at rest."""
@@ -615,6 +625,23 @@ def collision_free_pregrasp(sim: GraspSimulator, T_wr: np.ndarray, q: np.ndarray
     return T, q
 
 
+def inward_thickness(sim: GraspSimulator, points_w: np.ndarray, normals_w: np.ndarray) -> np.ndarray:
+    """``(N,)`` thickness [m] of the object behind each surface point, along its inward normal.
+
+    A ray from just inside the surface along ``-normal`` to where it leaves the object's visual
+    mesh (``inf`` where it never does, an open mesh).
+    """
+    mesh = sim._visual_mesh()
+    R, t = sim.T_wo0[:3, :3], sim.T_wo0[:3, 3]
+    p_o = (np.asarray(points_w, float) - t) @ R
+    d_o = -np.asarray(normals_w, float) @ R
+    out = np.full(len(p_o), np.inf)
+    locs, rays, _ = mesh.ray.intersects_location(p_o + 1e-4 * d_o, d_o, multiple_hits=False)
+    for k, loc in zip(rays, locs):
+        out[k] = np.linalg.norm(loc - p_o[k])
+    return out
+
+
 def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig) -> np.ndarray:
     """Search mean from the retarget.
 
@@ -651,7 +678,8 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
         if pregrasp_penetration(sim, T_pre, q_wide) <= cfg.penetration_tol:
             q_pre = q_wide
         q_start = np.where(h.closing_dir != 0, ret.q, q_pre)
-        q_close = fingertip_ik(h, T_pre, c - cfg.squeeze_depth * n, q_start, movable=h.closing_dir != 0,
+        depth = np.minimum(cfg.squeeze_depth, np.maximum(0.5 * inward_thickness(sim, c, n), cfg.squeeze_min))
+        q_close = fingertip_ik(h, T_pre, c - depth[:, None] * n, q_start, movable=h.closing_dir != 0,
                                tip_weights=w)
         dq = np.where(h.closing_dir != 0, q_close - q_pre, 0.0)
         dq[h.coupled] = 0.0
@@ -684,13 +712,18 @@ def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
     banked, n_col, n_lift, n_lift_nok, n = [], 0, 0, 0, 0
     mean_rewards = []
     t0 = time.perf_counter()
+    shrink = 1.0
     for it in range(cfg.n_iters):
-        sig = sig0 * cfg.anneal ** it
+        sig = sig0 * cfg.anneal ** it * shrink
         X = mean + rng.normal(size=(cfg.n_envs, mean.size)) * sig
         X[0] = mean
         outs = sim.rollouts(X, target, cfg)
         n += len(outs)
         n_col += sum(not o.C for o in outs)
+        # Noise that puts most candidates in collision explores nothing (a thin wine-glass stem
+        # deep in the hand): halve it for the following iterations (not in the paper).
+        if sum(not o.C for o in outs) > cfg.collision_shrink_above * len(outs):
+            shrink = max(shrink * 0.5, cfg.shrink_min)
         n_lift += sum(o.L for o in outs)
         n_lift_nok += sum(o.L and not o.K for o in outs)
         banked += [o for o in outs if o.banked]

@@ -39,6 +39,7 @@ class PregraspIKSettings:
     """Scales [m, rad] and limits of the solve."""
 
     clearance: float = 0.001
+    link_clearance: float = 0.005
     tip_scale: float = 0.01
     pen_scale: float = 0.0005
     reg_pos: float = 0.05
@@ -86,7 +87,7 @@ def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w
     h, st = sim.hand, settings
     m = copy.copy(sim.model)  # a private copy: margins widened so that near pairs are listed
     g = sim.geom_hand & ((m.geom_contype != 0) | (m.geom_conaffinity != 0))
-    m.geom_margin[g] = np.maximum(m.geom_margin[g], st.clearance)
+    m.geom_margin[g] = np.maximum(m.geom_margin[g], max(st.clearance, st.link_clearance))
     d = mujoco.MjData(m)
     free = ~h.coupled
     nf = int(free.sum())
@@ -95,6 +96,10 @@ def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w
     hand_body = np.unique(m.geom_bodyid[sim.geom_hand])
     body_slot = -np.ones(m.nbody, int)
     body_slot[hand_body] = np.arange(len(hand_body))
+    tip_bodies = {int(m.geom_bodyid[g]) for g in np.flatnonzero(sim.geom_tip >= 0)}
+    # Fingertips may come close (they are to touch); the other links keep a wider berth, so that
+    # the search's perturbations of the pre-grasp do not start in collision.
+    need = np.array([st.clearance if b in tip_bodies else st.link_clearance for b in hand_body])
     tips_w = np.asarray(tips_w, float)
 
     def state(x):
@@ -111,13 +116,10 @@ def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w
         mujoco.mj_forward(m, d)
         intr = np.zeros(len(hand_body))
         for c in d.contact[:d.ncon]:
-            depth = st.clearance - c.dist
-            if depth <= 0.0:
-                continue
             for g in (c.geom1, c.geom2):
                 if sim.geom_hand[g]:
                     k = body_slot[m.geom_bodyid[g]]
-                    intr[k] = max(intr[k], depth)
+                    intr[k] = max(intr[k], need[k] - c.dist)
         tips = d.site_xpos[sim.tip_site]
         return np.concatenate([((tips - tips_w) * w).ravel() / st.tip_scale, intr / st.pen_scale,
                                x[:3] / st.reg_pos, x[3:6] / st.reg_rot, (x[6:] - q0[free]) / st.reg_q])
@@ -132,5 +134,5 @@ def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w
     T, q = state(sol.x)
     r = residual(sol.x)
     tip_err = np.linalg.norm((r[:15].reshape(5, 3) / w) * st.tip_scale, axis=1)
-    pen = float(max(0.0, (r[15:15 + len(hand_body)] * st.pen_scale).max(initial=0.0) - st.clearance))
+    pen = float(max(0.0, (r[15:15 + len(hand_body)] * st.pen_scale - need).max(initial=0.0)))
     return PregraspIKResult(T, q, tip_err, pen, int(sol.nfev))

@@ -6,7 +6,7 @@ import imengine_core  # noqa: F401
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, collision_free_pregrasp,
-                                                pregrasp_penetration)
+                                                inward_thickness, pregrasp_penetration)
 from imengine_core.physics.pregrasp_ik import pregrasp_ik
 from imengine_core.trajectory.retarget import TIP_IDX
 from imengine_core.trajectory.shadow_hand import load_shadow_hand
@@ -68,3 +68,18 @@ def test_fingertip_resting_within_tolerance_counts_as_touching(setup):
     assert 1 in near
     _, _, strict = sim._contacts(d, 0.0005)
     assert 1 not in strict
+
+
+def test_inward_thickness_is_the_chord_through_the_object(setup):
+    hand, sim = setup
+    mesh = sim._visual_mesh()
+    # Points on the bottle's side at mid height, in the world (the bottle stands at the origin).
+    lo, hi = mesh.bounds
+    z = 0.5 * (lo[2] + hi[2])
+    r = 0.5 * (hi[0] - lo[0])
+    p = np.array([[r, 0.0, z], [0.0, -r, z]]) @ sim.T_wo0[:3, :3].T + sim.T_wo0[:3, 3]
+    n = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]) @ sim.T_wo0[:3, :3].T
+    th = inward_thickness(sim, p, n)
+    assert np.allclose(th, 2 * r, atol=0.004)
+    # From outside, pointing away from the object: the ray never meets it.
+    assert np.isinf(inward_thickness(sim, p[:1] + 0.05 * n[:1], -n[:1]))[0]
