@@ -594,6 +594,7 @@ class ArmCollisionChecker:
     def __init__(self, arm: ArmScene, target: str = "target", tolerance: float = 0.002):
         m = arm.model
         self.arm, self.m, self.d, self.tol = arm, m, mujoco.MjData(m), tolerance
+        self.T_rest: np.ndarray | None = None
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(m.nbody)]
         robot_body = np.array([n.startswith(PREFIX) for n in names])
         self.is_robot = robot_body[m.geom_bodyid]
@@ -620,13 +621,22 @@ class ArmCollisionChecker:
         self.d.qpos[self.qadr:self.qadr + 3] = T_wo[:3, 3]
         self.d.qpos[self.qadr + 3:self.qadr + 7] = quat_wxyz_from_R(T_wo[:3, :3])
 
+    def rest_object(self, T_wo: np.ndarray) -> None:
+        """Places the object at ``T_wo`` (its start pose), where it is an obstacle while not held."""
+        self.T_rest = np.asarray(T_wo, float).copy()
+        self.place_object(self.T_rest)
+
     def collides(self, q: np.ndarray, T_og: np.ndarray | None = None) -> bool:
-        """Whether configuration ``q`` collides; with ``T_og`` the object is held at that grasp."""
+        """Whether configuration ``q`` collides; with ``T_og`` the object is held at that grasp, else it
+        lies at the pose given to ``rest_object`` (if any) and the robot must not touch it either."""
         d, m = self.d, self.m
         d.qpos[self.arm.qadr] = q
+        rest = T_og is None and self.T_rest is not None
         if T_og is not None:
             mujoco.mj_kinematics(m, d)
             self.place_object(self.arm.tcp_pose(d) @ np.linalg.inv(T_og))
+        elif rest:
+            self.place_object(self.T_rest)
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         if d.ncon == 0:
@@ -637,6 +647,10 @@ class ArmCollisionChecker:
         bad = robot_env
         if T_og is not None:
             bad = bad | (self.is_target[g1] & self.is_env[g2]) | (self.is_target[g2] & self.is_env[g1])
+        elif rest:
+            # On the way to the pre-grasp the arm must not sweep through the object it is about to grasp
+            # (wine2-3: the bottle was knocked over before the jaws closed).
+            bad = bad | (self.is_robot[g1] & self.is_target[g2]) | (self.is_robot[g2] & self.is_target[g1])
         return bool(np.any(deep & bad))
 
     def segment_collides(self, qa: np.ndarray, qb: np.ndarray, T_og: np.ndarray | None = None,
@@ -756,7 +770,7 @@ def plan_pick_and_place(
     # object's other faces in the replay, and it is the opening the grasp sampler kept clear of the anchor.
     ik.set_opening(min(robot.stroke, grasp_width + st.open_margin))
     check = ArmCollisionChecker(arm, target)
-    check.place_object(T_wo_start)
+    check.rest_object(T_wo_start)
     d = mujoco.MjData(arm.model)
     set_arm(arm, d, q0)
     T_home = arm.tcp_pose(d)

@@ -222,6 +222,20 @@ def test_collision_checker_sees_the_gripper_in_the_shelf(arm):
     assert chk.segment_collides(arm.robot.home, res.q)
 
 
+def test_collision_checker_sees_the_object_at_rest_until_it_is_held(arm):
+    from imengine_core.trajectory.arm import ArmCollisionChecker
+
+    chk = ArmCollisionChecker(arm)
+    ik = IKSolver(arm, IKSettings(collision=False))
+    T_in = make_T(np.diag([1.0, -1.0, -1.0]), T_START[:3, 3] + [0.0, 0.0, 0.05])  # palm in the box's top
+    res = ik.solve(T_in, arm.robot.home)
+    assert res.ok and not chk.collides(res.q)  # the object is ignored without a rest pose
+    chk.rest_object(T_START)
+    assert chk.collides(res.q)
+    assert not chk.collides(arm.robot.home)
+    assert not chk.collides(res.q, T_og=np.linalg.inv(T_START) @ T_in)  # held: it moves with the gripper
+
+
 def test_ik_moves_only_the_arm(arm):
     # The collision limit must be met by the arm joints: the fingers (and objects) stay where they are.
     ik = IKSolver(arm)
