@@ -139,7 +139,7 @@ class PoseConfig:
     rc_composite_weight: float = 2.0
     rc_depth_smoothing_px: float = 3.0
     rc_scale_range: tuple[float, float] = (0.95, 1.05)
-    rc_scale_steps: int = 21
+    rc_scale_steps: int = 81
 
 
 @dataclass
@@ -710,9 +710,10 @@ def geometric_hypotheses(
 ) -> list[tuple[float, np.ndarray, float, float, float]]:
     """Depth-geometric pose hypotheses: ICP from every Hopf rotation, scored by depth and silhouette.
 
-    For each of the grid's rotations (as object-to-camera rotations, so the grid is
-    the one the templates use) the object's camera-facing points are centred on the
-    goal cloud and registered with point-to-point ICP (Open3D); each result is
+    For each rotation of a Hopf grid (``geo_n_sphere`` x ``geo_n_inplane``, as object-to-camera
+    rotations like the templates') the object's camera-facing points are centred on the
+    goal cloud and registered with point-to-point ICP (Open3D) at the ``geo_icp_scales``
+    correspondence distances in turn; each result is
     scored by ``f_model · f_goal · exp(-rmse / d) · (1 + w · IoU_silhouette)``
     where ``f_model`` and ``f_goal`` are the fractions of visible model and goal points
     with a partner within ``d`` (half the ICP distance). This needs no texture, so it
@@ -843,18 +844,25 @@ def render_compare_search(
 
     1. *Turns* (at ``rc_search_side`` px): each of the ``rc_candidates`` best distinct
        hypotheses is turned by multiples of ``rc_step_deg`` about the ``turn_axes``,
-       re-centred on the goal cloud and scored on silhouette, depth, appearance and the
-       composite over ``s0``.
-    2. *Local refinement* of the ``rc_icp`` best distinct turns: ICP on the goal cloud, then a
+       re-centred on the goal cloud, then across the view on the observed mask
+       (``centre_on_mask``: the cloud's centroid carries the depth's bias, and a few
+       millimetres off, a right turn scores below wrong ones), and scored on silhouette,
+       depth, appearance and the composite over ``s0``.
+    2. *Local refinement* of the ``rc_icp`` best distinct turns: ICP on the goal cloud and
+       centring on the mask, then a
        coarse rotation and translation search on the render score, so that every basin
        (the true pose and its symmetric alternatives) is compared at its own optimum.
     3. *Final* (at ``rc_final_side`` px): the ``rc_final`` best are refined in translation
        (along the ray and in the image plane; thin targets' depth is biased by edge
-       bleeding) and in rotation (texture fixes the angle about a symmetry axis).
+       bleeding) and in rotation (texture fixes the angle about a symmetry axis), then
+       moved along the view to the distance the depth shows for a drawn size within
+       ``rc_scale_range`` (``fit_scale``).
 
     Deviation from the paper: the paper ranks template matches and refines one pose by
     ICP; this adds a render-and-compare stage, since with simulated depth the plain
-    ICP score cannot tell apart the shape's symmetric poses.
+    ICP score cannot tell apart the shape's symmetric poses. The paper does not fit the
+    drawn size either; the edit's few percent of scale would otherwise show as a
+    translation error along the view (about 30 mm for a hanger a metre away).
 
     Returns:
         ``(render score, T_wo, silhouette IoU)`` best first: the refined finalists, then the

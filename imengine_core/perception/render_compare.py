@@ -7,7 +7,10 @@ round the target mask) and compared with the observation on three cues:
   rendered pixel outside the observed mask only counts against the pose where the
   rendered surface lies in front of the static scene (behind the anchor the target may
   be hidden);
-* depth: fraction of the overlap whose rendered depth agrees with the aligned depth;
+* depth: fraction of the overlap whose predicted depth agrees with the aligned depth; the
+  prediction is the rendered depth, or (``depth_smoothing_px`` > 0) the rendered target laid
+  over the static scene's depth and smoothed across the discontinuities as a monocular depth
+  model smooths them (a thin wire then reads partly as the wall behind it);
 * appearance: zero-mean normalised cross-correlation of the grey levels on the overlap
   (texture tells apart poses that the geometry cannot, e.g. an object flipped about a
   geometric symmetry that its texture or a handle breaks);
@@ -20,7 +23,10 @@ round the target mask) and compared with the observation on three cues:
   their true colours against the true background.
 
 It also refines the translation of a hypothesis along the viewing ray and in the image
-plane to the silhouette, which the depth of thin objects (edge bleeding) biases.
+plane to the silhouette, which the depth of thin objects (edge bleeding) biases; centres
+coarse hypotheses on the observed mask in the image plane (``centre_on_mask``); and fits the
+distance to the depth over a small range of drawn sizes (``fit_scale``): silhouette and
+texture fix only the ratio of the target's size to its distance.
 """
 
 from __future__ import annotations
@@ -77,6 +83,8 @@ class HypothesisRenderer:
         floor_z: world height [m] of the table top, which the target cannot be below (``None``: no table).
         composite_cap: per-pixel colour difference [0-255 units, sum of channels] at which the
             composite cost saturates (robust to shadows and specular highlights).
+        depth_smoothing_px: width [full-resolution px] over which the predicted depth is smoothed
+            across depth discontinuities (``expected_depth``); 0 compares the rendered depth itself.
     """
 
     def __init__(self, asset: Asset, camera: Camera, image: np.ndarray, mask: np.ndarray, depth: np.ndarray,
@@ -126,7 +134,13 @@ class HypothesisRenderer:
     def set_resolution(self, max_side: int, blur: float = 1.0) -> None:
         """Renders and compares at most ``max_side`` [px] per crop side from now on (at most the
         constructor's ``max_side``): a coarse search can run at a low resolution, the final
-        refinement at a higher one, with one GL context."""
+        refinement at a higher one, with one GL context.
+
+        Args:
+            max_side: crop side [px].
+            blur: Gaussian sigma [crop px] of the composite comparison (and, above 1, of the
+                grey levels of the NCC).
+        """
         w0, h0 = self.x1 - self.x0, self.y1 - self.y0
         # Large crops are rendered and compared at a reduced scale (cost grows with the pixel count).
         self.scale = min(1.0, max_side / max(w0, h0))
