@@ -132,13 +132,18 @@ GRASP_SPECS: dict[str, GraspSpec] = {
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(35.0, 45.0, 20.0)),
         palm_shift=(-0.02, -0.022), standoffs=(0.004, 0.010, 0.018),
     ),
-    # Fingers round the upper body, thumb opposite, index over the top on the pump button.
+    # Fingers round the upper body, thumb opposite, index over the top on the pump button. The
+    # hand is tilted 50 deg (fingers rising towards the pump, the wrist extended as a person's
+    # is): with the fingers horizontal the index (abduction within 20 deg) reaches the button
+    # only with the whole hand raised to the shoulder, where the middle and ring fingers curl in
+    # the air beside the collar, 5-10 mm off the bottle; tilted, the palm lies on the upper
+    # body, the middle, ring and little fingers wrap it and the index rises to the button.
     "spray_bottle": GraspSpec(
-        "body_center", "up", None, 0.0,
+        "body_center", "up", None, 50.0,
         (FingerTarget("index", "pump_button", "button_center"), FingerTarget("middle", "body"),
          FingerTarget("ring", "body"), FingerTarget("thumb", "body")),
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(20.0, 30.0, 20.0)),
-        approach_jitter_deg=20.0, palm_shift=(0.0, 0.055), standoffs=(0.010, 0.004),
+        approach_jitter_deg=20.0, palm_shift=(0.0, 0.025), standoffs=(0.010, 0.004),
     ),
     # Pinch round the stem just below the bowl: index and middle on one side, thumb on the
     # other, the ring finger lower on the stem; the fingers horizontal, the glass upright.
@@ -190,6 +195,7 @@ class GraspFit:
     cost: float
     starts: int = 1
     bearing_errors: dict = dataclasses.field(default_factory=dict)
+    surface_gaps: dict = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -238,7 +244,9 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
         max_starts: limit on the starts tried (default: all of the spec's standoffs).
 
     Returns:
-        The fit; ``penetration`` is the max depth [m] of hand surface vertices inside the object.
+        The fit; ``penetration`` is the max depth [m] of hand surface vertices inside the object;
+        ``surface_gaps`` the targeted pads' signed distances [m] to the object's surface (a
+        region is a box, so a pad on a round body's region may still be off its surface).
     """
     if category not in GRASP_SPECS:
         raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
@@ -319,8 +327,9 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
         penetration = float(max(0.0, -sdf.query(model.surface.mesh.vertices).min()))
         pads = H.fingertip_pads(model.pose)
         errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
+        gaps = {t.finger: float(g) for (t, _), g in zip(targets, sdf.query(pads[fidx]))}
         bear = {t.finger: bearing_error(t, pads[f]) for t, f in targets if t.bearing_deg is not None}
-        fit = GraspFit(th, T, penetration, errs, float(sol.cost), k + 1, bear)
+        fit = GraspFit(th, T, penetration, errs, float(sol.cost), k + 1, bear, gaps)
         if best is None or (fit.ok, -fit.penetration, -fit.cost) > (best.ok, -best.penetration, -best.cost):
             best = fit
         if fit.ok:
@@ -409,7 +418,8 @@ class SimulatedGraspEditor:
             category=self.category, theta=best.theta, T_wh=T_wh, joints_w=model_w.joints,
             vertices_w=model_w.surface.mesh.vertices, T_wo=T_wo, hand_mask=hand_mask,
             contacts=contacts(asset, model_o.pose), penetration_m=best.penetration, photometric=photo,
-            extra={"target_errors_m": best.target_errors, "hand_pixels": int(hand_mask.sum()),
+            extra={"target_errors_m": best.target_errors, "surface_gaps_m": best.surface_gaps,
+                   "hand_pixels": int(hand_mask.sum()),
                    "skin_rgb": skin.tolist()},
         )
         write_grasp_record(self.record_dir, record)

@@ -11,7 +11,9 @@ named region (index on the trigger / pump button…). They give the search its c
 predicted points and the initial mean its per-finger pre-grasp and closing targets.
 
 Methods (the grasp benchmark's rows, paper Table 1):
-- ``ours``: retarget, then the stochastic physics search (``grasp_search``).
+- ``ours``: retarget (its wrist tilted about the palm where the robot's rigid forearm would
+  pass through the table: ``forearm_clear_retarget``), then the stochastic physics search
+  (``grasp_search``).
 - ``direct``: the retargeted hand without the search: the single candidate the search
   would start from (``initial_mean``: fingertips in front of their contact targets,
   collision-free, closing onto them), rolled out once with the same hard filters.
@@ -23,6 +25,7 @@ Methods (the grasp benchmark's rows, paper Table 1):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -35,8 +38,8 @@ from ..evaluation.functional import FunctionalResult, contacts_from_rollout, fun
 from ..geometry.se3 import make_T
 from ..trajectory.retarget import TIP_IDX, HandKeypoints, RetargetResult, retarget
 from ..trajectory.shadow_hand import ShadowHand
-from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, grasp_search,
-                           initial_mean)
+from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, _penetrating_fingers,
+                           _tilt_up, grasp_search, initial_mean, pregrasp_penetration)
 
 METHODS = ("ours", "direct", "geometric")
 
@@ -46,10 +49,14 @@ METHODS = ("ours", "direct", "geometric")
 # "thumb on one side, the index and middle fingers around the opposite side" of the stem, "all four
 # fingers wrapping around the cup body, and the thumb on the opposite side", "the other fingers around
 # the grip". Fingers not named touch the object where the perceived human fingertip is nearest.
+# Spray bottle: "a right hand grasping the bottle with the index finger pressing the pump button" names
+# the index's region; "grasping the bottle" puts the other fingers on the bottle itself, i.e. its body
+# (not the collar or pump head, where a perceived fingertip of a hand that holds the upper body is often
+# nearest: closing there holds a tall, filled bottle by its top and tips it over).
 DESCRIBED_CONTACTS: dict[str, dict[int, tuple[str, ...]]] = {
     "power_drill": {1: ("trigger",), 2: ("handle",), 3: ("handle",), 4: ("handle",)},
     "trigger_sprayer": {1: ("trigger",)},
-    "spray_bottle": {1: ("pump_button",)},
+    "spray_bottle": {1: ("pump_button",), 0: ("body",), 2: ("body",), 3: ("body",), 4: ("body",)},
     "wine_glass": {0: ("stem",), 1: ("stem",), 2: ("stem",)},
     "paper_cup": {0: ("body",), 1: ("body",), 2: ("body",), 3: ("body",), 4: ("body",)},
 }
@@ -58,6 +65,38 @@ SNAP_MAX = 0.04
 # Surface samples of the object used for contact prediction.
 N_SURFACE = 20000
 REGION_TOL = 0.001
+# Forearm tilt-up of the retarget: step and limit [rad].
+FOREARM_TILT_STEP = np.radians(2.0)
+FOREARM_TILT_MAX = np.radians(70.0)
+
+
+def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float) -> tuple[RetargetResult, float]:
+    """The retarget tilted about the palm until the robot's forearm is out of the table.
+
+    The human hand's wrist bends: a person holds a tall bottle's upper body with the fingers
+    rising to the pump and the wrist extended, the forearm level. The ShadowHand's forearm is
+    rigid to its palm (its wrist hinges are held at zero), so the retargeted palm orientation
+    can put the forearm through the table. The wrist pose is rotated by ``FOREARM_TILT_STEP``
+    about the point in front of the palm where the fingers close (``grasp_search._tilt_up``)
+    until no palm/forearm geom is deeper than ``tol`` [m] in the table, up to
+    ``FOREARM_TILT_MAX``; the fingers keep their joints and the search's contact targets stay
+    where they were (``initial_mean`` re-aims the fingers from the tilted wrist); ``keypoints_w``
+    and the errors stay those of the fit. A retarget
+    whose forearm already clears the table is returned unchanged.
+
+    Returns:
+        ``(retarget, tilt [rad])``.
+    """
+    T, tilt = np.array(ret.T_wr, dtype=float), 0.0
+    while tilt < FOREARM_TILT_MAX - 1e-9:
+        pregrasp_penetration(sim, T, ret.q)
+        _, table = _penetrating_fingers(sim, sim._data(), tol, fingers_in_table=True)
+        if not table:
+            break
+        T, tilt = _tilt_up(T, FOREARM_TILT_STEP), tilt + FOREARM_TILT_STEP
+    if tilt == 0.0:
+        return ret, 0.0
+    return dataclasses.replace(ret, T_wr=T), tilt
 
 
 def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray,
@@ -227,7 +266,7 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
         raise ValueError("joints_w: (21, 3) human joints are needed for methods 'ours' and 'direct'")
     J = np.asarray(joints_w, dtype=float)
     contacts_w, normals_w = predicted_contacts(asset, T_wo, J[TIP_IDX], category)
-    ret = retarget(hand, HandKeypoints(J))
+    ret, _ = forearm_clear_retarget(sim, retarget(hand, HandKeypoints(J)), cfg.penetration_tol)
     target = GraspTarget(ret, J[TIP_IDX], contacts_w=contacts_w, contact_normals_w=normals_w)
     if method == "direct":
         o = sim.rollout(initial_mean(sim, target, cfg), target, cfg)

@@ -121,3 +121,32 @@ def test_cup_fit_thumb_opposes_fingers(cache_dir, seed):
     assert fit.penetration <= MAX_PENETRATION
     assert res.details["thumb_angle_deg"] >= 90.0, res
     assert res.functional and res.details["wrap"], res
+
+
+@pytest.mark.slow
+def test_spray_bottle_fit_wraps_the_upper_body(cache_dir):
+    """The drawn spray-bottle grasp holds the bottle: the index pad on the pump button, the middle
+    and ring pads on the body's surface (not merely inside its bounding box) between the body
+    centre and the shoulder, below the collar, non-penetrating."""
+    from imengine_core.assets import hand as H
+    from imengine_core.assets.grasp.spray_bottle import PARTS
+    from imengine_core.edit.grasp_editor import CONTACT_TOL, fit_grasp
+
+    asset = build_asset("spray_bottle", None, cache_dir=cache_dir)
+    sdf = ObjectSDF(asset, np.eye(4))
+    rng = np.random.default_rng(0)
+    for _ in range(4):  # the editor's attempts (``SimulatedGraspEditor.attempts``)
+        fit = fit_grasp(asset, "spray_bottle", rng, approach_o=np.array([1.0, 0.0, 0.0]), sdf=sdf)
+        if fit.ok:
+            break
+    pads = H.fingertip_pads(H.HandModel(fit.theta, fit.T_oh).pose)
+    ann = asset.annotations
+    collar_bottom = asset.visual[PARTS.index("collar")].mesh.bounds[0, 2]
+    print("surface gaps [mm]", {f: round(g * 1e3, 1) for f, g in fit.surface_gaps.items()}, "pad z", pads[:, 2])
+    assert fit.penetration <= MAX_PENETRATION
+    assert ann.regions["pump_button"].distance(pads[1])[0] <= CONTACT_TOL
+    for f in (2, 3):  # middle, ring
+        assert ann.regions["body"].distance(pads[f])[0] <= CONTACT_TOL
+        assert abs(fit.surface_gaps[H.FINGERS[f]]) <= 0.005
+        assert ann.points["body_center"][2] < pads[f][2] < collar_bottom
+    assert set(fit.surface_gaps) == {"index", "middle", "ring", "thumb"}

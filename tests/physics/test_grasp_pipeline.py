@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -84,3 +86,67 @@ def test_predicted_contacts_lie_on_the_surface_and_on_the_described_region(cache
     mesh = trimesh.util.concatenate([p.mesh for p in asset.visual])
     _, dist, _ = trimesh.proximity.closest_point(mesh, to_o(np.concatenate([c_geo, c_fun])))
     assert dist.max() < 1e-6  # surface samples: on the object, not somewhere in between
+
+
+def test_spray_bottle_fingers_other_than_the_index_are_put_on_the_body(setup):
+    """"Grasping the bottle": thumb, middle, ring and little fingertips nearest the collar get contact
+    targets on the body (within SNAP_MAX) instead; the index goes on the pump button."""
+    from imengine_core.assets.grasp.spray_bottle import PARTS
+    from imengine_core.physics.grasp_pipeline import SNAP_MAX
+
+    hand, asset, T_wo, sim = setup
+    ann = asset.annotations
+    collar = asset.visual[PARTS.index("collar")].mesh
+    (x0, _, z_lo), (x1, _, z_hi) = collar.bounds
+    r_collar = 0.5 * (x1 - x0)
+    # Fingertips 5 mm outside the collar near its top, spread round it; the index above the button.
+    phi = np.radians([-60.0, 0.0, 30.0, 60.0, 90.0])
+    tips_o = np.stack([np.cos(phi) * (r_collar + 0.005), np.sin(phi) * (r_collar + 0.005),
+                       np.full(5, z_hi - 0.004)], axis=1)
+    tips_o[1] = ann.points["button_center"] + np.array([0.0, 0.0, 0.015])
+    c_geo, _ = predicted_contacts(asset, T_wo, tips_o, None)
+    c_fun, _ = predicted_contacts(asset, T_wo, tips_o, "spray_bottle")
+    assert ann.regions["pump_button"].distance(c_fun[1])[0] <= 0.001
+    for f in (0, 2, 3, 4):
+        assert c_geo[f][2] > z_lo + 0.004  # nearest surface point: on the collar
+        assert c_fun[f][2] < c_geo[f][2] - 0.003  # the described target: lower, on the body
+        assert ann.regions["body"].distance(c_fun[f])[0] <= 0.001
+        assert np.linalg.norm(c_fun[f] - tips_o[f]) <= SNAP_MAX
+
+
+def test_forearm_clear_retarget_tilts_a_forearm_out_of_the_table(setup):
+    """A retarget with the fingers rising 50 deg to the bottle's top puts the rigid robot forearm
+    through the table; it is tilted about the palm until the forearm clears, the point where the
+    fingers close staying put. A level retarget is returned unchanged."""
+    from scipy.spatial.transform import Rotation
+
+    from imengine_core.physics.grasp_pipeline import forearm_clear_retarget
+    from imengine_core.physics.grasp_search import PALM_PIVOT_R, _penetrating_fingers
+    from imengine_core.trajectory.retarget import RetargetResult
+
+    hand, asset, T_wo, sim = setup
+    tol = GraspSearchConfig().penetration_tol
+    T, q = side_grasp(hand, np.array([0.0, 0.0, 0.12]), 0.033)
+    level = RetargetResult(T, q, np.zeros((21, 3)), np.zeros(21), np.zeros(5), 0.0)
+    same, tilt0 = forearm_clear_retarget(sim, level, tol)
+    assert tilt0 == 0.0 and same is level
+
+    def pivot(T_):
+        return T_[:3, :3] @ PALM_PIVOT_R + T_[:3, 3]
+
+    # Fingers (palm frame +z) rising 50 deg: rotate about the horizontal axis across them, about the pivot.
+    axis = np.cross(T[:3, 2], [0.0, 0.0, 1.0])
+    R = Rotation.from_rotvec(np.radians(50.0) * axis / np.linalg.norm(axis)).as_matrix()
+    if (R @ T[:3, 2])[2] < 0:
+        R = R.T
+    T_up = T.copy()
+    T_up[:3, :3] = R @ T[:3, :3]
+    T_up[:3, 3] = R @ (T[:3, 3] - pivot(T)) + pivot(T)
+    pregrasp_penetration(sim, T_up, q)
+    assert _penetrating_fingers(sim, sim._data(), tol, fingers_in_table=True)[1]  # forearm in the table
+    out, tilt = forearm_clear_retarget(sim, dataclasses.replace(level, T_wr=T_up), tol)
+    assert 0.0 < tilt <= np.radians(50.0)
+    pregrasp_penetration(sim, out.T_wr, q)
+    assert not _penetrating_fingers(sim, sim._data(), tol, fingers_in_table=True)[1]
+    assert np.allclose(pivot(out.T_wr), pivot(T_up), atol=1e-9)
+    assert np.array_equal(out.q, q)
