@@ -31,6 +31,7 @@ texture fix only the ratio of the target's size to its distance.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -129,6 +130,12 @@ class HypothesisRenderer:
         self.tid = self.sim.object_ids["target"]
         self._pts = asset.sample_surface(600, seed=0)
         self.floor_z = floor_z
+        # Renders and scores by pose: the searches revisit poses (a sweep that found nothing
+        # repeats the previous sweep's moves, a ray scan's zero offset is its start). Keys are
+        # the exact pose bytes, so a hit returns what rendering that pose again would.
+        self._views: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
+        self._scores: dict[tuple, RenderScore] = {}
+        self.renders = 0
         self.set_resolution(max_side)
 
     def set_resolution(self, max_side: int, blur: float = 1.0) -> None:
@@ -141,6 +148,7 @@ class HypothesisRenderer:
             blur: Gaussian sigma [crop px] of the composite comparison (and, above 1, of the
                 grey levels of the NCC).
         """
+        self._views.clear()
         w0, h0 = self.x1 - self.x0, self.y1 - self.y0
         # Large crops are rendered and compared at a reduced scale (cost grows with the pixel count).
         self.scale = min(1.0, max_side / max(w0, h0))
@@ -190,10 +198,30 @@ class HypothesisRenderer:
         self.close()
 
     def _render_rgb(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(rgb, depth, mask)`` of the crop at ``T_wo`` (read-only: they may be shared with later calls)."""
+        key = np.ascontiguousarray(T_wo, dtype=float).tobytes()
+        hit = self._views.get(key)
+        if hit is not None:
+            self._views.move_to_end(key)
+            return hit
         self.sim.set_object_pose("target", T_wo)
         mujoco.mj_forward(self.sim.model, self.sim.data)
         v = self.renderer.render(self.camera)
-        return v.rgb, v.depth, v.seg == self.tid
+        self.renders += 1
+        out = (v.rgb, v.depth, v.seg == self.tid)
+        for a in out:
+            a.setflags(write=False)
+        self._views[key] = out
+        if len(self._views) > self.view_cache_size:
+            self._views.popitem(last=False)
+        return out
+
+    view_cache_size = 32  # renders kept (a few MB at the final resolution)
+
+    def _score_key(self, T_wo: np.ndarray) -> tuple:
+        return (np.ascontiguousarray(T_wo, dtype=float).tobytes(), self.scale, self.blur, self.depth_tolerance,
+                self.occlusion_tolerance, self.appearance_weight, self.composite_weight, self.composite_cap,
+                self.depth_smoothing_px, self.floor_z, self.camera.width, self.camera.height)
 
     def render(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(gray (h, w) float32, depth (h, w) [m], mask (h, w) bool)`` of the target at ``T_wo`` in the crop."""
@@ -260,6 +288,13 @@ class HypothesisRenderer:
 
     def score(self, T_wo: np.ndarray) -> RenderScore:
         """Silhouette, depth, appearance (and composite) agreement of the pose ``T_wo``."""
+        key = self._score_key(T_wo)
+        hit = self._scores.get(key)
+        if hit is None:
+            hit = self._scores[key] = self._score(T_wo)
+        return hit
+
+    def _score(self, T_wo: np.ndarray) -> RenderScore:
         rgb, d_r, m_r = self._render_rgb(T_wo)
         g_r = self._blur_gray(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32))
         m_o = self.mask
