@@ -38,8 +38,8 @@ from ..evaluation.functional import FunctionalResult, contacts_from_rollout, fun
 from ..geometry.se3 import make_T
 from ..trajectory.retarget import TIP_IDX, HandKeypoints, RetargetResult, retarget
 from ..trajectory.shadow_hand import ShadowHand
-from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, _penetrating_fingers,
-                           _tilt_up, grasp_search, initial_mean, pregrasp_penetration)
+from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, _tilt_up,
+                           grasp_search, initial_mean, pregrasp_penetration)
 
 METHODS = ("ours", "direct", "geometric")
 
@@ -78,8 +78,8 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
     rigid to its palm (its wrist hinges are held at zero), so the retargeted palm orientation
     can put the forearm through the table. The wrist pose is rotated by ``FOREARM_TILT_STEP``
     about the point in front of the palm where the fingers close (``grasp_search._tilt_up``)
-    until no palm/forearm geom is deeper than ``tol`` [m] in the table, up to
-    ``FOREARM_TILT_MAX``; the fingers keep their joints and the search's contact targets stay
+    until no forearm geom is deeper than ``tol`` [m] in the table, up to ``FOREARM_TILT_MAX``
+    (a palm or finger in the table is left to ``collision_free_pregrasp``); the fingers keep their joints and the search's contact targets stay
     where they were (``initial_mean`` re-aims the fingers from the tilted wrist); ``keypoints_w``
     and the errors stay those of the fit. A retarget
     whose forearm already clears the table is returned unchanged.
@@ -87,11 +87,19 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
     Returns:
         ``(retarget, tilt [rad])``.
     """
+    m = sim.model
+    forearm = np.array([sim.geom_hand[g] and "forearm" in m.body(m.geom_bodyid[g]).name for g in range(m.ngeom)])
+    table = ~sim.geom_hand & ~sim.geom_object
+
+    def forearm_in_table() -> bool:
+        d = sim._data()
+        return any((forearm[c.geom1] and table[c.geom2] or forearm[c.geom2] and table[c.geom1]) and -c.dist > tol
+                   for c in d.contact[:d.ncon])
+
     T, tilt = np.array(ret.T_wr, dtype=float), 0.0
     while tilt < FOREARM_TILT_MAX - 1e-9:
         pregrasp_penetration(sim, T, ret.q)
-        _, table = _penetrating_fingers(sim, sim._data(), tol, fingers_in_table=True)
-        if not table:
+        if not forearm_in_table():
             break
         T, tilt = _tilt_up(T, FOREARM_TILT_STEP), tilt + FOREARM_TILT_STEP
     if tilt == 0.0:
