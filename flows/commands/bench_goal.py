@@ -59,9 +59,8 @@ def register(app: typer.Typer) -> None:
             for sc in sel:
                 rows = evaluate_scene(sc, chosen, workdir=workdir)
                 trials.extend(rows)
-                if not as_json:
-                    marks = " ".join(f"{r.method}={'ok' if r.success else 'fail'}" for r in rows)
-                    typer.echo(f"{sc.id}: {marks}", err=True)
+                marks = " ".join(f"{r.method}={'ok' if r.success else 'fail'}" for r in rows)
+                typer.echo(f"{sc.id}: {marks}", err=True)  # progress on stderr, also with --json
         summary = summarize(trials)
         wall = time.perf_counter() - t0
         if as_json:
