@@ -88,6 +88,8 @@ class HypothesisRenderer:
             across depth discontinuities (``expected_depth``); 0 compares the rendered depth itself.
     """
 
+    view_cache_size = 32  # renders kept by pose (a few MB at the final resolution)
+
     def __init__(self, asset: Asset, camera: Camera, image: np.ndarray, mask: np.ndarray, depth: np.ndarray,
                  scene_depth: np.ndarray | None = None, pad: float = 0.6, depth_tolerance: float = 0.01,
                  occlusion_tolerance: float = 0.01, appearance_weight: float = 1.0, max_side: int = 320,
@@ -215,8 +217,6 @@ class HypothesisRenderer:
         if len(self._views) > self.view_cache_size:
             self._views.popitem(last=False)
         return out
-
-    view_cache_size = 32  # renders kept (a few MB at the final resolution)
 
     def _score_key(self, T_wo: np.ndarray) -> tuple:
         return (np.ascontiguousarray(T_wo, dtype=float).tobytes(), self.scale, self.blur, self.depth_tolerance,
