@@ -12,6 +12,7 @@ rendered, in contact).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import mujoco
 import numpy as np
@@ -221,6 +222,7 @@ def _rgb_role(texname: str) -> list[str]:
 WOOD_TILES_PER_M = 2.5  # one texture tile = 0.4 m of table: 4 planks of 0.1 m
 
 
+@lru_cache(maxsize=4)  # deterministic and 0.4 s to make: every scene build reuses it (read-only)
 def _wood_texture(size: int = 1024, planks: int = 4, seed: int = 7) -> np.ndarray:
     """Deterministic light-wood planks ``(size, size, 3) uint8``: a textured table keeps its edge visible to an editor.
 
@@ -246,7 +248,9 @@ def _wood_texture(size: int = 1024, planks: int = 4, seed: int = 7) -> np.ndarra
     shade = np.where(seam, shade * 0.72, shade)
     base = np.array([0.70, 0.54, 0.37])
     img = base[None, None, :] * shade[..., None]
-    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+    out = (np.clip(img, 0, 1) * 255).astype(np.uint8)
+    out.setflags(write=False)
+    return out
 
 
 @dataclass
