@@ -79,10 +79,11 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
     can put the forearm through the table. The wrist pose is rotated by ``FOREARM_TILT_STEP``
     about the point in front of the palm where the fingers close (``grasp_search._tilt_up``)
     until no forearm geom is deeper than ``tol`` [m] in the table, up to ``FOREARM_TILT_MAX``
-    (a palm or finger in the table is left to ``collision_free_pregrasp``); the fingers keep their joints and the search's contact targets stay
-    where they were (``initial_mean`` re-aims the fingers from the tilted wrist); ``keypoints_w``
-    and the errors stay those of the fit. A retarget
-    whose forearm already clears the table is returned unchanged.
+    (a palm or finger in the table is left to ``collision_free_pregrasp``). The fingers keep
+    their joints, the search's contact targets stay where they were (``initial_mean`` re-aims
+    the fingers from the tilted wrist), ``keypoints_w`` and the errors stay those of the fit.
+    A retarget whose forearm already clears the table is returned unchanged. (The paper's
+    pipeline has no such step; its search starts from the retarget as it is.)
 
     Returns:
         ``(retarget, tilt [rad])``.
