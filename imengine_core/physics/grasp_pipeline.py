@@ -68,6 +68,9 @@ REGION_TOL = 0.001
 # Forearm tilt-up of the retarget: step and limit [rad].
 FOREARM_TILT_STEP = np.radians(2.0)
 FOREARM_TILT_MAX = np.radians(70.0)
+# A forearm at most this deep in the table [m] is left to the pre-grasp's own tilt-up
+# (``collision_free_pregrasp``); a low cup grasp's forearm grazes the table by a few mm.
+FOREARM_DEPTH_MIN = 0.01
 
 
 def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float) -> tuple[RetargetResult, float]:
@@ -78,8 +81,9 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
     rigid to its palm (its wrist hinges are held at zero), so the retargeted palm orientation
     can put the forearm through the table. The wrist pose is rotated by ``FOREARM_TILT_STEP``
     about the point in front of the palm where the fingers close (``grasp_search._tilt_up``)
-    until no forearm geom is deeper than ``tol`` [m] in the table, up to ``FOREARM_TILT_MAX``
-    (a palm or finger in the table is left to ``collision_free_pregrasp``). The fingers keep
+    until no forearm geom is deeper than ``tol`` [m] in the table, up to ``FOREARM_TILT_MAX``;
+    only a forearm deeper than ``FOREARM_DEPTH_MIN`` is tilted here (a forearm grazing the table,
+    a palm or finger in it are left to ``collision_free_pregrasp``). The fingers keep
     their joints, the search's contact targets stay where they were (``initial_mean`` re-aims
     the fingers from the tilted wrist), ``keypoints_w`` and the errors stay those of the fit.
     A retarget whose forearm already clears the table is returned unchanged. (The paper's
@@ -92,15 +96,18 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
     forearm = np.array([sim.geom_hand[g] and "forearm" in m.body(m.geom_bodyid[g]).name for g in range(m.ngeom)])
     table = ~sim.geom_hand & ~sim.geom_object
 
-    def forearm_in_table() -> bool:
+    def forearm_depth() -> float:
         d = sim._data()
-        return any((forearm[c.geom1] and table[c.geom2] or forearm[c.geom2] and table[c.geom1]) and -c.dist > tol
-                   for c in d.contact[:d.ncon])
+        return max([-c.dist for c in d.contact[:d.ncon]
+                    if forearm[c.geom1] and table[c.geom2] or forearm[c.geom2] and table[c.geom1]], default=0.0)
 
     T, tilt = np.array(ret.T_wr, dtype=float), 0.0
+    pregrasp_penetration(sim, T, ret.q)
+    if forearm_depth() <= FOREARM_DEPTH_MIN:
+        return ret, 0.0
     while tilt < FOREARM_TILT_MAX - 1e-9:
         pregrasp_penetration(sim, T, ret.q)
-        if not forearm_in_table():
+        if forearm_depth() <= tol:
             break
         T, tilt = _tilt_up(T, FOREARM_TILT_STEP), tilt + FOREARM_TILT_STEP
     if tilt == 0.0:
