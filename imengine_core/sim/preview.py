@@ -8,14 +8,12 @@ from __future__ import annotations
 from dataclasses import replace
 
 import cv2
-import mujoco
 import numpy as np
 
 from ..geometry.camera import Camera
-from ..geometry.se3 import inv_T, make_T
 from .render import SceneRenderer
-from .scene import SceneLayout, SceneObject, build_spec, compile_scene
-from .view import select_view, view_axes
+from .scene import SceneLayout, build_spec, compile_scene
+from .view import select_view
 
 
 def render_layout(layout: SceneLayout, camera: Camera) -> np.ndarray:

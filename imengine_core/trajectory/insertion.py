@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from ..errors import SimulationError
 from ..geometry.se3 import make_T, pose_error
 from ..sim.contacts import touching
-from ..sim.scene import SceneLayout, SceneObject, SimScene, build_spec, compile_scene
+from ..sim.scene import SceneLayout, SimScene, build_spec, compile_scene
 
 GRASP_BODY = "grasp"
 GRASP_WELD = "grasp_weld"

@@ -1,6 +1,5 @@
 """The render-and-compare caches return what rendering and scoring a pose again returns."""
 
-import numpy as np
 
 from imengine_core.geometry.se3 import make_T
 from imengine_core.perception.render_compare import HypothesisRenderer

@@ -69,7 +69,7 @@ def trigger_sprayer(p: TriggerSprayerParams) -> AssetDesign:
     neck = cylinder(rn, p.neck_height + 0.002, center=[0, 0, zn0 + (p.neck_height + 0.002) / 2])
     x_rear = -(rn + 0.006)
     x_front = x_rear + p.head_length
-    hw, hh = p.head_width / 2, p.head_height
+    hh = p.head_height
     # Head: a shroud tapering towards the nozzle (hull of a tall rear and a low front section).
     rear = box([0.002, p.head_width, hh], center=[x_rear + 0.001, 0, zt - 0.002 + hh / 2]).vertices
     front = box([0.002, 0.8 * p.head_width, 0.65 * hh], center=[x_front - 0.001, 0, zt - 0.002 + 0.65 * hh / 2]).vertices
