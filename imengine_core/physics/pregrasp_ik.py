@@ -9,10 +9,11 @@ finger that penetrates throws its tip far from its contact. Here the wrist moves
 ``scipy.optimize.least_squares`` over ``[δp (3), δr (3), q_free]`` on
 
 - the weighted fingertip errors to the targets (``tip_scale`` [m] per unit residual),
-- per hand body, the deepest intrusion closer than ``clearance`` [m] to the object, the table
-  or another finger (MuJoCo's contacts, on a copy of the model whose hand geoms have their
-  margin raised to ``clearance`` so that near pairs are listed; ``pen_scale`` [m] per unit residual, so 1 mm of penetration costs as much as
-  ``tip_scale / pen_scale`` mm of fingertip error),
+- per hand body, the deepest intrusion inside its clearance (``clearance`` [m] for the
+  fingertips, ``link_clearance`` for the other links) to the object, the table or another
+  finger: MuJoCo's contacts on a copy of the model whose hand geoms have their margin raised so
+  that near pairs are listed; ``pen_scale`` [m] per unit residual, so 1 mm of intrusion costs
+  as much as ``tip_scale / pen_scale`` mm of fingertip error,
 - a weak pull towards the initial wrist pose and joints.
 
 Penetration depth is piecewise smooth in the variables; the Jacobian is by finite differences
