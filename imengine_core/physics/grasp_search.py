@@ -233,6 +233,7 @@ class GraspSimulator:
         """
         self.hand = hand
         self.asset = asset
+        self._mesh: trimesh.Trimesh | None = None  # the visual mesh, built on first use
         self.T_wo0 = make_T(asset.rest_rotation, np.zeros(3)) if T_wo is None else np.asarray(T_wo, float)
         layout = SceneLayout(objects=[SceneObject(OBJECT_NAME, asset, self.T_wo0)], table=Table(), timestep=timestep)
         spec = build_spec(layout, offscreen=(64, 48))
@@ -272,7 +273,7 @@ class GraspSimulator:
         self._local = threading.local()
 
     def _visual_mesh(self) -> trimesh.Trimesh:
-        if getattr(self, "_mesh", None) is None:
+        if self._mesh is None:
             self._mesh = trimesh.util.concatenate([p.mesh for p in self.asset.visual])
         return self._mesh
 
@@ -719,10 +720,11 @@ def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
         X[0] = mean
         outs = sim.rollouts(X, target, cfg)
         n += len(outs)
-        n_col += sum(not o.C for o in outs)
+        collided = sum(not o.C for o in outs)
+        n_col += collided
         # Noise that puts most candidates in collision explores nothing (a thin wine-glass stem
         # deep in the hand): halve it for the following iterations (not in the paper).
-        if sum(not o.C for o in outs) > cfg.collision_shrink_above * len(outs):
+        if collided > cfg.collision_shrink_above * len(outs):
             shrink = max(shrink * 0.5, cfg.shrink_min)
         n_lift += sum(o.L for o in outs)
         n_lift_nok += sum(o.L and not o.K for o in outs)
