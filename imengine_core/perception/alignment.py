@@ -11,6 +11,10 @@ unchanged anchor. On it we solve ``D_render ≈ α·D_mono + β``:
 The result carries the residual and the inlier ratio, and a verdict: an anchor
 the edit moved or altered no longer agrees with its rendered depth, so too few
 inliers or too large a residual rejects the scene with reason ``anchor_changed``.
+The smooth-field alignment judges the anchor with ``judge_anchor``: against the
+rendered depth as the monocular model sees it (silhouettes blurred), tolerant of
+a foreground standing in front of the anchor, and strict about an anchor that is
+no longer there (the scene behind it shows through).
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ from typing import Literal
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
+
+from .depth import DepthConfig, bleed_edges
 
 Method = Literal["ransac", "huber", "lstsq"]
 
@@ -211,13 +217,15 @@ class FieldAlignmentResult:
         shift: ``b`` [mono units].
         cells: control-grid cells per image side.
         residual_rms: RMS of aligned − rendered depth over the anchor inliers [m].
-        residual_median: median |aligned − rendered| over the anchor interior [m].
-        inlier_ratio: fraction of the anchor interior within the inlier threshold [-].
-        n_pixels: anchor interior pixels judged.
+        residual_median: median |residual| over the judged anchor pixels [m] (``judge_anchor``).
+        inlier_ratio: fraction of the judged anchor pixels within the inlier threshold [-].
+        n_pixels: anchor pixels with valid depth.
         n_static: pixels the field was fitted on.
         method: ``field``.
         accepted: verdict.
         reason: ``None`` when accepted, else ``anchor_changed`` or ``anchor_not_visible``.
+        occluded_ratio: fraction of ``Ω_a`` seen well in front of the anchor (dropped from the verdict) [-].
+        vanished_ratio: fraction of the judged pixels seen behind the anchor (the anchor is not there) [-].
     """
 
     coef: np.ndarray
@@ -231,6 +239,8 @@ class FieldAlignmentResult:
     method: str
     accepted: bool
     reason: str | None = None
+    occluded_ratio: float = 0.0
+    vanished_ratio: float = 0.0
 
     def apply(self, d_mono: np.ndarray) -> np.ndarray:
         """Aligned metric depth ``(H, W)`` float32 [m]."""
@@ -252,6 +262,138 @@ def depth_edges(depth: np.ndarray, threshold: float = 0.01, band_px: int = 4) ->
     return cv2.dilate(e.astype(np.uint8), np.ones((2 * band_px + 1,) * 2, np.uint8)).astype(bool)
 
 
+@dataclass(frozen=True)
+class AnchorVerdict:
+    """Whether the visible anchor still agrees with its rendered depth.
+
+    Attributes:
+        accepted: verdict.
+        reason: ``None`` when accepted, else ``anchor_changed`` or ``anchor_not_visible``.
+        inlier_ratio: fraction of the judged pixels within the inlier threshold [-].
+        residual_rms: RMS residual over the judged inliers [m].
+        residual_median: median |residual| over the judged pixels [m].
+        n_pixels: pixels of ``Ω_a`` with valid depth.
+        n_judged: pixels judged (``Ω_a`` less the occluded ones).
+        occluded_ratio: fraction of ``Ω_a`` seen more than the occlusion margin in front of the anchor [-].
+        vanished_ratio: fraction of ``Ω_a`` seen more than the inlier threshold behind the anchor [-].
+    """
+
+    accepted: bool
+    reason: str | None
+    inlier_ratio: float
+    residual_rms: float
+    residual_median: float
+    n_pixels: int
+    n_judged: int
+    occluded_ratio: float
+    vanished_ratio: float
+
+
+def silhouette_blurred_depth(d_render: np.ndarray, mask: np.ndarray, blur_px: int, edge_threshold: float) -> np.ndarray:
+    """The rendered depth as a monocular model sees it: blurred across silhouettes, ``(H, W)`` [m].
+
+    Monocular depth networks smear depth across discontinuities; ``bleed_edges`` models
+    that (a Gaussian in a band of ``blur_px`` around them). It is applied in a crop
+    around ``mask`` (the pixels to be judged) with a margin wider than the kernel, so
+    the values on ``mask`` equal those of the full image.
+
+    Args:
+        d_render: ``(H, W)`` renderer depth [m], finite where valid.
+        mask: ``(H, W)`` bool pixels where the blurred depth is needed.
+        blur_px: half-width [px] of the blurred band (0 returns ``d_render``).
+        edge_threshold: 3x3 depth range [m] that counts as a discontinuity.
+    """
+    d = np.asarray(d_render, np.float32)
+    out = d.copy()
+    if blur_px <= 0 or not np.any(mask):
+        return out
+    ys, xs = np.nonzero(mask)
+    pad = 2 * blur_px + 4 * int(np.ceil(max(blur_px / 1.5, 0.5))) + 4  # band + Gaussian support + 3x3 window
+    y0, y1 = max(0, ys.min() - pad), min(d.shape[0], ys.max() + pad + 1)
+    x0, x1 = max(0, xs.min() - pad), min(d.shape[1], xs.max() + pad + 1)
+    crop = d[y0:y1, x0:x1]
+    crop = np.where(np.isfinite(crop), crop, float(np.nanmax(crop[np.isfinite(crop)])) if np.isfinite(crop).any() else 0.0)
+    out[y0:y1, x0:x1] = bleed_edges(crop.astype(np.float32), blur_px, edge_threshold)
+    return out
+
+
+def judge_anchor(
+    aligned: np.ndarray,
+    d_render: np.ndarray,
+    mask: np.ndarray,
+    inlier_threshold: float = 0.01,
+    min_inlier_ratio: float = 0.6,
+    max_residual: float = 0.006,
+    blur_px: int = DepthConfig().bleed_px,
+    blur_edge_threshold: float = DepthConfig().edge_threshold,
+    occlusion_margin: float = 0.03,
+    max_occluded_ratio: float = 0.3,
+    max_vanished_ratio: float = 0.03,
+    min_pixels: int = 50,
+) -> AnchorVerdict:
+    """Judges whether the visible anchor ``Ω_a`` is unchanged, from aligned metric depth.
+
+    Each pixel's residual is taken to the nearer of two predictions of the anchor's
+    depth: the sharp render, and the render blurred across silhouettes as monocular
+    depth is (``silhouette_blurred_depth``). A thin anchor (wine-rack bars, dish-rack
+    wires) is silhouette edge at almost every pixel, and there the blurred depth reads
+    part way to the background; against the sharp render alone an unchanged thin
+    anchor looked changed, and judging only pixels away from edges left none.
+
+    The residual's sign separates two things an unchanged anchor can and cannot do:
+
+    * nearer than the anchor by more than ``occlusion_margin``: something stands in front
+      of it, the edited foreground where its mask misses part of it (a plate's rim
+      inside a rack whose colour the segmentation did not take). Such pixels are dropped
+      from the verdict, as long as they cover at most ``max_occluded_ratio`` of ``Ω_a``.
+    * farther than the anchor by more than ``inlier_threshold``: the scene behind shows
+      through where the anchor was. No occluder does that, so more than
+      ``max_vanished_ratio`` of ``Ω_a`` judges the anchor changed, however many pixels
+      still agree (an anchor slid within its own plane keeps most of its depth).
+
+    Args:
+        aligned: ``(H, W)`` aligned metric depth of the edited image [m].
+        d_render: ``(H, W)`` renderer depth of ``s0`` [m].
+        mask: ``(H, W)`` bool ``Ω_a``.
+        inlier_threshold: |residual| [m] counted as agreeing.
+        min_inlier_ratio: fewer judged inliers judges the anchor changed.
+        max_residual: median judged |residual| [m] above this judges the anchor changed.
+        blur_px: silhouette blur half-width [px] of the depth model (default: the simulated backend's).
+        blur_edge_threshold: depth step [m] the depth model blurs across.
+        occlusion_margin: a pixel this much nearer [m] than both predictions is occluded.
+        max_occluded_ratio: more occluded pixels judges the anchor changed.
+        max_vanished_ratio: more pixels behind the anchor judges it changed.
+        min_pixels: fewer valid pixels rejects with ``anchor_not_visible``.
+    """
+    a = np.asarray(aligned, np.float64)
+    d = np.asarray(d_render, np.float64)
+    m = np.asarray(mask, bool)
+    if not (a.shape == d.shape == m.shape):
+        raise ValueError(f"shapes differ: aligned {a.shape}, d_render {d.shape}, mask {m.shape}")
+    m = m & np.isfinite(a) & np.isfinite(d) & (d > 0)
+    n = int(m.sum())
+    if n < min_pixels:
+        return AnchorVerdict(False, "anchor_not_visible", 0.0, np.inf, np.inf, n, 0, 0.0, 0.0)
+    blurred = silhouette_blurred_depth(d, m, blur_px, blur_edge_threshold).astype(np.float64)
+    r_sharp = a[m] - d[m]
+    r_blur = a[m] - blurred[m]
+    r = np.where(np.abs(r_sharp) <= np.abs(r_blur), r_sharp, r_blur)
+    occluded = r < -occlusion_margin
+    judged = r[~occluded]
+    occ_ratio = float(occluded.mean())
+    van_ratio = float((r > inlier_threshold).mean())
+    if len(judged) < min_pixels:
+        return AnchorVerdict(False, "anchor_changed", 0.0, np.inf, np.inf, n, int(len(judged)), occ_ratio, van_ratio)
+    inl = np.abs(judged) < inlier_threshold
+    ratio = float(inl.mean())
+    rms = float(np.sqrt(np.mean(judged[inl] ** 2))) if inl.any() else np.inf
+    med = float(np.median(np.abs(judged)))
+    ok = (ratio >= min_inlier_ratio and med <= max_residual and occ_ratio <= max_occluded_ratio
+          and van_ratio <= max_vanished_ratio)
+    return AnchorVerdict(ok, None if ok else "anchor_changed", ratio, rms, med, n, int(len(judged)), occ_ratio,
+                         van_ratio)
+
+
 def align_depth_field(
     d_mono: np.ndarray,
     d_render: np.ndarray,
@@ -264,6 +406,10 @@ def align_depth_field(
     max_residual: float = 0.006,
     min_pixels: int = 50,
     irls_iters: int = 8,
+    blur_px: int = DepthConfig().bleed_px,
+    occlusion_margin: float = 0.03,
+    max_occluded_ratio: float = 0.3,
+    max_vanished_ratio: float = 0.03,
 ) -> FieldAlignmentResult:
     """Fits ``D_mono ≈ g(u)·D_render + b`` on the unchanged scene and judges the anchor.
 
@@ -272,9 +418,9 @@ def align_depth_field(
     large anchor cannot absorb, and an anchor seen at nearly one depth (a wall rack)
     leaves scale and shift degenerate. The simulator knows the depth of the whole
     static scene (table, wall, anchor), so the field is fitted on every pixel that the
-    edit left unchanged, with a Tukey-weighted IRLS; the anchor is then judged
-    on its own residuals (its interior, away from depth edges where monocular depth
-    bleeds), so a moved or altered anchor still rejects the scene.
+    edit left unchanged, with a Tukey-weighted IRLS; the anchor is then judged on its
+    own pixels by ``judge_anchor`` (silhouette-blur aware, occluder tolerant, strict
+    about an anchor no longer there), so a moved or altered anchor still rejects the scene.
 
     Args:
         d_mono: ``(H, W)`` monocular depth of the edited image [affine-ambiguous].
@@ -288,6 +434,10 @@ def align_depth_field(
         max_residual: median anchor |residual| [m] above this judges the anchor changed.
         min_pixels: fewer judged anchor pixels rejects with ``anchor_not_visible``.
         irls_iters: reweighting rounds.
+        blur_px: silhouette blur half-width [px] of the depth model (``judge_anchor``).
+        occlusion_margin: nearer than the anchor by this much [m] counts as occluded (``judge_anchor``).
+        max_occluded_ratio: more occluded anchor pixels judges the anchor changed.
+        max_vanished_ratio: more anchor pixels seen behind the anchor judges it changed.
     """
     d_mono = np.asarray(d_mono, dtype=np.float64)
     d_render = np.asarray(d_render, dtype=np.float64)
@@ -298,10 +448,8 @@ def align_depth_field(
                          f"static_mask {sm.shape}, anchor_mask {am.shape}")
     valid = np.isfinite(d_mono) & np.isfinite(d_render) & (d_render > 0)
     edges = depth_edges(d_render)
-    interior = am & valid & ~edges
-    if interior.sum() < min_pixels:  # thin anchors: judge all their pixels
-        interior = am & valid
-    n_anchor = int(interior.sum())
+    judged = am & valid
+    n_anchor = int(judged.sum())
     K = (cells + 1) ** 2
     if n_anchor < min_pixels:
         return FieldAlignmentResult(np.ones(K), 0.0, cells, np.inf, np.inf, 0.0, n_anchor, 0, "field", False,
@@ -324,17 +472,17 @@ def align_depth_field(
         r = A @ coef - y
         k = 4.685 * max(1.4826 * float(np.median(np.abs(r[w > 0]))), 1e-6)
         w = np.where(np.abs(r) < k, (1.0 - (r / k) ** 2) ** 2, 0.0)
-    iy, ix = np.nonzero(interior)
+    iy, ix = np.nonzero(judged)
     g = control_grid_basis_at(d_mono.shape, cells, iy, ix) @ coef[:K]
-    ok_g = g > 1e-6
-    if not ok_g.all():
+    if not (g > 1e-6).all():
         return FieldAlignmentResult(coef[:K], float(coef[K]), cells, np.inf, np.inf, 0.0, n_anchor, int(fit.sum()),
                                     "field", False, "anchor_changed")
-    res = (d_mono[interior] - coef[K]) / g - d_render[interior]
-    inl = np.abs(res) < inlier_threshold
-    ratio = float(inl.mean())
-    rms = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else np.inf
-    med = float(np.median(np.abs(res)))
-    ok = ratio >= min_inlier_ratio and med <= max_residual
-    return FieldAlignmentResult(coef[:K], float(coef[K]), cells, rms, med, ratio, n_anchor, int(fit.sum()), "field",
-                                ok, None if ok else "anchor_changed")
+    aligned = np.full(d_mono.shape, np.nan)
+    aligned[iy, ix] = (d_mono[iy, ix] - coef[K]) / g
+    v = judge_anchor(aligned, d_render, judged, inlier_threshold=inlier_threshold, min_inlier_ratio=min_inlier_ratio,
+                     max_residual=max_residual, blur_px=blur_px, occlusion_margin=occlusion_margin,
+                     max_occluded_ratio=max_occluded_ratio, max_vanished_ratio=max_vanished_ratio,
+                     min_pixels=min_pixels)
+    return FieldAlignmentResult(coef[:K], float(coef[K]), cells, v.residual_rms, v.residual_median, v.inlier_ratio,
+                                v.n_pixels, int(fit.sum()), "field", v.accepted, v.reason, v.occluded_ratio,
+                                v.vanished_ratio)
