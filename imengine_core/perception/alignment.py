@@ -149,7 +149,7 @@ def align_depth(
         raise ValueError(f"shapes differ: d_mono {d_mono.shape}, d_render {d_render.shape}, mask {m.shape}")
     m &= np.isfinite(d_mono) & np.isfinite(d_render) & (d_render > 0)
     x, y = d_mono[m], d_render[m]
-    n = int(len(x))
+    n = len(x)
     if n < min_pixels:
         return AlignmentResult(np.nan, np.nan, np.inf, np.inf, 0.0, n, method, False, "anchor_not_visible")
     if method == "lstsq":
@@ -383,14 +383,14 @@ def judge_anchor(
     occ_ratio = float(occluded.mean())
     van_ratio = float((r > inlier_threshold).mean())
     if len(judged) < min_pixels:
-        return AnchorVerdict(False, "anchor_changed", 0.0, np.inf, np.inf, n, int(len(judged)), occ_ratio, van_ratio)
+        return AnchorVerdict(False, "anchor_changed", 0.0, np.inf, np.inf, n, len(judged), occ_ratio, van_ratio)
     inl = np.abs(judged) < inlier_threshold
     ratio = float(inl.mean())
     rms = float(np.sqrt(np.mean(judged[inl] ** 2))) if inl.any() else np.inf
     med = float(np.median(np.abs(judged)))
     ok = (ratio >= min_inlier_ratio and med <= max_residual and occ_ratio <= max_occluded_ratio
           and van_ratio <= max_vanished_ratio)
-    return AnchorVerdict(ok, None if ok else "anchor_changed", ratio, rms, med, n, int(len(judged)), occ_ratio,
+    return AnchorVerdict(ok, None if ok else "anchor_changed", ratio, rms, med, n, len(judged), occ_ratio,
                          van_ratio)
 
 
