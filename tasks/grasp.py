@@ -162,7 +162,8 @@ def grasp_write(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
 def grasp_trajectory(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     """xArm7 + ShadowHand: plan, time and replay the written grasp; the episode into ``dataset.zarr``.
 
-    Writes ``arm_hand.json`` (outcome, base placement, one line per base tried) either way;
+    Writes ``arm_hand.json`` (outcome, base placement, approach, one line per base and approach
+    tried) either way;
     the episode goes to ``OUT/dataset.zarr/arm_hand_episodes/`` only when the replay lifted the object.
     """
     from imengine_core.dataset.grasp_episodes import arm_hand_episode, write_arm_hand_episodes
@@ -180,6 +181,10 @@ def grasp_trajectory(scene: dict, scene_dir: str, upstream: dict) -> StageResult
             "ok": res.ok, "failed_step": res.failed_step, "reason": res.reason, "lift_height_m": res.lift_height,
             "disturbed": res.disturbed, "T_wb": None if res.T_wb is None else res.T_wb.tolist(),
             "bases_tried": res.bases_tried, "attempts": res.attempts, "seconds": res.seconds,
+            "approach": None if res.approach is None else {
+                "label": res.approach.label, "direction": res.approach.direction.tolist(),
+                "standoff_m": res.approach.standoff, "q_approach": res.approach.q_approach.tolist(),
+                "clear": res.approach.clear},
         })
         if not res.ok:
             raise ArmHandFailed(f"{res.failed_step}: {res.reason}")

@@ -10,28 +10,32 @@ A validated grasp of the floating hand (wrist/palm pose ``T_wr``, joints ``q_pre
    transform ``T_FLANGE_ROOT`` (identity: the forearm's axis is the flange's z axis, its base
    on the flange face, so the palm frame sits 0.29 m past the flange). The two wrist hinges
    stay locked at zero by the hand model's joint equalities (their servos are held at 0).
-2. Plan (``plan_arm_hand``): mink differential IK (QP solver daqp) of the palm frame along
-   home -> stand-off (``standoff`` [m] back along the palm normal, the approach direction)
-   -> pre-grasp ``T_wr`` -> 0.2 m straight lift, chain-seeded, under joint limits
+2. Approach (``hand_approach.plan_hand_approach``): the back-off direction, stand-off distance
+   and finger pre-shape are chosen by kinematic sweeps of the floating hand, so that neither
+   the translation to the pre-grasp nor the fingers' move to ``q_pre`` touches the object
+   (the validated hand sits within millimetres of it, fingers wrapped round a handle).
+3. Plan (``plan_arm_hand``): mink differential IK (QP solver daqp) of the palm frame along
+   home -> stand-off -> pre-grasp ``T_wr`` -> 0.2 m straight lift, chain-seeded, under joint limits
    (``mink.ConfigurationLimit``) and collision avoidance (``mink.CollisionAvoidanceLimit``):
    arm links against table and object everywhere; the whole hand against table and object
    on the way to the stand-off; forearm and wrist against the table on the final approach
    (the pre-grasp is by construction within millimetres of the object); only the arm joints
-   move (``mink.DofFreezingTask`` on every other dof).
-3. Timing: ``timing.time_parameterize`` (Ruckig, rest to rest per waypoint, a fraction
+   move (``mink.DofFreezingTask`` on every other dof). The timed joint path up to the
+   pre-grasp is swept kinematically against the object (``approach_penetration``): a plan whose
+   joints cut through it between two waypoints is dropped before it is replayed.
+4. Timing: ``timing.time_parameterize`` (Ruckig, rest to rest per waypoint, a fraction
    ``speed`` of the xArm7's velocity/acceleration/jerk limits); Ruckig's
    ``intermediate_positions`` is never used.
-4. Replay (``replay_arm_hand``) in MuJoCo with the arm's position actuators tracking the
-   trajectory and the hand's position servos driven: an opened pre-shape during the approach
-   (``preshape_open`` [rad] against each joint's closing direction), ``q_pre`` at the
-   pre-grasp, a ramp to ``q_post`` (close), hold, lift, hold. Reported: the object's lift
+5. Replay (``replay_arm_hand``) in MuJoCo with the arm's position actuators tracking the
+   trajectory and the hand's position servos driven: the approach pre-shape on the way in,
+   ``q_pre`` at the pre-grasp, a ramp to ``q_post`` (close), hold, lift, hold. Reported: the object's lift
    height, and whether the approach disturbed it before the fingers closed (object moved more
    than ``disturb_pos_tol`` / ``disturb_rot_tol_deg`` by the time the close starts).
 
-``plan_arm_hand_grasp`` tries base placements behind the forearm (``candidate_bases``) until
-one plans and lifts. Deliberate difference from the paper: it falls back to another base
-placement, not to cuRobo, when the IK approach fails or disturbs the object (cuRobo needs a
-CUDA GPU).
+``plan_arm_hand_grasp`` tries base placements behind the forearm (``candidate_bases``), and on
+each the clear approaches best first, until one plans and lifts. Deliberate difference from the
+paper: the approach is chosen by these sweeps and falls back to another approach or base
+placement, not to cuRobo, when the IK fails or the object is disturbed (cuRobo needs a CUDA GPU).
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ from ..sim.scene import (
     compile_scene,
 )
 from .arm import pose_errors
+from .hand_approach import ApproachSettings, HandApproach, HandClearance, plan_hand_approach, standoff_direction
 from .robots import RobotModel, load_xarm7
 from .shadow_hand import ShadowHand, load_shadow_hand
 from .timing import TimedTrajectory, time_parameterize
@@ -141,6 +146,14 @@ class ArmHandSettings:
         base_yaws_deg: turns of the base direction about the flange (0 first).
         max_bases: base placements tried.
         servo_scale: stiffness factor of the arm's position servos (``ARM_SERVO_SCALE``).
+        path_penetration_tol: deepest arm/hand penetration into the object along the timed path
+            to the pre-grasp (kinematics, ``approach_penetration``) before a plan is dropped unreplayed.
+        plan_approach: choose the approach direction and finger pre-shape by kinematic sweeps
+            (``hand_approach``); off: straight in along the palm normal with every finger opened by
+            ``preshape_open``.
+        max_approaches: approaches tried per base placement (the clear ones, best first).
+        approach: knobs of the sweeps (they choose the stand-off distance; ``standoff`` is the one
+            without them).
     """
 
     standoff: float = 0.12
@@ -176,6 +189,10 @@ class ArmHandSettings:
     base_yaws_deg: tuple = (0.0, 30.0, -30.0)
     max_bases: int = 4
     servo_scale: float = ARM_SERVO_SCALE
+    path_penetration_tol: float = 0.001
+    plan_approach: bool = True
+    max_approaches: int = 3
+    approach: ApproachSettings = ApproachSettings()
 
 
 # ----------------------------------------------------------------------------- scene
@@ -536,33 +553,34 @@ def approach_preshape(hand: ShadowHand, q_pre: np.ndarray, opening: float) -> np
     return hand.couple(np.asarray(q_pre, float) - opening * hand.closing_dir)
 
 
-def standoff_pose(T_wr: np.ndarray, distance: float) -> np.ndarray:
-    """The palm ``distance`` [m] back along its normal (palm frame +y; the fingers close towards -y).
-
-    When that direction points down (a grasp from below the palm's height), its vertical part
-    is dropped so the stand-off is not lower than the pre-grasp.
-    """
-    back = T_wr[:3, 1].copy()
-    if back[2] < 0:
-        back[2] = 0.0
-        back /= max(np.linalg.norm(back), 1e-9)
+def standoff_pose(T_wr: np.ndarray, distance: float, direction: np.ndarray | None = None) -> np.ndarray:
+    """The palm ``distance`` [m] back from ``T_wr`` along ``direction`` (unit, world), by default
+    its normal's back-off (``hand_approach.standoff_direction``: palm frame +y, never downwards)."""
+    back = standoff_direction(T_wr) if direction is None else np.asarray(direction, float)
     out = np.array(T_wr, float)
     out[:3, 3] += distance * back
     return out
 
 
 def plan_arm_hand(sc: ArmHandScene, grasp: HandGrasp, settings: ArmHandSettings = ArmHandSettings(),
-                  q_home: np.ndarray | None = None) -> ArmHandPlan:
-    """Arm waypoints home -> stand-off -> pre-grasp ``grasp.T_wr`` -> lift (see the module docstring)."""
+                  q_home: np.ndarray | None = None, approach: HandApproach | None = None) -> ArmHandPlan:
+    """Arm waypoints home -> stand-off -> pre-grasp ``grasp.T_wr`` -> lift (see the module docstring).
+
+    ``approach`` gives the back-off direction of the stand-off and the fingers' shape on the way
+    in (``hand_approach``); without it: the palm normal, every finger opened by ``preshape_open``.
+    """
     st = settings
     q0 = ARM_HAND_HOME if q_home is None else np.asarray(q_home, float)
     ik = ArmHandIK(sc, st)
     d = mujoco.MjData(sc.model)
-    q_app = approach_preshape(sc.hand, grasp.q_pre, st.preshape_open)
+    if approach is None:
+        q_app, direction = approach_preshape(sc.hand, grasp.q_pre, st.preshape_open), None
+    else:
+        q_app, direction = np.asarray(approach.q_approach, float), approach.direction
     sc.set_state(d, q0, q_app)
     T_home = sc.palm_pose(d)
     T_pre = np.asarray(grasp.T_wr, float)
-    T_stand = standoff_pose(T_pre, st.standoff)
+    T_stand = standoff_pose(T_pre, st.standoff if approach is None else approach.standoff, direction)
     T_top = T_pre.copy()
     T_top[2, 3] += st.lift
     T_hover = T_stand.copy()
@@ -689,6 +707,36 @@ def time_plan(sc: ArmHandScene, plan: ArmHandPlan, settings: ArmHandSettings = A
         np.concatenate([a.t, t0 + b.t[1:]]), np.concatenate([a.q, b.q[1:]]), np.concatenate([a.qd, b.qd[1:]]),
         np.concatenate([a.qdd, b.qdd[1:]]), np.concatenate([a.waypoint_times, t0 + b.waypoint_times[1:]]),
         np.concatenate([a.waypoint_index, gi + b.waypoint_index[1:]]).astype(np.int64))
+
+
+def approach_penetration(sc: ArmHandScene, plan: ArmHandPlan, traj: TimedTrajectory,
+                         T_wo: np.ndarray) -> tuple[float, float]:
+    """Deepest penetration [m] of the arm or hand into the object along the timed path up to the
+    pre-grasp (kinematics only, the fingers at the approach pre-shape), and its time [s].
+
+    The IK keeps its clearances at the waypoints; between two of them the joints move on a
+    straight line, which cuts through the object when the arm changes its configuration on the
+    way (measured: a 1.6 rad elbow turn between two free-space waypoints 4 cm apart swept the
+    fingers 22 mm into a trigger sprayer). Checked before the replay, such a plan is dropped
+    for the next approach or base at the cost of a few hundred collision queries.
+    """
+    m = sc.model
+    d = mujoco.MjData(m)
+    sc.set_state(d, traj.q[0], plan.q_approach, T_wo)
+    obj = np.zeros(m.ngeom, bool)
+    obj[sc.geoms["object"]] = True
+    mover = np.zeros(m.ngeom, bool)
+    mover[sc.geoms["hand"] + sc.geoms["arm"]] = True
+    t_grasp = float(traj.waypoint_times[plan.grasp_index]) if plan.grasp_index >= 0 else float(traj.t[-1])
+    worst, when = 0.0, float("nan")
+    for k in np.flatnonzero(traj.t <= t_grasp + 1e-9):
+        d.qpos[sc.arm_qadr] = traj.q[k]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        for c in d.contact[:d.ncon]:
+            if c.dist < -worst and ((obj[c.geom1] and mover[c.geom2]) or (obj[c.geom2] and mover[c.geom1])):
+                worst, when = -float(c.dist), float(traj.t[k])
+    return worst, when
 
 
 # ----------------------------------------------------------------------------- replay
@@ -836,8 +884,9 @@ class ArmHandResult:
         T_wb: ``(4, 4)`` the base placement of the returned plan (``None`` if none planned).
         plan, trajectory, replay: the returned attempt's plan, Ruckig trajectory and replay
             (the episode's arrays); ``None`` where not reached.
+        approach: the returned attempt's approach (``None``: the fixed palm-normal one).
         bases_tried: base placements tried.
-        attempts: one line per base tried (what happened).
+        attempts: one line per base and approach tried (what happened).
         seconds: wall time per step, summed over the bases [s].
     """
 
@@ -851,6 +900,7 @@ class ArmHandResult:
     trajectory: TimedTrajectory | None
     replay: ArmHandReplay | None
     bases_tried: int
+    approach: HandApproach | None = None
     attempts: list[str] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
 
@@ -881,39 +931,62 @@ def plan_arm_hand_grasp(asset: Asset, T_wo: np.ndarray, grasp, settings: ArmHand
     T_flange_r = T_FLANGE_ROOT @ hand.T_root_r
     if bases is None:
         bases = candidate_bases(g, T_flange_r, Table(), st, keep_out=T_wo[:3, 3])[:st.max_bases]
-    secs = {"build": 0.0, "ik": 0.0, "timing": 0.0, "replay": 0.0}
+    secs = {"build": 0.0, "approach": 0.0, "ik": 0.0, "timing": 0.0, "replay": 0.0}
     attempts: list[str] = []
     last = ArmHandResult(False, "bases", "no base placement behind the grasp fits on the table", 0.0, False, None,
                          None, None, None, 0)
+    approaches: list[HandApproach | None] = [None]
+    if st.plan_approach and bases:
+        t0 = time.perf_counter()
+        ranked = plan_hand_approach(HandClearance(hand, asset, T_wo, st.approach.detect), g.T_wr, g.q_pre,
+                                    st.approach)
+        # The clear ones, best first; when none is clear, the one that comes closest to it.
+        approaches = [a for a in ranked if a.clear][:max(1, st.max_approaches)] or ranked[:1]
+        secs["approach"] += time.perf_counter() - t0
+    done, n_bases = False, 0
     for i, T_wb in enumerate(bases):
+        n_bases = i + 1
         t0 = time.perf_counter()
         sc = build_arm_hand_scene(asset, T_wo, T_wb, robot, hand, servo_scale=st.servo_scale)
-        t1 = time.perf_counter()
-        plan = plan_arm_hand(sc, g, st)
-        t2 = time.perf_counter()
-        secs["build"] += t1 - t0
-        secs["ik"] += t2 - t1
-        if not plan.ok:
-            attempts.append(f"base {i}: {plan.reason}")
-            last = ArmHandResult(False, "ik", plan.reason, 0.0, False, T_wb, plan, None, None, i + 1)
-            continue
-        traj = time_plan(sc, plan, st)
-        t3 = time.perf_counter()
-        rep = replay_arm_hand(sc, plan, traj, g, T_wo, st)
-        secs["timing"] += t3 - t2
-        secs["replay"] += time.perf_counter() - t3
-        if rep.disturbed:
-            step = "disturbed"
-            reason = (f"the approach moved the object {rep.disturbance_m * 1e3:.1f} mm / "
-                      f"{rep.disturbance_deg:.1f} deg before the close")
-        elif rep.lift_height < st.lift_min:
-            step, reason = "lift", f"object lifted {rep.lift_height:.3f} m < {st.lift_min} m"
-        else:
-            step, reason = None, ""
-        attempts.append(f"base {i}: {reason or f'lifted {rep.lift_height:.3f} m'}")
-        last = ArmHandResult(step is None, step, reason, rep.lift_height, rep.disturbed, T_wb, plan, traj, rep, i + 1)
-        if step is None:
+        secs["build"] += time.perf_counter() - t0
+        for app in approaches:
+            tag = f"base {i}" + ("" if app is None else f" ({app.label}{'' if app.clear else ', not clear'})")
+            t1 = time.perf_counter()
+            plan = plan_arm_hand(sc, g, st, approach=app)
+            t2 = time.perf_counter()
+            secs["ik"] += t2 - t1
+            if not plan.ok:
+                attempts.append(f"{tag}: {plan.reason}")
+                last = ArmHandResult(False, "ik", plan.reason, 0.0, False, T_wb, plan, None, None, i + 1, app)
+                continue
+            traj = time_plan(sc, plan, st)
+            pen, t_pen = approach_penetration(sc, plan, traj, T_wo)
+            if pen > st.path_penetration_tol:
+                reason = f"the timed path passes {pen * 1e3:.1f} mm into the object at t = {t_pen:.2f} s"
+                attempts.append(f"{tag}: {reason}")
+                last = ArmHandResult(False, "ik", reason, 0.0, False, T_wb, plan, traj, None, i + 1, app)
+                secs["timing"] += time.perf_counter() - t2
+                continue
+            t3 = time.perf_counter()
+            rep = replay_arm_hand(sc, plan, traj, g, T_wo, st)
+            secs["timing"] += t3 - t2
+            secs["replay"] += time.perf_counter() - t3
+            if rep.disturbed:
+                step = "disturbed"
+                reason = (f"the approach moved the object {rep.disturbance_m * 1e3:.1f} mm / "
+                          f"{rep.disturbance_deg:.1f} deg before the close")
+            elif rep.lift_height < st.lift_min:
+                step, reason = "lift", f"object lifted {rep.lift_height:.3f} m < {st.lift_min} m"
+            else:
+                step, reason = None, ""
+            attempts.append(f"{tag}: {reason or f'lifted {rep.lift_height:.3f} m'}")
+            last = ArmHandResult(step is None, step, reason, rep.lift_height, rep.disturbed, T_wb, plan, traj, rep,
+                                 i + 1, app)
+            if step is None:
+                done = True
+                break
+        if done:
             break
     last.attempts, last.seconds = attempts, {k: round(v, 3) for k, v in secs.items()}
-    last.bases_tried = len(attempts)
+    last.bases_tried = n_bases
     return last

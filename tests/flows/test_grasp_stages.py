@@ -14,7 +14,6 @@ from imengine_core.dataset.grasp_episodes import read_arm_hand_episodes
 from tasks.grasp import (
     ARM_HAND,
     GRASP,
-    ArmHandFailed,
     GraspRejected,
     grasp_edit,
     grasp_evaluate,
@@ -73,13 +72,9 @@ def test_trigger_sprayer_grasp_into_the_dataset(sprayer_written):
     assert np.allclose(rows["T_wr"][0], g["T_wr"]) and rows["q_post"].shape == (1, 22)
 
 
-# Known regression: since the search starts from the collision-aware pre-grasp
-# (physics/pregrasp_ik.py), the validated hand sits closer round the object and the arm's
-# straight approach to it knocks the sprayer (17-39 mm on all four bases; power_drill-0 likewise).
-# strict: this fails as soon as the rollout works again, so the marker cannot outlive the fix.
+# The validated hand sits round the sprayer within millimetres (physics/pregrasp_ik.py): the
+# arm reaches it only along an approach chosen by trajectory/hand_approach.py.
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=ArmHandFailed,
-                   reason="arm approach disturbs the object at the collision-aware pre-grasp")
 def test_trigger_sprayer_arm_hand_rollout_into_the_dataset(sprayer_written):
     root, sid, folder, kw, res = sprayer_written
     if isinstance(res, GraspRejected):

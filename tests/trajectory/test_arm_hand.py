@@ -116,9 +116,12 @@ def test_plan_goes_home_standoff_pregrasp_lift(setup):
     dp, dr = pose_errors(palm(plan.q[plan.grasp_index]), g.T_wr)
     assert dp <= st.pos_tol and dr <= st.rot_tol_deg
     T_stand = palm(plan.q[phases.index("approach") - 1])
-    dp, _ = pose_errors(T_stand, standoff_pose(g.T_wr, st.standoff))
+    app = res.approach
+    assert app is not None and app.clear  # a plain side grasp of a bottle has a clear way in
+    dp, _ = pose_errors(T_stand, standoff_pose(g.T_wr, app.standoff, app.direction))
     assert dp <= 2 * st.pos_tol
-    assert np.linalg.norm(T_stand[:3, 3] - g.T_wr[:3, 3]) == pytest.approx(st.standoff, abs=3e-3)
+    assert np.linalg.norm(T_stand[:3, 3] - g.T_wr[:3, 3]) == pytest.approx(app.standoff, abs=3e-3)
+    assert np.allclose(plan.q_approach, app.q_approach)
     top = palm(plan.q[-1])
     assert top[2, 3] - g.T_wr[2, 3] == pytest.approx(st.lift, abs=st.pos_tol)
     assert np.count_nonzero(plan.phase == PHASES.index("lift")) == st.lift_waypoints
@@ -184,11 +187,17 @@ def test_approach_into_the_object_is_reported_as_disturbed(setup):
     # The pre-grasp 3 cm further along the approach: the palm pushes the bottle on the way in.
     T_in = g.T_wr.copy()
     T_in[:3, 3] -= 0.03 * g.T_wr[:3, 1]
-    bad = plan_arm_hand_grasp(asset, T_wo, HandGrasp(T_in, g.q_pre, g.q_post), robot=robot, hand=hand,
-                              bases=[res.T_wb])
+    grasp_in = HandGrasp(T_in, g.q_pre, g.q_post)
+    # Without the kinematic path check the replay finds it ...
+    st = ArmHandSettings(plan_approach=False, path_penetration_tol=np.inf)
+    bad = plan_arm_hand_grasp(asset, T_wo, grasp_in, st, robot=robot, hand=hand, bases=[res.T_wb])
     assert not bad.ok and bad.failed_step == "disturbed"
     assert bad.disturbed and bad.replay.disturbance_m > 0.005
     assert "before the close" in bad.reason
+    # ... with it, the plan is dropped before it is replayed.
+    bad = plan_arm_hand_grasp(asset, T_wo, grasp_in, robot=robot, hand=hand, bases=[res.T_wb])
+    assert not bad.ok and bad.failed_step == "ik" and bad.replay is None
+    assert "into the object" in bad.reason
 
 
 def test_bad_grasp_and_bases(setup):
