@@ -41,8 +41,46 @@ import numpy as np
 from ..assets.asset import Asset
 from ..geometry.camera import Camera
 from ..geometry.se3 import transform_points
-from ..sim.render import SceneRenderer
+from ..sim.render import SceneRenderer, _linear_depth
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
+
+
+class GeometryRenderer(SceneRenderer):
+    """A ``SceneRenderer`` that also renders z-depth and segmentation alone.
+
+    ``render`` draws a lit, multisampled colour pass and then a flat segmentation pass
+    from which it reads depth; ``render_geometry`` draws the second pass only (about a
+    fifth of the cost), with the same depth and segmentation to the bit. Searches that
+    need the silhouette and depth of a pose but not its colours use it.
+    """
+
+    def render_geometry(self, camera: Camera, data: mujoco.MjData | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(depth (H, W) float32 [m], 0 off geometry; seg (H, W) int32)`` of ``camera``, as ``render`` gives them."""
+        W, H = int(camera.width), int(camera.height)
+        if W > self.max_width or H > self.max_height or self._closed:
+            raise ValueError(f"render_geometry: camera {W}x{H} does not fit the buffer, or the renderer is closed")
+        from ..sim.render import _free_camera_like
+
+        data = self.scene.data if data is None else data
+        self._gl.make_current()
+        mujoco.mjv_updateScene(self.scene.model, data, self._opt, None, _free_camera_like(camera.T_wc),
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scn)
+        near, far = self._set_gl_camera(camera.T_wc, np.asarray(camera.K, float), W, H)
+        rect = mujoco.MjrRect(0, 0, W, H)
+        flags = self._scn.flags.copy()
+        try:
+            self._scn.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+            self._scn.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+            idrgb = np.empty((H, W, 3), dtype=np.uint8)
+            zbuf = np.empty((H, W), dtype=np.float32)
+            mujoco.mjr_render(rect, self._scn, self._ctx)
+            mujoco.mjr_readPixels(idrgb, zbuf, rect, self._ctx)
+        finally:
+            np.copyto(self._scn.flags, flags)
+        seg = self._decode_segmentation(idrgb)
+        depth = _linear_depth(zbuf, near, far)
+        depth[(seg == 0) | (depth >= 0.999 * far)] = 0.0
+        return np.ascontiguousarray(depth[::-1]), np.ascontiguousarray(seg[::-1])
 
 
 @dataclass(frozen=True)
@@ -128,7 +166,7 @@ class HypothesisRenderer:
         spec = build_spec(layout, offscreen=(max(int(round(w0 * s_max)), 8), max(int(round(h0 * s_max)), 8)))
         spec.visual.quality.shadowsize = 256
         self.sim = compile_scene(layout, spec)
-        self.renderer = SceneRenderer(self.sim)
+        self.renderer = GeometryRenderer(self.sim)
         self.tid = self.sim.object_ids["target"]
         self._pts = asset.sample_surface(600, seed=0)
         self.floor_z = floor_z
@@ -137,7 +175,8 @@ class HypothesisRenderer:
         # the exact pose bytes, so a hit returns what rendering that pose again would.
         self._views: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
         self._scores: dict[tuple, RenderScore] = {}
-        self.renders = 0
+        self.renders = 0  # colour renders
+        self.geometry_renders = 0  # depth and segmentation only
         self.set_resolution(max_side)
 
     def set_resolution(self, max_side: int, blur: float = 1.0) -> None:
@@ -201,19 +240,32 @@ class HypothesisRenderer:
 
     def _render_rgb(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(rgb, depth, mask)`` of the crop at ``T_wo`` (read-only: they may be shared with later calls)."""
+        return self._view(T_wo, colour=True)
+
+    def _render_geometry(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(depth, mask)`` of the crop at ``T_wo``, without the colour pass when no cached render has it."""
+        return self._view(T_wo, colour=False)[1:]
+
+    def _view(self, T_wo: np.ndarray, colour: bool) -> tuple:
         key = np.ascontiguousarray(T_wo, dtype=float).tobytes()
         hit = self._views.get(key)
-        if hit is not None:
+        if hit is not None and (hit[0] is not None or not colour):
             self._views.move_to_end(key)
             return hit
         self.sim.set_object_pose("target", T_wo)
         mujoco.mj_forward(self.sim.model, self.sim.data)
-        v = self.renderer.render(self.camera)
-        self.renders += 1
-        out = (v.rgb, v.depth, v.seg == self.tid)
-        for a in out:
+        if colour:
+            v = self.renderer.render(self.camera)
+            out = (v.rgb, v.depth, v.seg == self.tid)
+            self.renders += 1
+        else:
+            d, seg = self.renderer.render_geometry(self.camera)
+            out = (None, d, seg == self.tid)
+            self.geometry_renders += 1
+        for a in out[1:] if out[0] is None else out:
             a.setflags(write=False)
         self._views[key] = out
+        self._views.move_to_end(key)
         if len(self._views) > self.view_cache_size:
             self._views.popitem(last=False)
         return out
@@ -264,17 +316,24 @@ class HypothesisRenderer:
             return float((~hidden).sum() / len(self._pts))
         return float(out.mean())
 
-    def composite(self, rgb: np.ndarray, seen: np.ndarray) -> np.ndarray:
-        """``(h, w, 3) float32``: the rendered target laid over ``s0`` where it is ``seen`` (in front of the scene)."""
+    def composite(self, rgb: np.ndarray, seen: np.ndarray,
+                  window: tuple[slice, slice] = (slice(None), slice(None))) -> np.ndarray:
+        """``(h, w, 3) float32``: the rendered target laid over ``s0`` where it is ``seen`` (in front of the scene).
+
+        ``rgb`` and ``seen`` may be a ``window`` of the crop (``(rows, cols)`` slices); the
+        composite is then of that window.
+        """
         r = rgb.astype(np.float32)
+        bg = self.bg[window]
         if self.transmission > 0 and seen.any():
             # How much of the scene shows through: least squares on the seen pixels, within [0, 1].
-            dv = (self.bg - self.sky)[seen]
-            res = (self.obs_rgb - r)[seen]
+            sky = self.sky[window]
+            dv = (bg - sky)[seen]
+            res = (self.obs_rgb[window] - r)[seen]
             den = float((dv * dv).sum())
             tr = float(np.clip((dv * res).sum() / den, 0.0, 1.0)) if den > 1e-6 else self.transmission
-            r = r + tr * (self.bg - self.sky)
-        c = np.where(seen[..., None], r, self.bg)
+            r = r + tr * (bg - sky)
+        c = np.where(seen[..., None], r, bg)
         return cv2.GaussianBlur(c, (0, 0), self.blur)
 
     def composite_score(self, rgb: np.ndarray, seen: np.ndarray) -> float:
@@ -283,8 +342,12 @@ class HypothesisRenderer:
         base = float(self.bg_cost[region].sum())
         if base <= 1e-6:
             return 0.0
-        cost = np.minimum(np.abs(self.composite(rgb, seen) - self.obs_rgb).sum(axis=2), self.composite_cap)
-        return float(np.clip(1.0 - cost[region].sum() / base, -1.0, 1.0))
+        # Only the region's bounding box and the blur's reach round it enter the cost: the same
+        # numbers as over the whole crop, from fewer pixels.
+        win = _bbox_window(region, int(np.ceil(4.0 * self.blur)) + 1)
+        comp = self.composite(rgb[win], seen[win], win)
+        cost = np.minimum(np.abs(comp - self.obs_rgb[win]).sum(axis=2), self.composite_cap)
+        return float(np.clip(1.0 - cost[region[win]].sum() / base, -1.0, 1.0))
 
     def score(self, T_wo: np.ndarray) -> RenderScore:
         """Silhouette, depth, appearance (and composite) agreement of the pose ``T_wo``."""
@@ -330,15 +393,22 @@ class HypothesisRenderer:
         """
         if self.depth_smoothing_px <= 0 or self.scene_depth is None:
             return d_r
-        sd = self.scene_depth
-        comp = np.where(seen, d_r, np.where(sd > 0, sd, d_r)).astype(np.float32)
         r = self.depth_smoothing_px * self.scale
+        n = max(int(round(r)), 1)
+        sigma = max(r / 1.5, 0.5)
+        # Computed on the rendered silhouette's bounding box and the filters' reach round it
+        # (the band, the blur): exact there; elsewhere the rendered depth (0) is returned.
+        win = _bbox_window(d_r > 0, max(n + 2, int(np.ceil(4.0 * sigma)) + 1))
+        d_w = d_r[win]
+        sd = self.scene_depth[win]
+        comp = np.where(seen[win], d_w, np.where(sd > 0, sd, d_w)).astype(np.float32)
         k3 = np.ones((3, 3), np.uint8)
         edges = (cv2.dilate(comp, k3) - cv2.erode(comp, k3)) > 2.0 * self.depth_tolerance
-        n = max(int(round(r)), 1)
         band = cv2.dilate(edges.astype(np.uint8), np.ones((2 * n + 1,) * 2, np.uint8)).astype(bool)
-        blurred = cv2.GaussianBlur(comp, (0, 0), max(r / 1.5, 0.5))
-        return np.where(band, blurred, d_r)
+        blurred = cv2.GaussianBlur(comp, (0, 0), sigma)
+        out = np.array(d_r, copy=True)
+        out[win] = np.where(band, blurred, d_w)
+        return out
 
     def fit_scale(self, T_wo: np.ndarray, scales: np.ndarray) -> tuple[np.ndarray, float, float]:
         """Rescales the pose along the view to the size the depth shows; the image stays the same.
@@ -358,7 +428,7 @@ class HypothesisRenderer:
             ``(T_wo (4, 4) with the camera-frame translation times s, s, depth agreement at s)``.
         """
         T = np.asarray(T_wo, float)
-        _, d_r, m_r = self._render_rgb(T)
+        d_r, m_r = self._render_geometry(T)
         seen = self.seen_mask(d_r, m_r)
         ov = m_r & self.mask & (self.depth > 0)
         if ov.sum() <= 10:
@@ -399,7 +469,7 @@ class HypothesisRenderer:
             return T
         R_wc = self.camera.T_wc[:3, :3]
         for _ in range(iterations):
-            _, d_r, m_r = self._render_rgb(T)
+            d_r, m_r = self._render_geometry(T)
             ys, xs = np.nonzero(self.seen_mask(d_r, m_r))
             if len(ys) < 5:
                 break
@@ -484,6 +554,15 @@ class HypothesisRenderer:
                         if sc.total > s_best.total + 1e-6:
                             T_best, s_best, improved = T, sc, True
         return T_best, s_best
+
+
+def _bbox_window(m: np.ndarray, margin: int) -> tuple[slice, slice]:
+    """``(rows, cols)`` slices of the bounding box of ``m`` grown by ``margin`` [px] (the whole array when ``m`` is empty)."""
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if not len(rows):
+        return slice(None), slice(None)
+    return (slice(max(rows[0] - margin, 0), rows[-1] + margin + 1),
+            slice(max(cols[0] - margin, 0), cols[-1] + margin + 1))
 
 
 def _ncc(a: np.ndarray, b: np.ndarray) -> float:

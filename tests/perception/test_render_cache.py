@@ -26,3 +26,56 @@ def test_cached_score_equals_a_fresh_render(goal_scene):
         fresh.set_resolution(200)
         b = hr.score(g.T_wo_goal)
         assert hr.renders > n + 1 and b == fresh.score(g.T_wo_goal) and b != a
+
+
+def test_geometry_render_is_the_colour_render_without_colour(goal_scene):
+    import mujoco
+    import numpy as np
+
+    g = goal_scene
+    T_off = make_T(t=[0.0, 0.004, 0.0]) @ g.T_wo_goal
+    with HypothesisRenderer(g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth) as hr:
+        hr.set_resolution(160)
+        hr.sim.set_object_pose("target", g.T_wo_goal)
+        mujoco.mj_forward(hr.sim.model, hr.sim.data)
+        v = hr.renderer.render(hr.camera)
+        d, seg = hr.renderer.render_geometry(hr.camera)
+        assert (v.seg == hr.tid).sum() > 100
+        assert np.array_equal(v.depth, d) and np.array_equal(v.seg, seg)
+        n = hr.renders
+        d2, m2 = hr._render_geometry(T_off)
+        assert hr.renders == n and hr.geometry_renders == 1
+        rgb, d3, m3 = hr._render_rgb(T_off)  # colour was not rendered yet: one colour render
+        assert hr.renders == n + 1 and np.array_equal(d2, d3) and np.array_equal(m2, m3)
+        hr._render_geometry(T_off)  # the colour render serves geometry too
+        assert hr.geometry_renders == 1
+
+
+def test_windowed_cues_equal_the_whole_crop(goal_scene):
+    """Composite cost and expected depth, computed round the silhouette only, equal the whole-crop formulas."""
+    import cv2
+    import numpy as np
+
+    g = goal_scene
+    T_off = make_T(t=[0.0, 0.006, 0.003]) @ g.T_wo_goal
+    with HypothesisRenderer(g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth,
+                            scene_rgb=g.s0.rgb, depth_smoothing_px=3.0) as hr:
+        hr.set_resolution(200)
+        rgb, d_r, m_r = hr._render_rgb(T_off)
+        seen = hr.seen_mask(d_r, m_r)
+        # Whole-crop composite score.
+        region = cv2.dilate((seen | hr.mask).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        cost = np.minimum(np.abs(hr.composite(rgb, seen) - hr.obs_rgb).sum(axis=2), hr.composite_cap)
+        ref = 1.0 - cost[region].sum() / hr.bg_cost[region].sum()
+        assert hr.composite_score(rgb, seen) == float(np.clip(ref, -1.0, 1.0))
+        # Whole-crop expected depth, on the rendered silhouette.
+        sd = hr.scene_depth
+        comp = np.where(seen, d_r, np.where(sd > 0, sd, d_r)).astype(np.float32)
+        r = hr.depth_smoothing_px * hr.scale
+        k3 = np.ones((3, 3), np.uint8)
+        edges = (cv2.dilate(comp, k3) - cv2.erode(comp, k3)) > 2.0 * hr.depth_tolerance
+        n = max(int(round(r)), 1)
+        band = cv2.dilate(edges.astype(np.uint8), np.ones((2 * n + 1,) * 2, np.uint8)).astype(bool)
+        full = np.where(band, cv2.GaussianBlur(comp, (0, 0), max(r / 1.5, 0.5)), d_r)
+        got = hr.expected_depth(d_r, seen)
+        assert band[m_r].any() and np.array_equal(got[m_r], full[m_r])
