@@ -17,10 +17,18 @@ symmetric flip) are the fallback, not a reason to stop. An edit that
 depicts the target a few millimetres off a tight rack slot (the editor's
 depiction error alone is σ = 5 mm per axis) otherwise starts in collision in
 all 64 candidates, although a valid pose lies within a centimetre.
+
+A second extension, also in the refinement rounds only (the first round is the
+paper's): a candidate that starts at most ``depenetrate_max`` deep in contact is
+first pushed out by the contact forces (``depenetrate``: gravity off, the target
+heavily damped) and judged from where it comes to rest. Random perturbations rarely
+hit the narrow collision-free set of a tight fit (a test tube a few millimetres off
+its hole and tilted by the depiction error), which the contacts themselves point to.
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 
@@ -29,7 +37,7 @@ import numpy as np
 from mujoco import rollout
 from scipy.spatial.transform import Rotation
 
-from ..geometry.se3 import make_T, pose_error, R_from_quat_wxyz
+from ..geometry.se3 import R_from_quat_wxyz, make_T, pose_error
 from ..sim.contacts import max_penetration, touching
 from ..sim.scene import SimScene
 
@@ -54,6 +62,10 @@ class GoalValidationSettings:
         refine_rounds: further sampling rounds when a round accepts nothing (0: the paper's single round).
         refine_elites: candidates of a round the next round samples around.
         refine_shrink: factor on both spreads from one round to the next.
+        depenetrate_max: in refinement rounds, candidates starting at most this deep in contact [m] are
+            first pushed out by the contact forces (``depenetrate``); 0 switches it off.
+        depenetrate_seconds: simulated time of the push-out [s].
+        depenetrate_damping: the push-out's damping rate on the target [1/s] (velocity decays as ``exp(-rate·t)``).
     """
 
     n_candidates: int = 64
@@ -69,6 +81,9 @@ class GoalValidationSettings:
     refine_rounds: int = 3
     refine_elites: int = 4
     refine_shrink: float = 0.7
+    depenetrate_max: float = 0.005
+    depenetrate_seconds: float = 0.15
+    depenetrate_damping: float = 60.0
 
 
 @dataclass
@@ -172,6 +187,7 @@ class _Round:
     t_drift: np.ndarray  # (n,) [m] (inf where not simulated)
     r_drift: np.ndarray  # (n,) [deg]
     reason: np.ndarray  # (n,) "" when accepted
+    pushed_out: np.ndarray  # (n,) bool: the start pose is the push-out of a shallow contact
 
     def cost(self, st: GoalValidationSettings) -> np.ndarray:
         """How far over its threshold each candidate is (<= 1: accepted); colliding ones by depth."""
@@ -182,8 +198,56 @@ class _Round:
         return np.where(np.isfinite(over), over, np.inf)
 
 
-def _simulate(sc: SimScene, target: str, candidates: np.ndarray, st: GoalValidationSettings) -> _Round:
-    """Initial-collision check, then the batched settle rollouts of the free candidates."""
+def _poses_from_states(final: np.ndarray, qadr: int) -> np.ndarray:
+    """``(n, 4, 4)`` poses of a free body from ``mjSTATE_FULLPHYSICS`` states ``(n, nstate)``."""
+    out = np.empty((len(final), 4, 4))
+    for k, x in enumerate(final):
+        # FULLPHYSICS state = [time, qpos, qvel, act, ...]
+        q = x[1 + qadr: 1 + qadr + 7]
+        out[k] = make_T(R_from_quat_wxyz(q[3:] / np.linalg.norm(q[3:])), q[:3])
+    return out
+
+
+def _start_states(sc: SimScene, target: str, poses: np.ndarray) -> np.ndarray:
+    """``(n, nstate)`` full-physics start states with the target at ``poses``, at rest."""
+    m, d = sc.model, sc.data
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states = np.empty((len(poses), mujoco.mj_stateSize(m, spec)))
+    for k, T in enumerate(poses):
+        mujoco.mj_resetData(m, d)
+        sc.set_object_pose(target, T)
+        mujoco.mj_getState(m, d, states[k], spec)
+    return states
+
+
+def depenetrate(sc: SimScene, target: str, poses: np.ndarray, st: GoalValidationSettings) -> np.ndarray:
+    """Pushes slightly penetrating start poses out of contact; returns the new poses ``(n, 4, 4)``.
+
+    The contact forces themselves do it: a batched rollout of ``depenetrate_seconds`` in a copy
+    of the model without gravity, with the target's free joint damped at ``depenetrate_damping``
+    (implicit integration), so the target creeps out along the contact normals, translating and
+    turning as the contacts dictate, and comes to rest instead of being ejected.
+    """
+    m = copy.copy(sc.model)
+    m.opt.gravity[:] = 0.0
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    bid = sc.body_id(target)
+    dof = int(m.jnt_dofadr[m.body_jntadr[bid]])
+    rate = st.depenetrate_damping
+    m.dof_damping[dof: dof + 3] = rate * float(m.body_mass[bid])
+    m.dof_damping[dof + 3: dof + 6] = rate * float(np.max(m.body_inertia[bid]))
+    nstep = max(1, round(st.depenetrate_seconds / m.opt.timestep))
+    datas = [mujoco.MjData(m) for _ in range(max(1, st.threads))]
+    out, _ = rollout.rollout(m, datas, _start_states(sc, target, poses), nstep=nstep)
+    return _poses_from_states(out[:, -1, :], _free_qpos_adr(sc, target))
+
+
+def _simulate(sc: SimScene, target: str, candidates: np.ndarray, st: GoalValidationSettings,
+              push_out: bool = False) -> _Round:
+    """Initial-collision check (with ``push_out``: after ``depenetrate``), then the batched settle rollouts.
+
+    ``candidates`` is updated in place where a candidate was pushed out of contact.
+    """
     m, d = sc.model, sc.data
     qadr = _free_qpos_adr(sc, target)
     n = len(candidates)
@@ -192,24 +256,27 @@ def _simulate(sc: SimScene, target: str, candidates: np.ndarray, st: GoalValidat
     for i, T in enumerate(candidates):
         sc.set_object_pose(target, T)
         penetration[i] = max_penetration(sc, target)
+    shallow = np.flatnonzero((penetration > st.max_initial_penetration) & (penetration <= st.depenetrate_max))
+    pushed = np.zeros(n, bool)
+    if push_out and len(shallow):
+        moved = depenetrate(sc, target, candidates[shallow], st)
+        for k, i in enumerate(shallow):
+            dt, dr = pose_error(candidates[i], moved[k])
+            sc.set_object_pose(target, moved[k])
+            pen = max_penetration(sc, target)
+            # A push-out is a local correction: no larger than the depth it resolves allows.
+            if pen <= st.max_initial_penetration and dt <= 2 * st.depenetrate_max + 1e-9 \
+                    and dr <= st.max_rotation_drift_deg:
+                candidates[i], penetration[i], pushed[i] = moved[k], pen, True
+        mujoco.mj_resetData(m, d)
     idx = np.flatnonzero(penetration <= st.max_initial_penetration)
 
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     end_T = np.full((n, 4, 4), np.nan)
     if len(idx):
-        states = np.empty((len(idx), mujoco.mj_stateSize(m, spec)))
-        for k, i in enumerate(idx):
-            mujoco.mj_resetData(m, d)
-            sc.set_object_pose(target, candidates[i])
-            mujoco.mj_getState(m, d, states[k], spec)
-        nstep = int(round(st.seconds / m.opt.timestep))
+        nstep = round(st.seconds / m.opt.timestep)
         datas = [mujoco.MjData(m) for _ in range(max(1, st.threads))]
-        out, _ = rollout.rollout(m, datas, states, nstep=nstep)
-        final = out[:, -1, :]
-        # FULLPHYSICS state = [time, qpos, qvel, act, ...]
-        for k, i in enumerate(idx):
-            q = final[k, 1 + qadr: 1 + qadr + 7]
-            end_T[i] = make_T(R_from_quat_wxyz(q[3:] / np.linalg.norm(q[3:])), q[:3])
+        out, _ = rollout.rollout(m, datas, _start_states(sc, target, candidates[idx]), nstep=nstep)
+        end_T[idx] = _poses_from_states(out[:, -1, :], qadr)
 
     t_drift = np.full(n, np.inf)
     r_drift = np.full(n, np.inf)
@@ -223,7 +290,7 @@ def _simulate(sc: SimScene, target: str, candidates: np.ndarray, st: GoalValidat
             reason[i] = "fell_off"
         else:
             reason[i] = "unstable"
-    return _Round(penetration, end_T, t_drift, r_drift, reason)
+    return _Round(penetration, end_T, t_drift, r_drift, reason, pushed)
 
 
 def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResult:
@@ -242,7 +309,7 @@ def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResul
     all_c, all_src, rounds = [], [], []
     sig_t, sig_r = st.sigma_translation, st.sigma_rotation_deg
     for r in range(1 + max(0, st.refine_rounds)):
-        res = _simulate(sc, problem.target, cands, st)
+        res = _simulate(sc, problem.target, cands, st, push_out=r > 0)
         all_c.append(cands)
         all_src.append(src)
         rounds.append(res)
@@ -271,6 +338,7 @@ def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResul
     elapsed = time.perf_counter() - t0
     per = {"penetration": np.concatenate([x.penetration for x in rounds]), "translation_drift": t_drift,
            "rotation_drift": r_drift, "reason": reason.tolist(), "source": source,
+           "pushed_out": np.concatenate([x.pushed_out for x in rounds]),
            "round": np.concatenate([np.full(len(c), i) for i, c in enumerate(all_c)])}
     if len(accepted) == 0:
         return GoalValidationResult(False, None, None, float("nan"), float("nan"), rejections, 0, n, -1,
@@ -291,7 +359,7 @@ def solve_goal_validation(problem: GoalValidationProblem) -> GoalValidationResul
     sc.set_object_pose(problem.target, end_T[best])
     return GoalValidationResult(
         True, end_T[best], C[best].copy(), float(t_drift[best]), float(r_drift[best]),
-        rejections, int(len(accepted)), n, best, touching(sc, problem.target),
+        rejections, len(accepted), n, best, touching(sc, problem.target),
         seconds=elapsed, candidates_per_s=n / elapsed, per_candidate=per, rounds=len(rounds),
     )
 

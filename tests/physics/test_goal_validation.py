@@ -101,3 +101,27 @@ def test_refinement_serves_the_primary_hypothesis_before_an_accepted_alternative
     assert res.ok and res.rounds > 1
     assert res.per_candidate["source"][res.chosen] == 0
     assert np.linalg.norm(res.T_validated[:2, 3] - primary[:2, 3]) < 0.02
+
+
+def test_depenetrate_pushes_a_shallow_contact_out(scene):
+    from imengine_core.physics.goal_validation import depenetrate
+    from imengine_core.sim.contacts import max_penetration
+
+    start = make_T(rot_x(np.radians(2.0)), [0.02, 0.0, 0.1 - 0.003])  # 3-4 mm into the shelf top, tipped 2 deg
+    out = depenetrate(scene, "target", start[None], SETTINGS)[0]
+    scene.set_object_pose("target", out)
+    assert max_penetration(scene, "target") <= SETTINGS.max_initial_penetration
+    assert 0.001 < out[2, 3] - start[2, 3] < 0.006  # lifted by about the depth it was in
+    assert np.linalg.norm(out[:2, 3] - start[:2, 3]) < 0.002  # not thrown sideways
+
+
+def test_refinement_pushes_shallow_contacts_out_when_sampling_alone_fails(scene):
+    goal = make_T(t=[0.02, 0.0, 0.1 - 0.004])  # 4 mm into the shelf top
+    tight = {**SETTINGS.__dict__, "sigma_translation": 2e-4, "sigma_rotation_deg": 0.05, "refine_rounds": 2}
+    off = solve_goal_validation(build_goal_validation(
+        scene, "target", [goal], GoalValidationSettings(**{**tight, "depenetrate_max": 0.0})))
+    assert not off.ok and off.rejections["initial_collision"] == off.n_candidates
+    res = solve_goal_validation(build_goal_validation(scene, "target", [goal], GoalValidationSettings(**tight)))
+    assert res.ok and res.rounds == 2  # the first round is the paper's: no push-out there
+    assert res.per_candidate["round"][res.chosen] == 1 and res.per_candidate["pushed_out"][res.chosen]
+    assert abs(res.T_start[2, 3] - 0.1) < 0.0015 and abs(res.T_validated[2, 3] - 0.1) < 0.002
