@@ -49,6 +49,11 @@ class EscapeSettings:
         w_direction: ... with this reward per metre of displacement along it (``held_gripper_path`` sends a
             held gripper away from the anchor: on wine2-1 the undirected search slid the bottle out of the
             back of its cell until the gripper on its neck met the rack's front).
+        max_check_step: each action is checked at intermediate poses this far apart [m] (and
+            ``max_check_rot_deg`` apart): with only its end pose checked, a 2 cm action (the clipped
+            warm-started size) carried the scissors' 5 mm loop through the 9 mm bar (scissor-0) and the
+            arm then had to follow a path that no real motion can.
+        max_check_rot_deg: the same for rotation [deg].
         seed: sampling seed.
     """
 
@@ -66,6 +71,8 @@ class EscapeSettings:
     path_clearance: float = 0.0
     direction: tuple[float, float, float] | None = None
     w_direction: float = 0.0
+    max_check_step: float = 0.003
+    max_check_rot_deg: float = 3.0
     seed: int = 0
 
 
@@ -150,6 +157,20 @@ def _apply(T: np.ndarray, dt: np.ndarray, drot: np.ndarray) -> np.ndarray:
     return out
 
 
+def _substeps(dt: np.ndarray, drot: np.ndarray, max_step: float, max_rot: float) -> np.ndarray:
+    """``(n,)`` fractions in (0, 1] at which an action (``dt`` [m], ``drot`` [rad]) is checked, at most
+    ``max_step`` [m] / ``max_rot`` [rad] apart; the last is 1 (the action's end pose)."""
+    n = int(np.ceil(max(np.linalg.norm(dt) / max_step, np.linalg.norm(drot) / max_rot, 1.0)))
+    return np.arange(1, n + 1) / n
+
+
+def _between(T_a: np.ndarray, T_b: np.ndarray, s: float) -> np.ndarray:
+    """The pose a fraction ``s`` of the way from ``T_a`` to ``T_b`` (straight translation, rotation about
+    one fixed axis: the motion ``_apply`` makes)."""
+    w = Rotation.from_matrix(T_b[:3, :3] @ T_a[:3, :3].T).as_rotvec()
+    return _apply(T_a, s * (T_b[:3, 3] - T_a[:3, 3]), s * w)
+
+
 def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
     """Scales the vectors along the last axis of ``v`` down to norm ``cap`` where they are longer."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -188,13 +209,20 @@ def plan_escape(
             # Score the collision-free prefix of each sequence (at least its first action).
             Tk, n_free, dk = T, 0, d_now
             for h in range(st.horizon):
-                Tn = _apply(Tk, seqs[k, h, :3], seqs[k, h, 3:])
                 # Never closer than ``path_clearance`` to anything, except that a pose already closer (the
                 # goal, in contact) may only open the gap: the reversed path then keeps that clearance.
                 # A start deeper than ``max_penetration`` (a held gripper's pads graze the anchor at the goal,
                 # ``scene_with_held_gripper``) may only get shallower.
+                a_t, a_r = seqs[k, h, :3], seqs[k, h, 3:]
+                Tn = _apply(Tk, a_t, a_r)
                 dn = chk.min_distance(Tn)
                 if dn < min(st.path_clearance, dk) - 1e-4 or (dn < -st.max_penetration and dn < dk - 1e-4):
+                    break
+                # The motion in between must not pass through anything either (the clearance rule holds at
+                # the path's poses; between them only penetration counts).
+                fracs = _substeps(a_t, a_r, st.max_check_step, np.radians(st.max_check_rot_deg))[:-1]
+                floor = min(-st.max_penetration, dk - 1e-4, dn - 1e-4)
+                if any(chk.min_distance(_apply(Tk, s * a_t, s * a_r)) < floor for s in fracs):
                     break
                 Tk, n_free, dk = Tn, n_free + 1, dn
             if n_free == 0:
@@ -215,10 +243,25 @@ def plan_escape(
     return EscapePath(clear >= st.clearance, np.stack(path), clear, st.max_steps)
 
 
-def path_collision_free(scene: SimScene, target: str, poses: np.ndarray, max_penetration: float = 0.001) -> bool:
-    """Whether every pose of a path is free of collision (within ``max_penetration``)."""
+def path_collision_free(scene: SimScene, target: str, poses: np.ndarray, max_penetration: float = 0.001,
+                        max_step: float | None = None, max_rot_deg: float = 3.0) -> bool:
+    """Whether every pose of a path is free of collision (within ``max_penetration``).
+
+    With ``max_step`` [m] the motion between consecutive poses is checked too, at poses at most
+    ``max_step`` / ``max_rot_deg`` [deg] apart (straight translation, rotation about one axis).
+    """
     chk = _KinematicChecker(scene, target, "anchor" if "anchor" in scene.object_ids else target, max_penetration)
-    return not any(chk.collides(T) for T in poses)
+    poses = np.asarray(poses, float)
+    if chk.collides(poses[0]):
+        return False
+    for T_a, T_b in zip(poses[:-1], poses[1:]):
+        fracs = [1.0]
+        if max_step is not None:
+            w = Rotation.from_matrix(T_b[:3, :3] @ T_a[:3, :3].T).as_rotvec()
+            fracs = _substeps(T_b[:3, 3] - T_a[:3, 3], w, max_step, np.radians(max_rot_deg))
+        if any(chk.collides(_between(T_a, T_b, s)) for s in fracs):
+            return False
+    return True
 
 
 def scene_with_held_gripper(layout: SceneLayout, T_og: np.ndarray, boxes: np.ndarray, target: str = "target",

@@ -65,6 +65,12 @@ class GoalTrajectorySettings:
             plan the escape again with that grasp's gripper held on the object (``held_gripper_path``) and
             follow that path instead.
         held_direction_weight: reward per metre that path moves away from the anchor (``EscapeSettings.w_direction``).
+        escape_directions: world directions (unit vectors) the escape is drawn towards, each at every clearance
+            with the first seed, when no undirected try clears the anchor. A loop threaded on a bar must leave
+            by the bar's free end: once the escape checks the motion between its poses (no more jumping
+            through the 9 mm bar), the undirected search pushed scissor-1's loop against the post for all
+            250 steps, whereas drawn along the bar it leaves in 23.
+        escape_direction_weight: reward per metre along such a direction (``EscapeSettings.w_direction``).
     """
 
     escape: EscapeSettings = field(default_factory=EscapeSettings)
@@ -85,6 +91,8 @@ class GoalTrajectorySettings:
     replan_rot_tol_deg: float = 1.0
     held_gripper_escape: bool = True
     held_direction_weight: float = 1.0
+    escape_directions: tuple = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))
+    escape_direction_weight: float = 1.0
 
 
 @dataclass
@@ -156,22 +164,27 @@ def escape_and_insert(
     """
     tries = []
     first = None
-    for seed in settings.escape_seeds:
-        for c in settings.escape_clearances:
-            esc = plan_escape(compile_scene(layout), target, T_goal, anchor,
-                              replace(settings.escape, path_clearance=c, seed=seed))
-            if not esc.ok:
-                tries.append({"clearance_mm": c * 1e3, "seed": seed, "escape_ok": False, "insertion_ok": False,
-                              "reason": f"escape clearance {esc.clearance * 1e3:.1f} mm after {esc.steps} steps"})
-                first = first or (esc, None)
-                continue
-            ins = insert(layout, T_goal, esc.insertion(), target, settings.insertion, accept=accept)
-            tries.append({"clearance_mm": c * 1e3, "seed": seed, "escape_ok": True, "insertion_ok": bool(ins.ok),
-                          "reason": ins.reason})
-            if ins.ok:
-                return esc, ins, tries
-            if first is None or first[1] is None:
-                first = (esc, ins)
+    scene = compile_scene(layout)
+    undirected = [(seed, c, None) for seed in settings.escape_seeds for c in settings.escape_clearances]
+    directed = [(settings.escape_seeds[0], c, tuple(u)) for u in settings.escape_directions
+                for c in settings.escape_clearances]
+    for k, (seed, c, u) in enumerate(undirected + directed):
+        if k == len(undirected) and first is not None and first[1] is not None:
+            break  # an undirected path cleared the anchor: the directed ones are only for when none did
+        extra = {} if u is None else {"direction": u, "w_direction": settings.escape_direction_weight}
+        esc = plan_escape(scene, target, T_goal, anchor, replace(settings.escape, path_clearance=c, seed=seed, **extra))
+        try_ = {"clearance_mm": c * 1e3, "seed": seed, "direction": u, "escape_ok": bool(esc.ok)}
+        if not esc.ok:
+            tries.append({**try_, "insertion_ok": False,
+                          "reason": f"escape clearance {esc.clearance * 1e3:.1f} mm after {esc.steps} steps"})
+            first = first or (esc, None)
+            continue
+        ins = insert(layout, T_goal, esc.insertion(), target, settings.insertion, accept=accept)
+        tries.append({**try_, "insertion_ok": bool(ins.ok), "reason": ins.reason})
+        if ins.ok:
+            return esc, ins, tries
+        if first is None or first[1] is None:
+            first = (esc, ins)
     return first[0], first[1], tries
 
 

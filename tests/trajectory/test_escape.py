@@ -28,12 +28,33 @@ def test_escape_path_is_collision_free_and_clears_the_anchor(scene):
     path = plan_escape(scene, "target", goal, settings=EscapeSettings(seed=1))
     assert path.ok, f"clearance {path.clearance:.3f} after {path.steps} steps"
     assert path_collision_free(scene, "target", path.poses)
+    # ... and so is the motion between the poses (checked 3 mm / 3 deg apart).
+    assert path_collision_free(scene, "target", path.poses, max_step=0.003)
     # Out of a socket the only way is up.
     assert path.poses[-1][2, 3] > goal[2, 3] + 0.06
     ins = path.insertion()
     np.testing.assert_allclose(ins[-1], goal)
     steps = np.linalg.norm(np.diff(path.poses[:, :3, 3], axis=0), axis=1)
     assert steps.max() < 0.05
+
+
+def test_a_jump_through_a_wall_is_a_collision_of_the_motion_not_of_its_ends(scene):
+    # From the socket 4 cm sideways at the same height: both poses are free, the peg passes through the
+    # socket's 10 mm +x wall in between.
+    goal = make_T(t=[0.0, 0.0, 0.0105])
+    jump = np.stack([goal, make_T(t=[0.04, 0.0, 0.0105])])
+    assert path_collision_free(scene, "target", jump)
+    assert not path_collision_free(scene, "target", jump, max_step=0.003)
+
+
+def test_escape_actions_are_checked_along_their_motion(scene):
+    # Actions up to 4 cm (step std 1 cm) could jump over the 10 mm wall if only their end poses were checked.
+    goal = make_T(t=[0.0, 0.0, 0.0105])
+    st = EscapeSettings(seed=0, step_translation=0.01, max_check_step=0.003)
+    path = plan_escape(scene, "target", goal, settings=st)
+    assert path.ok
+    assert path_collision_free(scene, "target", path.poses, max_step=0.003)
+    assert path.poses[-1][2, 3] > goal[2, 3] + 0.06
 
 
 def test_running_out_of_steps_reports_failure(scene):
