@@ -30,6 +30,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 import open3d as o3d
+from scipy.spatial import cKDTree
 
 from ..assets.asset import Asset
 from ..errors import ImEngineError
@@ -675,10 +676,10 @@ def silhouette_iou(points_o: np.ndarray, T_wo: np.ndarray, camera: Camera, mask:
     pc = transform_points(camera.T_cw @ T_wo, points_o)
     pc = pc[pc[:, 2] > 1e-3]
     uv = (camera.K @ (pc / pc[:, 2:3]).T).T[:, :2]
-    ys, xs = np.nonzero(mask)
+    ys, xs = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))  # the mask's rows and columns
     pad = 30 + radius_px
-    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, H)
-    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, W)
+    y0, y1 = max(ys[0] - pad, 0), min(ys[-1] + pad + 1, H)
+    x0, x1 = max(xs[0] - pad, 0), min(xs[-1] + pad + 1, W)
     c = np.round(uv[:, 0]).astype(int)
     r = np.round(uv[:, 1]).astype(int)
     inside = (c >= x0) & (c < x1) & (r >= y0) & (r < y1)
@@ -739,7 +740,7 @@ def geometric_hypotheses(
     R_wc = camera.T_wc[:3, :3]
     centroid = cloud_w.mean(axis=0)
     tgt = _o3d_cloud(cloud_w)
-    tree = o3d.geometry.KDTreeFlann(tgt)
+    tree = cKDTree(cloud_w)  # built once: every start's model-to-goal distances query it
     d_in = 0.5 * config.icp_distance
 
     def run(T0: np.ndarray, coarse: bool) -> tuple[float, np.ndarray, float, float, float]:
@@ -754,7 +755,7 @@ def geometric_hypotheses(
         vis_w = transform_points(T, unoccluded_points(pts, T, camera, scene_depth))
         if len(vis_w) < 10:
             return 0.0, T, np.inf, 0.0, 0.0
-        d_model = np.asarray(_o3d_cloud(vis_w).compute_point_cloud_distance(tgt))
+        d_model = tree.query(vis_w)[0]
         d_goal = np.asarray(tgt.compute_point_cloud_distance(_o3d_cloud(vis_w)))
         f_m, f_g = float((d_model < d_in).mean()), float((d_goal < d_in).mean())
         rmse = float(np.sqrt(np.mean(np.minimum(d_model, 3 * d_in) ** 2)))
@@ -762,7 +763,6 @@ def geometric_hypotheses(
         score = f_m * f_g * np.exp(-rmse / d_in) * (1.0 + config.geo_silhouette_weight * iou)
         return float(score), T, rmse, f_m, iou
 
-    del tree
     starts = []
     for R_co in hopf_grid(config.geo_n_sphere, config.geo_n_inplane):
         R_wo = R_wc @ R_co
