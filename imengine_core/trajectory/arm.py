@@ -683,6 +683,25 @@ def ik_seeds(arm: ArmScene, T_wg: np.ndarray, extra: list[np.ndarray] = ()) -> l
     return out
 
 
+def start_posture(arm: ArmScene, T_wo_start: np.ndarray, target: str = "target",
+                  yaws_deg: tuple = (0.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0)) -> np.ndarray | None:
+    """``(7,)`` the robot's home posture turned about joint 1 by the first of ``yaws_deg`` [deg] at which
+    it is collision-free (``ArmCollisionChecker``, the object resting at ``T_wo_start``), or ``None``.
+
+    Around a wine rack every base that reaches the goal has the home posture's gripper inside the rack
+    (wine2-3: 3 cm deep), and an arm that starts there stays jammed for the whole replay.
+    """
+    check = ArmCollisionChecker(arm, target)
+    check.rest_object(T_wo_start)
+    lo, hi = arm.model.jnt_range[arm.robot_joint_ids[0]]
+    for yaw in yaws_deg:
+        q = arm.robot.home.copy()
+        q[0] += np.radians(yaw)
+        if lo <= q[0] <= hi and not check.collides(q):
+            return q
+    return None
+
+
 def _goal_seeds(arm: ArmScene, ik: "IKSolver", T_wg: np.ndarray, tol) -> Iterator[np.ndarray]:
     """``ik_seeds`` for ``T_wg``, then, for a solver with the collision limit, the configurations that the IK
     without it reaches from each of them: from a seed whose straight way to a high goal by a wall (hanger-2,

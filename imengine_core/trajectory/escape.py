@@ -12,6 +12,7 @@ the goal relation.
 from __future__ import annotations
 
 import copy
+import itertools
 from dataclasses import dataclass
 
 import mujoco
@@ -254,7 +255,7 @@ def path_collision_free(scene: SimScene, target: str, poses: np.ndarray, max_pen
     poses = np.asarray(poses, float)
     if chk.collides(poses[0]):
         return False
-    for T_a, T_b in zip(poses[:-1], poses[1:]):
+    for T_a, T_b in itertools.pairwise(poses):
         fracs = [1.0]
         if max_step is not None:
             w = Rotation.from_matrix(T_b[:3, :3] @ T_a[:3, :3].T).as_rotvec()

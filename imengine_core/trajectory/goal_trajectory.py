@@ -26,6 +26,7 @@ from .arm import (
     grasp_base_poses,
     plan_pick_and_place,
     pose_errors,
+    start_posture,
 )
 from .escape import EscapeSettings, plan_escape, scene_with_held_gripper
 from .grasp_pose import GripperProxy, sample_grasps
@@ -52,6 +53,7 @@ class GoalTrajectorySettings:
         dt: trajectory sampling period [s].
         max_grasps: grasp candidates tried, best first.
         max_bases: base placements tried per grasp (``grasp_base_poses`` order).
+        spare_bases: further placements that stand in for those whose home posture collides.
         ik_without_collision_avoidance: when the IK with the collision limit fails for a grasp, plan
             it again without the limit and let the replay judge.
         escape_clearances: escape path clearances tried in turn (``escape_and_insert``) [m].
@@ -83,6 +85,7 @@ class GoalTrajectorySettings:
     dt: float = 0.02
     max_grasps: int = 6
     max_bases: int = 2
+    spare_bases: int = 4
     ik_without_collision_avoidance: bool = True
     replan_in_hand: bool = True
     escape_clearances: tuple = (0.002, 0.0)
@@ -307,14 +310,26 @@ def plan_arm_trajectory(
         T_reach = np.stack([T_start @ g.T_og, T_goal @ g.T_og, base_path[0] @ g.T_og])
         # The jaws open only as far as the sampler checked them clear of the table and anchor.
         plan_st = replace(settings.plan, open_margin=g.open_margin)
-        for b, T_wb in enumerate(grasp_base_poses(layout, T_reach, n=settings.max_bases)):
+        b = -1
+        for T_wb in grasp_base_poses(layout, T_reach, n=settings.max_bases + settings.spare_bases):
+            if b + 1 >= settings.max_bases:
+                break
             t = time.perf_counter()
             key = tuple(np.round(T_wb[:3, 3], 4)) + (round(float(np.arctan2(T_wb[1, 0], T_wb[0, 0])), 4),)
             if key not in arms:
-                arms[key] = build_arm_scene(layout, robot, T_wb)
-            arm = arms[key]
+                # The replay starts at the home posture, turned about joint 1 where it would be inside the
+                # anchor (wine2-3: the gripper 3 cm deep in the rack at every base); a base where no turn
+                # is collision-free is left out.
+                a = build_arm_scene(layout, robot, T_wb)
+                arms[key] = (a, start_posture(a, T_start, target))
+            arm, q0 = arms[key]
+            if q0 is None:
+                tries.append({"grasp": gi, "step": "base", "reason": "home posture in collision at this base",
+                              "base_xy": [round(float(v), 3) for v in T_wb[:2, 3]]})
+                continue
+            b += 1
             path = base_path
-            plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, plan_st, target=target)
+            plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width, plan_st, q_home=q0, target=target)
             avoided = True
             if not plan.ok and settings.held_gripper_escape and "IK failed (insert): at step" in plan.reason:
                 # The arm could not follow the object's path: plan the path of object and gripper together.
@@ -326,7 +341,8 @@ def plan_arm_trajectory(
                                                   settings, target, anchor)
                     sec["held_gripper_escape"] = sec.get("held_gripper_escape", 0.0) + time.perf_counter() - t_h
                 if held_path is not None:
-                    plan_h = plan_pick_and_place(arm, T_start, held_path, g.T_og, g.width, plan_st, target=target)
+                    plan_h = plan_pick_and_place(arm, T_start, held_path, g.T_og, g.width, plan_st, q_home=q0,
+                                                 target=target)
                     tries.append({"grasp": gi, "base": b, "step": "held_gripper_ik", "reason": plan_h.reason})
                     if plan_h.ok or "(insert)" not in plan_h.reason:
                         plan, path = plan_h, held_path
@@ -339,7 +355,7 @@ def plan_arm_trajectory(
                 # the result reports whether the collision-avoiding IK was used.
                 plan = plan_pick_and_place(arm, T_start, path, g.T_og, g.width,
                                            replace(plan_st, ik=replace(plan_st.ik, collision=False)),
-                                           target=target)
+                                           q_home=q0, target=target)
                 avoided = False
             sec["ik"] += time.perf_counter() - t
             if not plan.ok:
@@ -367,7 +383,7 @@ def plan_arm_trajectory(
                     plan2 = plan_pick_and_place(arm, T_start, path, g.T_og, g.width,
                                                 plan_st if avoided else replace(plan_st, ik=replace(
                                                     plan_st.ik, collision=False)),
-                                                target=target, T_og_place=T_meas, pick_from=plan)
+                                                q_home=q0, target=target, T_og_place=T_meas, pick_from=plan)
                     sec["ik"] += time.perf_counter() - t
                     try_ = {"grasp": gi, "base": b, "step": "replan", "in_hand_shift_mm": round(dp * 1e3, 1),
                             "in_hand_shift_deg": round(dr, 1), "part": g.part, "collision_avoidance": avoided}
@@ -393,9 +409,11 @@ def plan_arm_trajectory(
                                       tries=tries)
             failed_step, last_rep = "replay", rep
             reasons.append(f"replay: {rep.reason}")
-    if not tries:
-        return GoalTrajectory(False, "ik", "no base placement reaches both the grasp and the goal", base_path,
-                              seconds=sec, tries=tries)
+    if not reasons:
+        n_home = sum(t.get("step") == "base" for t in tries)
+        why = "no base placement reaches both the grasp and the goal" + (
+            f" ({n_home} left out: the home posture collides there)" if n_home else "")
+        return GoalTrajectory(False, "ik", why, base_path, seconds=sec, tries=tries)
     n = len(reasons)
     return GoalTrajectory(False, failed_step, f"{n} base/grasp tries failed; first: {reasons[0] if reasons else ''}; "
                           f"last: {reasons[-1] if reasons else ''}", base_path, replay=last_rep, seconds=sec, tries=tries)
