@@ -50,7 +50,8 @@ _OBJECT = "object"
 # *into* the object when curled open: its rotation and abduction joints have to swing it out);
 # curled open by 0.6 rad; moved a fraction of the way to the flat hand (q = 0); unchanged. A
 # finger takes the first that keeps its clearance.
-DEFAULT_OPENINGS = (("open", 0.3), ("away", 0.008), ("open", 0.6), ("flat", 0.4), ("none", 0.0))
+DEFAULT_OPENINGS = (("open", 0.3), ("away", 0.008), ("open", 0.6), ("flat", 0.4), ("away", 0.02), ("flat", 0.8),
+                    ("none", 0.0))
 GROUPS = ("thumb", "index", "middle", "ring", "little", "palm")
 
 @dataclass(frozen=True)
@@ -256,9 +257,9 @@ def plan_hand_approach(clearance: HandClearance, T_wr: np.ndarray, q_pre: np.nda
     def sweep_of(q_app):
         return np.min([clearance.distances(T_wr, q_app + t * (q_pre - q_app)) for t in taus], axis=0)
 
-    def translation_of(q_app, v):  # (len(s_app), 6)
+    def translation_of(q_app, v, upto=s_max):  # (n, 6) over s_app[s_app <= upto]
         out = []
-        for s in s_app:
+        for s in s_app[s_app <= upto + 1e-9]:
             T = T_wr.copy()
             T[:3, 3] += s * v
             out.append(clearance.distances(T, q_app))
@@ -272,9 +273,9 @@ def plan_hand_approach(clearance: HandClearance, T_wr: np.ndarray, q_pre: np.nda
     sweeps = [sweep_of(q) for q in shapes]
     ends = [clearance.distances(T_wr, q) for q in shapes]
     fingers = h.finger_of_joint
-    results: list[tuple[int, HandApproach]] = []
-    for k, (label, v) in enumerate(_directions(T_wr, st)):
-        trans = [translation_of(q, v)[s_app <= st.standoffs[0] + 1e-9].min(axis=0) for q in shapes]
+
+    def candidate(k, label, v):
+        trans = [translation_of(q, v, st.standoffs[0]).min(axis=0) for q in shapes]
         short = np.stack([np.maximum(np.maximum(need_sweep - sw, 0.0), np.maximum(need_app(end) - tr, 0.0))
                           for sw, tr, end in zip(sweeps, trans, ends)])  # (n_openings, 6)
         pick = [int(np.flatnonzero(short[:, f] <= 0)[0]) if np.any(short[:, f] <= 0) else int(np.argmin(short[:, f]))
@@ -289,7 +290,10 @@ def plan_hand_approach(clearance: HandClearance, T_wr: np.ndarray, q_pre: np.nda
         tr = rows[s_app <= S + 1e-9].min(axis=0)
         shortfall = float(max(np.max(need_sweep - sw), np.max(need_app(end) - tr), st.free_clearance - at[S], 0.0))
         desc = ", ".join(f"{GROUPS[f]} {st.openings[pick[f]][0]} {st.openings[pick[f]][1]:g}" for f in range(5))
-        results.append((k, HandApproach(v, q_app, float(S), f"{label} at {S:g} m; {desc}", float(tr.min()),
-                                        float(sw.min()), float(d_pre.min()), shortfall <= 0.0, shortfall)))
+        return k, HandApproach(v, q_app, float(S), f"{label} at {S:g} m; {desc}", float(tr.min()),
+                               float(sw.min()), float(d_pre.min()), shortfall <= 0.0, shortfall)
+
+    preferred = _directions(T_wr, st)
+    results = [candidate(k, label, v) for k, (label, v) in enumerate(preferred)]
     results.sort(key=lambda e: (not e[1].clear, e[1].shortfall, e[0]))
     return [a for _, a in results]
