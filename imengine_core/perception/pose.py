@@ -90,6 +90,11 @@ class PoseConfig:
             this fraction of it.
         rc_slide: span [m] of the slide along the target's long axis tried per refined hypothesis.
         rc_final_side: crop side [px] of the final refinement.
+        rc_final_pad: margin of the final refinement's window round the mask, as a fraction of the
+            mask's larger side (``HypothesisRenderer.set_resolution``; ``None``: the whole crop).
+        rc_final_steps_deg: rotation steps [deg] of the final refinement.
+        rc_final_ratio: a locally refined basin scoring below this fraction of the best is not
+            refined at the final resolution (it stays a fallback hypothesis) [-].
         rc_appearance_weight: weight of the grey-level NCC in the render score.
         rc_composite_weight: weight of the composite cue (the hypothesis rendered over ``s0``
             against the edited image) in the render score.
@@ -136,6 +141,9 @@ class PoseConfig:
     rc_slide: float = 0.03
     rc_flip_ratio: float = 0.7
     rc_final_side: int = 288
+    rc_final_pad: float | None = 0.25
+    rc_final_steps_deg: tuple[float, ...] = (4.0, 2.0, 1.0)
+    rc_final_ratio: float = 0.85
     rc_appearance_weight: float = 1.0
     rc_composite_weight: float = 2.0
     rc_depth_smoothing_px: float = 3.0
@@ -951,14 +959,14 @@ def render_compare_search(
                 local.append((sc.total, T))
             local.sort(key=lambda x: -x[0])
         local = [(h[1][0], h[1][1]) for h in _distinct([(0, h) for h in local])]
-        hr.set_resolution(config.rc_final_side)
+        hr.set_resolution(config.rc_final_side, pad=config.rc_final_pad)
         out = []
-        finalists = [T for i, (sc0, T) in enumerate(local)
-                     if i < config.rc_final and sc0 >= config.rc_keep_ratio * local[0][0]]
+        keep = max(config.rc_keep_ratio, config.rc_final_ratio)
+        finalists = [T for i, (sc0, T) in enumerate(local) if i < config.rc_final and sc0 >= keep * local[0][0]]
         scales = np.linspace(*config.rc_scale_range, max(config.rc_scale_steps, 1))
         for T in finalists:
             T, _ = hr.refine_translation(T)
-            T, sc = hr.refine_rotation(T, c_o, axes_o, steps_deg=(4.0, 2.0, 1.0))
+            T, sc = hr.refine_rotation(T, c_o, axes_o, steps_deg=config.rc_final_steps_deg)
             # The edit may draw the target slightly larger or smaller than its mesh: the
             # silhouette fits the size over the distance, the depth decides the distance.
             T, _, _ = hr.fit_scale(T, scales)

@@ -136,9 +136,9 @@ class HypothesisRenderer:
         H, W = mask.shape
         ys, xs = np.nonzero(mask)
         side = max(ys.max() - ys.min(), xs.max() - xs.min()) + 1
-        p = int(np.ceil(pad * side)) + 8
-        self.y0, self.y1 = max(ys.min() - p, 0), min(ys.max() + p + 1, H)
-        self.x0, self.x1 = max(xs.min() - p, 0), min(xs.max() + p + 1, W)
+        self._mask_box = (int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max()), int(side), H, W)
+        self._crop = self._window(pad)
+        self.y0, self.y1, self.x0, self.x1 = self._crop
         self._full_camera = camera
         self._inputs = dict(image=np.asarray(image), mask=np.asarray(mask, bool), depth=np.asarray(depth, np.float32),
                             scene_depth=None if scene_depth is None else np.asarray(scene_depth, np.float32),
@@ -161,7 +161,7 @@ class HypothesisRenderer:
             alpha = min(float(p.rgba[3]) for p in asset.visual)
             self.transmission = (1.0 - alpha) ** 2 if alpha < 0.999 else 0.0
         w0, h0 = self.x1 - self.x0, self.y1 - self.y0
-        s_max = min(1.0, max_side / max(w0, h0))
+        s_max = min(1.0, max_side / max(w0, h0))  # the largest render: the whole crop at ``max_side``
         layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))], table=None)
         spec = build_spec(layout, offscreen=(max(int(round(w0 * s_max)), 8), max(int(round(h0 * s_max)), 8)))
         spec.visual.quality.shadowsize = 256
@@ -179,17 +179,30 @@ class HypothesisRenderer:
         self.geometry_renders = 0  # depth and segmentation only
         self.set_resolution(max_side)
 
-    def set_resolution(self, max_side: int, blur: float = 1.0) -> None:
+    def _window(self, pad: float) -> tuple[int, int, int, int]:
+        """``(y0, y1, x0, x1)`` [full-resolution px]: the mask's bounding box grown by ``pad`` of its larger side + 8 px."""
+        r0, r1, c0, c1, side, H, W = self._mask_box
+        p = int(np.ceil(pad * side)) + 8
+        return max(r0 - p, 0), min(r1 + p + 1, H), max(c0 - p, 0), min(c1 + p + 1, W)
+
+    def set_resolution(self, max_side: int, blur: float = 1.0, pad: float | None = None) -> None:
         """Renders and compares at most ``max_side`` [px] per crop side from now on (at most the
         constructor's ``max_side``): a coarse search can run at a low resolution, the final
         refinement at a higher one, with one GL context.
 
         Args:
-            max_side: crop side [px].
+            max_side: side [px] of the constructor's crop at this resolution.
             blur: Gaussian sigma [crop px] of the composite comparison (and, above 1, of the
                 grey levels of the NCC).
+            pad: margin of a tighter window round the mask (fraction of its larger side, as the
+                constructor's ``pad``); ``None``: the whole crop. The window is a block of the
+                crop's pixels (the same resampled observation, the camera's principal point
+                shifted by whole pixels), so a pose that stays inside it scores as on the whole
+                crop (colours may differ by the rasteriser's rounding, a few levels on a few
+                pixels), from fewer pixels; what falls outside counts as in ``outside_fraction``.
         """
         self._views.clear()
+        self.y0, self.y1, self.x0, self.x1 = self._crop
         w0, h0 = self.x1 - self.x0, self.y1 - self.y0
         # Large crops are rendered and compared at a reduced scale (cost grows with the pixel count).
         self.scale = min(1.0, max_side / max(w0, h0))
@@ -200,8 +213,21 @@ class HypothesisRenderer:
         K[1, 2] -= self.y0
         K[:2] *= np.array([[w / w0], [h / h0]])
         K[1, 1] = K[0, 0]  # square pixels (w / w0 and h / h0 differ by rounding only)
-        self.camera = Camera(K=K, T_cw=self._full_camera.T_cw, width=w, height=h)
         sl = (slice(self.y0, self.y1), slice(self.x0, self.x1))
+        # The window [crop px]: the whole crop, or the block of it round the mask.
+        wy0, wy1, wx0, wx1 = 0, h, 0, w
+        if pad is not None:
+            y0, y1, x0, x1 = self._window(pad)
+            sx, sy = w / w0, h / h0
+            wy0, wy1 = max(int(np.floor((y0 - self.y0) * sy)), 0), min(int(np.ceil((y1 - self.y0) * sy)), h)
+            wx0, wx1 = max(int(np.floor((x0 - self.x0) * sx)), 0), min(int(np.ceil((x1 - self.x0) * sx)), w)
+            K[0, 2] -= wx0
+            K[1, 2] -= wy0
+            # Full-resolution bounds of the window (``outside_fraction``).
+            self.y0, self.y1 = self.y0 + wy0 / sy, self.y0 + wy1 / sy
+            self.x0, self.x1 = self.x0 + wx0 / sx, self.x0 + wx1 / sx
+        win = (slice(wy0, wy1), slice(wx0, wx1))
+        self.camera = Camera(K=K, T_cw=self._full_camera.T_cw, width=wx1 - wx0, height=wy1 - wy0)
 
         def crop(a: np.ndarray, interp: int) -> np.ndarray:
             a = np.ascontiguousarray(a[sl])
@@ -209,16 +235,18 @@ class HypothesisRenderer:
 
         inp = self._inputs
         self.blur = float(blur)
-        self.mask = crop(inp["mask"].astype(np.uint8), cv2.INTER_NEAREST).astype(bool)
-        self.depth = crop(inp["depth"], cv2.INTER_NEAREST).astype(float)
-        self.scene_depth = None if inp["scene_depth"] is None else crop(inp["scene_depth"], cv2.INTER_NEAREST).astype(float)
-        self.gray = self._blur_gray(crop(cv2.cvtColor(np.ascontiguousarray(inp["image"]), cv2.COLOR_RGB2GRAY),
-                                         cv2.INTER_AREA).astype(np.float32))
+        self.mask = np.ascontiguousarray(crop(inp["mask"].astype(np.uint8), cv2.INTER_NEAREST).astype(bool)[win])
+        self.depth = np.ascontiguousarray(crop(inp["depth"], cv2.INTER_NEAREST).astype(float)[win])
+        self.scene_depth = None if inp["scene_depth"] is None else np.ascontiguousarray(
+            crop(inp["scene_depth"], cv2.INTER_NEAREST).astype(float)[win])
+        self.gray = np.ascontiguousarray(self._blur_gray(crop(cv2.cvtColor(np.ascontiguousarray(inp["image"]),
+                                                                          cv2.COLOR_RGB2GRAY),
+                                                              cv2.INTER_AREA).astype(np.float32))[win])
         self.bg = None
         if inp["scene_rgb"] is not None:
             obs = crop(inp["image"], cv2.INTER_AREA).astype(np.float32) / self.gain[None, None]
-            self.obs_rgb = cv2.GaussianBlur(obs, (0, 0), self.blur)
-            self.bg = crop(inp["scene_rgb"], cv2.INTER_AREA).astype(np.float32)
+            self.obs_rgb = np.ascontiguousarray(cv2.GaussianBlur(obs, (0, 0), self.blur)[win])
+            self.bg = np.ascontiguousarray(crop(inp["scene_rgb"], cv2.INTER_AREA).astype(np.float32)[win])
             self.bg_cost = np.minimum(np.abs(self.bg - self.obs_rgb).sum(axis=2), self.composite_cap)
             # The studio background behind a transparent target in the template render.
             far = np.eye(4)
@@ -273,7 +301,7 @@ class HypothesisRenderer:
     def _score_key(self, T_wo: np.ndarray) -> tuple:
         return (np.ascontiguousarray(T_wo, dtype=float).tobytes(), self.scale, self.blur, self.depth_tolerance,
                 self.occlusion_tolerance, self.appearance_weight, self.composite_weight, self.composite_cap,
-                self.depth_smoothing_px, self.floor_z, self.camera.width, self.camera.height)
+                self.depth_smoothing_px, self.floor_z, self.camera.width, self.camera.height, self.x0, self.y0)
 
     def render(self, T_wo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(gray (h, w) float32, depth (h, w) [m], mask (h, w) bool)`` of the target at ``T_wo`` in the crop."""

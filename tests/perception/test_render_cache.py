@@ -79,3 +79,21 @@ def test_windowed_cues_equal_the_whole_crop(goal_scene):
         full = np.where(band, cv2.GaussianBlur(comp, (0, 0), max(r / 1.5, 0.5)), d_r)
         got = hr.expected_depth(d_r, seen)
         assert band[m_r].any() and np.array_equal(got[m_r], full[m_r])
+
+
+def test_window_round_the_mask_scores_as_the_whole_crop(goal_scene):
+    """A pose inside the window scores as on the whole crop; the window renders fewer pixels."""
+    g = goal_scene
+    T_off = make_T(t=[0.0, 0.003, 0.002]) @ g.T_wo_goal
+    args = (g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth)
+    kw = dict(scene_rgb=g.s0.rgb, depth_smoothing_px=3.0)
+    with HypothesisRenderer(*args, **kw) as whole, HypothesisRenderer(*args, **kw) as win:
+        whole.set_resolution(200)
+        win.set_resolution(200, pad=0.25)
+        assert win.camera.width * win.camera.height < 0.7 * whole.camera.width * whole.camera.height
+        assert win.scale == whole.scale
+        for T in (g.T_wo_goal, T_off):
+            a, b = whole.score(T), win.score(T)
+            # The same pixels; the shifted frustum changes the rasteriser's colours by a few levels at most.
+            assert abs(a.total - b.total) < 1e-3 * abs(a.total)
+            assert a.silhouette == b.silhouette and abs(a.depth - b.depth) < 1e-3
