@@ -128,7 +128,10 @@ class ArmHandSettings:
         max_iters: IK iterations per waypoint.
         ik_dt: integration step of each IK velocity.
         max_step: [rad] largest arm joint change per IK iteration.
-        arm_min_distance: closest allowed distance between arm links and table/object.
+        arm_min_distance: closest allowed distance between arm links and table/object (on the final
+            approach and the lift: arm links and object).
+        arm_table_min_distance: closest allowed distance of arm links and forearm to the table on the
+            final approach and the lift.
         hand_min_distance: closest allowed distance between hand and table/object before the stand-off.
         detection_distance: distance at which the collision limits become active.
         speed: fraction of the arm's velocity, acceleration and jerk limits used by Ruckig.
@@ -172,6 +175,7 @@ class ArmHandSettings:
     ik_dt: float = 0.2
     max_step: float = 0.03
     arm_min_distance: float = 0.01
+    arm_table_min_distance: float = 0.003
     hand_min_distance: float = 0.005
     detection_distance: float = 0.05
     speed: float = 0.5
@@ -465,8 +469,12 @@ class ArmHandIK:
         self.limits = {
             "free": [*cfg_lim, cal([(g["arm"], env)], settings.arm_min_distance),
                      cal([(g["hand"], env)], settings.hand_min_distance)],
-            "approach": [*cfg_lim, cal([(g["arm"], env), (g["forearm"], g["table"])], settings.arm_min_distance)],
-            "lift": [*cfg_lim, cal([(g["arm"], g["table"]), (g["forearm"], g["table"])], settings.arm_min_distance)],
+            # Near the object the arm may come closer to the table (a low grasp of a paper cup
+            # holds the flange ~6 cm above it: at 1 cm the IK stalled 4 mm short of the pre-grasp).
+            "approach": [*cfg_lim, cal([(g["arm"], g["object"])], settings.arm_min_distance),
+                         cal([(g["arm"], g["table"]), (g["forearm"], g["table"])], settings.arm_table_min_distance)],
+            "lift": [*cfg_lim, cal([(g["arm"], g["table"]), (g["forearm"], g["table"])],
+                                   settings.arm_table_min_distance)],
         }
         self.q_full = sc.scene.data.qpos.copy()
 
