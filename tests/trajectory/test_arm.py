@@ -307,3 +307,25 @@ def test_grasp_weld_holds_the_object_firmly(arm):
     # Under its own weight the 100 g box sags 0.37 mm on MuJoCo's default weld, 20 times less on the grasp weld.
     assert _weld_sag(arm, [0.02, 1.0]) > 0.0002
     assert _weld_sag(arm, WELD_SOLREF) < 0.00005
+
+
+def test_start_posture_turns_the_home_posture_out_of_an_obstacle(arm, cache_dir):
+    from imengine_core.trajectory.arm import ArmCollisionChecker, start_posture
+
+    assert np.array_equal(start_posture(arm, T_START), arm.robot.home)  # nothing in the way: home itself
+    d = arm.scene.data
+    set_arm(arm, d, arm.robot.home)
+    p_home = arm.tcp_pose(d)[:3, 3]
+    # The shelf's top around the home TCP: the home posture starts inside it.
+    layout = make_layout(cache_dir)
+    blocked = SceneLayout([SceneObject("anchor", layout.objects[0].asset, make_T(t=p_home - [0, 0, 0.11]), fixed=True),
+                           layout.objects[1]])
+    arm2 = build_arm_scene(blocked, arm.robot, arm.T_wb)
+    chk = ArmCollisionChecker(arm2)
+    chk.rest_object(T_START)
+    assert chk.collides(arm2.robot.home)
+    q = start_posture(arm2, T_START)
+    assert q is not None and not chk.collides(q)
+    assert abs(q[0] - arm2.robot.home[0]) > 0.1
+    np.testing.assert_allclose(q[1:], arm2.robot.home[1:])
+    assert start_posture(arm2, T_START, yaws_deg=(0.0,)) is None
