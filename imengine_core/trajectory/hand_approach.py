@@ -12,17 +12,20 @@ Here the approach is chosen by kinematic sweeps of the floating hand against the
 the table (MuJoCo's collision detection on a copy of the model whose hand geoms have a wide
 margin, so every pair closer than ``detect`` is listed with its distance): for each candidate
 back-off direction (the palm normal first, then tilted about the palm's axes, then straight
-down from above) and finger opening (per finger, against each joint's closing direction),
+down from above) and finger opening (chosen per finger from ``DEFAULT_OPENINGS``),
 
 1. the translation from the stand-off to the pre-grasp with the fingers at the opened shape
    must keep ``approach_clearance`` from the object and the table (the arm tracks its path to a
-   few millimetres);
+   few millimetres), or what the opened shape keeps at the pre-grasp, whichever is smaller;
 2. the fingers' sweep from the opened shape to ``q_pre`` at the pre-grasp must come no closer
-   than ``sweep_clearance`` or the pre-grasp's own clearance, whichever is smaller.
+   than ``sweep_clearance`` or the pre-grasp's own clearance, whichever is smaller;
+3. the hand at the stand-off keeps ``free_clearance`` (else a farther stand-off is taken).
 
-The first candidate in preference order that passes both is returned first; the others follow,
-the passing ones before the failing ones (by their worst shortfall), so a planner can fall back
-when the arm cannot follow a direction. The paper hands this to cuRobo's collision-aware motion
+The first direction in preference order that passes all three is returned first; the others
+follow, the passing ones before the failing ones (by their worst shortfall), so a planner can
+fall back when the arm cannot follow a direction. Known limit: a thumb hooked round a drill's
+pistol grip, with the palm within millimetres of it, has no straight way in (its pre-grasp
+can only be reached on a curved path); the planner then returns the smallest shortfall. The paper hands this to cuRobo's collision-aware motion
 generation (CUDA only); this is the deliberate CPU substitute for the last 12 cm.
 """
 
@@ -53,6 +56,7 @@ _OBJECT = "object"
 DEFAULT_OPENINGS = (("open", 0.3), ("away", 0.008), ("open", 0.6), ("flat", 0.4), ("away", 0.02), ("flat", 0.8),
                     ("none", 0.0))
 GROUPS = ("thumb", "index", "middle", "ring", "little", "palm")
+
 
 @dataclass(frozen=True)
 class ApproachSettings:
