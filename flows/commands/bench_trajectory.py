@@ -107,8 +107,19 @@ def evaluate_trajectory_scene(scene, warm: bool = True, cold: bool = True, arm: 
     return row
 
 
+ARM_PENETRATION_MM = 5.0  # deepest robot contact with table, wall or anchor of a clean arm replay [mm]
+
+
+def clean_arm_success(row: dict, max_penetration_mm: float = ARM_PENETRATION_MM) -> bool:
+    """An arm success whose replay never pushed the robot deeper than ``max_penetration_mm`` into the table,
+    wall or anchor. The replay's position servos can force a link through a thin fixed part (scissor-3 at
+    23eccfc: 31 mm into the bar holder) and still leave the object at the goal, which no real arm could."""
+    return bool(row.get("arm_ok")) and float(row.get("arm_penetration_mm", 0.0)) <= max_penetration_mm
+
+
 def summarize_trajectory(rows: list[dict]) -> dict[str, dict[str, list[int]]]:
-    """``{task or 'overall': {column: [successes, trials]}}`` for the insertion (warm, cold) and arm columns."""
+    """``{task or 'overall': {column: [successes, trials]}}`` for the insertion (warm, cold) and arm columns
+    (``arm_clean``: arm successes with the robot at most ``ARM_PENETRATION_MM`` inside anything)."""
     out: dict[str, dict[str, list[int]]] = {}
     tasks = list(dict.fromkeys(r["task"] for r in rows)) + ["overall"]
     for task in tasks:
@@ -119,6 +130,9 @@ def summarize_trajectory(rows: list[dict]) -> dict[str, dict[str, list[int]]]:
             have = [r for r in sel if key in r]
             if have:
                 cols[col] = [sum(bool(r[key]) for r in have), len(have)]
+        have = [r for r in sel if "arm_ok" in r]
+        if have:
+            cols["arm_clean"] = [sum(clean_arm_success(r) for r in have), len(have)]
         cols["seconds"] = [round(sum(r["seconds"] for r in sel) / max(len(sel), 1), 1), len(sel)]
         out[task] = cols
     return out
@@ -164,11 +178,12 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         table = Table(title="Stage (d) from validated ground-truth goals (successes/trials)")
-        for c in ("Task", "Insertion warm", "Insertion cold", "Arm replay", "s/scene"):
+        for c in ("Task", "Insertion warm", "Insertion cold", "Arm replay", f"Arm, <= {ARM_PENETRATION_MM:g} mm in",
+                  "s/scene"):
             table.add_column(c, justify="center")
         for task, cols in summary.items():
             cell = lambda k: f"{cols[k][0]}/{cols[k][1]}" if k in cols else "-"  # noqa: E731
-            table.add_row(task, cell("insertion_warm"), cell("insertion_cold"), cell("arm"),
+            table.add_row(task, cell("insertion_warm"), cell("insertion_cold"), cell("arm"), cell("arm_clean"),
                           str(cols["seconds"][0]))
         Console(width=120).print(table)
         typer.echo(f"{len(rows)} scenes, wall time {wall:.1f} s")

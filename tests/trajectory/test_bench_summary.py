@@ -1,0 +1,29 @@
+"""``imengine bench trajectory`` summary: per-task columns, and arm successes that pushed the robot through things."""
+
+from flows.commands.bench_trajectory import (
+    ARM_PENETRATION_MM,
+    clean_arm_success,
+    summarize_trajectory,
+)
+
+
+def _row(scene, task, arm_ok, pen_mm, warm=True):
+    return {"scene": scene, "task": task, "arm_ok": arm_ok, "arm_penetration_mm": pen_mm,
+            "insertion_warm_ok": warm, "seconds": 10.0}
+
+
+def test_a_success_with_the_arm_deep_in_the_anchor_is_not_clean():
+    assert clean_arm_success(_row("a", "t", True, 2.0))
+    assert not clean_arm_success(_row("a", "t", True, ARM_PENETRATION_MM + 26.0))
+    assert not clean_arm_success(_row("a", "t", False, 0.0))
+    assert not clean_arm_success({"scene": "a", "task": "t"})  # no arm replay
+
+
+def test_summary_counts_per_task_and_overall():
+    rows = [_row("s-0", "scissor", True, 31.2), _row("s-1", "scissor", True, 0.0, warm=False),
+            _row("m-0", "mug", False, 0.0)]
+    out = summarize_trajectory(rows)
+    assert out["scissor"]["arm"] == [2, 2] and out["scissor"]["arm_clean"] == [1, 2]
+    assert out["scissor"]["insertion_warm"] == [1, 2]
+    assert out["overall"]["arm"] == [2, 3] and out["overall"]["arm_clean"] == [1, 3]
+    assert out["mug"]["arm_clean"] == [0, 1]
