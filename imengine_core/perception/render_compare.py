@@ -538,16 +538,18 @@ class HypothesisRenderer:
             T_best, s_best = T_ray, s_ray
             px = dist / (f / self.scale)  # metres per full-resolution pixel at the object
             for step in (2.0 * px / (2 ** k), 1.0 * px / (2 ** k)):
-                improved, sweeps = True, 0
+                improved, sweeps, back = True, 0, None
                 while improved and sweeps < max_sweeps:
                     improved, sweeps = False, sweeps + 1
                     for axis in (0, 1):
                         for sign in (-1.0, 1.0):
+                            if back == (axis, sign):
+                                continue  # undoes the move just taken: the pose it left, which scored lower
                             T = T_best.copy()
                             T[:3, 3] = T_best[:3, 3] + sign * step * R_wc[:, axis]
                             sc = self.score(T)
                             if sc.total > s_best.total + 1e-6:
-                                T_best, s_best, improved = T, sc, True
+                                T_best, s_best, improved, back = T, sc, True, (axis, -sign)
         return T_best, s_best
 
 
@@ -568,11 +570,13 @@ class HypothesisRenderer:
         T_best = np.asarray(T_wo, float).copy()
         s_best = self.score(T_best)
         for step in steps_deg:
-            improved, sweeps = True, 0
+            improved, sweeps, back = True, 0, None
             while improved and sweeps < max_sweeps:
                 improved, sweeps = False, sweeps + 1
                 for k in range(axes_o.shape[1]):
                     for sign in (-1.0, 1.0):
+                        if back == (k, sign):
+                            continue  # undoes the turn just taken: the pose it left, which scored lower
                         R = Rotation.from_rotvec(np.radians(sign * step) * axes_o[:, k]).as_matrix()
                         D = np.eye(4)
                         D[:3, :3] = R
@@ -580,7 +584,7 @@ class HypothesisRenderer:
                         T = T_best @ D
                         sc = self.score(T)
                         if sc.total > s_best.total + 1e-6:
-                            T_best, s_best, improved = T, sc, True
+                            T_best, s_best, improved, back = T, sc, True, (k, -sign)
         return T_best, s_best
 
 
