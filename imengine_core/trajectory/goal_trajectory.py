@@ -29,7 +29,7 @@ from .arm import (
     start_posture,
 )
 from .escape import EscapeSettings, plan_escape, scene_with_held_gripper
-from .grasp_pose import GripperProxy, sample_grasps
+from .grasp_pose import GripperProxy, path_anchor_clearance, sample_grasps
 from .insertion import InsertionSettings, insert
 from .replay import ReplayResult, ReplaySettings, replay
 from .robots import load_xarm7
@@ -205,6 +205,19 @@ def gripper_clear_of_wall(layout: SceneLayout, T_wg: np.ndarray, opening: float,
     return bool(transform_points(T_wg, proxy.points(opening))[:, 0].min() >= layout.wall.x + margin)
 
 
+def up_face_towards_wall(layout: SceneLayout, T_start: np.ndarray, T_goal: np.ndarray, cos_min: float = 0.7) -> bool:
+    """Whether the object's side that faces up at ``T_start`` faces the wall (-x) at ``T_goal``.
+
+    Then a grasp from above at the start (the only kind a flat object lying on the table allows) has the
+    gripper behind the object at the goal, inside the wall (hanger-2, hanger-3): only a regrasp that turns
+    the object over would reach that goal.
+    """
+    if layout.wall is None:
+        return False
+    up_goal = T_goal[:3, :3] @ T_start[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    return bool(-up_goal[0] >= cos_min)
+
+
 def held_gripper_path(
     layout: SceneLayout, T_goal: np.ndarray, T_og: np.ndarray, opening: float,
     settings: GoalTrajectorySettings = GoalTrajectorySettings(), target: str = "target", anchor: str = "anchor",
@@ -298,6 +311,8 @@ def plan_arm_trajectory(
     if not grasps:
         why = (f"all {n_sampled} parallel-jaw grasps put the gripper inside the wall at the goal" if n_sampled
                else "no collision-free parallel-jaw grasp on the target")
+        if n_sampled and up_face_towards_wall(layout, T_start, T_goal):
+            why += " (the side that is up at the start faces the wall there: it needs a regrasp turning it over)"
         return GoalTrajectory(False, "grasp", why, path, seconds=sec)
     reasons: list[str] = []
     tries: list[dict] = []
@@ -307,6 +322,9 @@ def plan_arm_trajectory(
     base_path = path
     for gi, g in enumerate(grasps[: settings.max_grasps]):
         held_path: np.ndarray | None | bool = False  # not planned yet
+        # Diagnostic: how far the held gripper proxy gets into the anchor along the object's insertion path.
+        path_clear = round(1e3 * path_anchor_clearance(g.T_og, min(robot.stroke, g.width + g.open_margin), base_path,
+                                                       objs[anchor].asset, objs[anchor].T_wo), 1)
         T_reach = np.stack([T_start @ g.T_og, T_goal @ g.T_og, base_path[0] @ g.T_og])
         # The jaws open only as far as the sampler checked them clear of the table and anchor.
         plan_st = replace(settings.plan, open_margin=g.open_margin)
@@ -360,7 +378,8 @@ def plan_arm_trajectory(
             sec["ik"] += time.perf_counter() - t
             if not plan.ok:
                 reasons.append(plan.reason)
-                tries.append({"grasp": gi, "base": b, "step": "ik", "reason": plan.reason})
+                tries.append({"grasp": gi, "base": b, "step": "ik", "reason": plan.reason,
+                              "proxy_anchor_clearance_on_path_mm": path_clear})
                 continue
             t = time.perf_counter()
             traj = time_parameterize(plan.q, robot.velocity_limit * settings.speed,
@@ -370,7 +389,7 @@ def plan_arm_trajectory(
                          settings.replay)
             sec["replay"] += time.perf_counter() - t
             tries.append({"grasp": gi, "base": b, "step": "replay", "reason": rep.reason, "part": g.part,
-                          "collision_avoidance": avoided})
+                          "collision_avoidance": avoided, "proxy_anchor_clearance_on_path_mm": path_clear})
             if not rep.ok and rep.grasped and settings.replan_in_hand:
                 # Closed loop on the in-hand pose: the closing jaws move the object a few mm in the hand, which
                 # is enough to jam a handle on a branch or a rim in a slot. The pose measured after the lift

@@ -458,6 +458,29 @@ def _score_pairs(centres, d, bonus, part, target, T_wo_start, T_wo_goal, anchor,
     return out
 
 
+def path_anchor_clearance(
+    T_og: np.ndarray, opening: float, path: np.ndarray, anchor: Asset, T_wa: np.ndarray,
+    gripper: GripperProxy = GripperProxy(), cap: float = 0.03, proxy_n: int = 5,
+) -> float:
+    """Smallest signed clearance [m] (capped at ``cap``, negative inside) between the gripper proxy holding
+    the object at ``T_og`` (jaws ``opening`` [m] apart) and the anchor's convex pieces over the object poses
+    ``path`` (``(K, 4, 4)``, e.g. the insertion path).
+
+    ``sample_grasps`` checks the proxy at the goal only. Where the object leaves the goal along a thin part
+    of the anchor, a grasp can be clear at the goal and still have to pass through the anchor on the way: on
+    scissor-0 the loops slide off the bar's free end while every loop grasp holds them from behind the bar's
+    post (the scissors lie with that side up at the start), palm 1 mm from it, so the palm would have to
+    cross the post (-12 mm along the path).
+    """
+    pieces = _Pieces(anchor.collision)
+    if not pieces:
+        return cap
+    pts = gripper.points(opening, proxy_n)
+    T_aw = inv_T(T_wa)
+    return float(min(_signed_clearance(transform_points(T_aw @ T_wo @ T_og, pts), pieces, cap)
+                     for T_wo in np.asarray(path, float)))
+
+
 def best_grasp(*args, **kwargs) -> GraspCandidate:
     """The top ``sample_grasps`` candidate; raises ``ImEngineError`` when there is none."""
     c = sample_grasps(*args, **kwargs)

@@ -83,3 +83,37 @@ def test_held_gripper_path_keeps_object_and_gripper_clear(cache_dir):
     assert path_collision_free(held, "target", path)
     # Out of a socket the only way is up.
     assert path[0][2, 3] > GOAL[2, 3] + 0.06
+
+
+def test_up_face_towards_wall_flags_goals_that_need_the_object_turned_over():
+    from imengine_core.geometry.se3 import make_T, rot_y
+    from imengine_core.sim.scene import SceneLayout, Wall
+    from imengine_core.trajectory.goal_trajectory import up_face_towards_wall
+
+    walled, open_ = SceneLayout([], wall=Wall(x=-0.3)), SceneLayout([])
+    T_start = make_T(t=[0.1, 0.2, 0.0])  # lying flat, object z up
+    towards = make_T(rot_y(-np.pi / 2), [-0.25, 0.0, 0.3])  # object z -> world -x: up side to the wall
+    away = make_T(rot_y(np.pi / 2), [-0.25, 0.0, 0.3])  # object z -> world +x: up side to the camera
+    np.testing.assert_allclose(towards[:3, 2], [-1, 0, 0], atol=1e-9)
+    assert up_face_towards_wall(walled, T_start, towards)
+    assert not up_face_towards_wall(walled, T_start, away)
+    assert not up_face_towards_wall(open_, T_start, towards)
+
+
+def test_path_anchor_clearance_sees_the_gripper_pass_through_the_anchor(cache_dir):
+    from imengine_core.assets.registry import build_asset
+    from imengine_core.geometry.se3 import make_T
+    from imengine_core.trajectory.grasp_pose import GripperProxy, path_anchor_clearance
+    from tests.trajectory.peg_socket import SOCKET
+
+    socket = build_asset(SOCKET, {}, cache_dir)
+    T_og = make_T(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.06])  # from above, TCP 6 cm up the peg
+    opening = 0.04  # pads 20-30 mm either side of the peg's axis, over the socket's walls (15-25 mm)
+    assert opening < GripperProxy().stroke
+    high = np.stack([make_T(t=[0.0, 0.0, z]) for z in np.linspace(0.3, 0.2, 5)])
+    assert path_anchor_clearance(T_og, opening, high, socket, make_T()) == pytest.approx(0.03)  # capped
+    # Down to the peg resting in the socket: the pads' tips end 2 cm deep in its walls.
+    down = np.stack([make_T(t=[0.0, 0.0, z]) for z in np.linspace(0.3, 0.0105, 20)])
+    assert path_anchor_clearance(T_og, opening, down, socket, make_T()) < -0.002
+    # Wide open (85 mm) they pass outside the walls.
+    assert path_anchor_clearance(T_og, GripperProxy().stroke, down, socket, make_T()) > 0.01
