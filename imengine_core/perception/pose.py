@@ -79,6 +79,8 @@ class PoseConfig:
         rc_candidates: distinct coarse hypotheses expanded by the render-and-compare search
             (0 turns render-and-compare off).
         rc_step_deg: angle step [deg] of the turns about the ``turn_axes`` tried per candidate.
+        rc_colour_fraction: fraction of each candidate's turns, the best by their silhouette
+            (``HypothesisRenderer.centred_silhouette``), scored in full (rendered in colour).
         rc_icp: best distinct render-scored turns refined locally (ICP, then rotation and translation
             on the render score).
         rc_final: best of those refined at the final resolution.
@@ -133,6 +135,7 @@ class PoseConfig:
     geo_refine_k: int = 4
     rc_candidates: int = 3
     rc_step_deg: float = 30.0
+    rc_colour_fraction: float = 0.5
     rc_icp: int = 6
     rc_final: int = 3
     rc_refine: int = 6
@@ -914,11 +917,13 @@ def render_compare_search(
                             depth_smoothing_px=config.rc_depth_smoothing_px) as hr:
         hr.set_resolution(config.rc_search_side)
         cands = []
+        n_colour = max(int(np.ceil(config.rc_colour_fraction * len(turns))), 1)
         for T in [h[1][1] for h in _distinct(hyps)[: config.rc_candidates]]:
-            for D in turns:
-                # A turn about an axis through c: T · [R | c - R c], on the cloud, then on the mask.
-                Tt = hr.centre_on_mask(recentre(T @ D))
-                cands.append((hr.score(Tt).total, Tt))
+            # A turn about an axis through c: T · [R | c - R c], on the cloud, then on the mask.
+            turned = [hr.centred_silhouette(recentre(T @ D)) for D in turns]
+            # The silhouette (a depth render) ranks the turns; the best are scored in full (colour).
+            for i in np.argsort([-sil for _, sil in turned], kind="stable")[:n_colour]:
+                cands.append((hr.score(turned[i][0]).total, turned[i][0]))
         cands.sort(key=lambda x: -x[0])
         slid = []
         for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:

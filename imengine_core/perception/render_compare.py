@@ -506,6 +506,38 @@ class HypothesisRenderer:
             T[:3, 3] += px * ((xs_o.mean() - xs.mean()) * R_wc[:, 0] + (ys_o.mean() - ys.mean()) * R_wc[:, 1])
         return T
 
+    def centred_silhouette(self, T_wo: np.ndarray) -> tuple[np.ndarray, float]:
+        """``centre_on_mask`` (one round) and an estimate of the centred pose's silhouette cue, from one depth render.
+
+        The seen silhouette at ``T_wo`` moved by the centring shift (whole crop pixels) stands in for
+        the centred pose's: its occlusion-aware IoU with the observed mask, times the part of the
+        object inside the crop and above the table (as in ``score``). A cheap cue to rank many coarse
+        poses by before their colours are rendered.
+
+        Returns:
+            ``(T_wo (4, 4) centred, silhouette estimate in [0, 1])`` (the input and 0 when less than 5 pixels are seen).
+        """
+        T = np.asarray(T_wo, float).copy()
+        d_r, m_r = self._render_geometry(T)
+        seen = self.seen_mask(d_r, m_r)
+        ys, xs = np.nonzero(seen)
+        ys_o, xs_o = np.nonzero(self.mask)
+        if len(ys) < 5 or not len(ys_o):
+            return T, 0.0
+        dx, dy = xs_o.mean() - xs.mean(), ys_o.mean() - ys.mean()
+        z = float((self.camera.T_cw @ np.append(T[:3, 3], 1.0))[2])  # depth of the origin [m]
+        px = z / float(self.camera.K[0, 0])  # metres per crop pixel at that depth
+        R_wc = self.camera.T_wc[:3, :3]
+        T[:3, 3] += px * (dx * R_wc[:, 0] + dy * R_wc[:, 1])
+        h, w = seen.shape
+        ys, xs = ys + int(round(dy)), xs + int(round(dx))
+        ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
+        on = self.mask[ys[ok], xs[ok]]
+        inter = int(on.sum())
+        union = int(self.mask.sum()) + int((~on).sum())
+        sil = inter / union if union else 0.0
+        return T, sil * max(1.0 - self.outside_fraction(T) - self.below_floor_fraction(T), 0.0)
+
     def refine_translation(self, T_wo: np.ndarray, ray_range: float = 0.05, ray_steps: int = 11,
                            rounds: int = 2, max_sweeps: int = 4) -> tuple[np.ndarray, RenderScore]:
         """Moves ``T_wo`` along the viewing ray and in the image plane to maximise the score.

@@ -97,3 +97,23 @@ def test_window_round_the_mask_scores_as_the_whole_crop(goal_scene):
             # The same pixels; the shifted frustum changes the rasteriser's colours by a few levels at most.
             assert abs(a.total - b.total) < 1e-3 * abs(a.total)
             assert a.silhouette == b.silhouette and abs(a.depth - b.depth) < 1e-3
+
+
+def test_centred_silhouette_centres_and_ranks(goal_scene):
+    """One depth render gives centre_on_mask's pose and a silhouette cue that prefers the true turn."""
+    import numpy as np
+
+    from imengine_core.geometry.se3 import rot_x
+
+    g = goal_scene
+    with HypothesisRenderer(g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth) as hr:
+        hr.set_resolution(112)
+        T_off = make_T(t=[0.0, 0.01, 0.005]) @ g.T_wo_goal
+        T_c, sil = hr.centred_silhouette(T_off)
+        assert np.allclose(T_c, hr.centre_on_mask(T_off))
+        n = hr.renders
+        _, sil_true = hr.centred_silhouette(g.T_wo_goal)
+        _, sil_turned = hr.centred_silhouette(g.T_wo_goal @ make_T(rot_x(np.pi / 2)))
+        assert hr.renders == n  # depth renders only
+        assert sil_true > 0.8 and sil_true > sil_turned + 0.1
+        assert abs(sil_true - hr.score(g.T_wo_goal).silhouette) < 0.05
