@@ -140,8 +140,11 @@ def shadow_mask(edited: np.ndarray, reference: np.ndarray, config: "Segmentation
         config: ``shadow_min_ratio``, ``shadow_max_ratio`` and ``shadow_chroma``.
     """
     ratio = (edited + 1.0) / (reference + 1.0)
-    mean = ratio.mean(axis=2)
-    spread = (ratio.max(axis=2) - ratio.min(axis=2)) / np.maximum(mean, 1e-3)
+    # Per-channel planes: element-wise operations on them are several times faster than
+    # numpy's reductions over the 3-long channel axis (and add in the same order).
+    r0, r1, r2 = ratio[..., 0], ratio[..., 1], ratio[..., 2]
+    mean = (r0 + r1 + r2) / np.float32(3.0)
+    spread = (np.maximum(np.maximum(r0, r1), r2) - np.minimum(np.minimum(r0, r1), r2)) / np.maximum(mean, 1e-3)
     return (mean > config.shadow_min_ratio) & (mean < config.shadow_max_ratio) & (spread < config.shadow_chroma)
 
 
@@ -167,7 +170,8 @@ def change_mask(edited: np.ndarray, s0: np.ndarray, config: SegmentationConfig =
     ref = np.clip(s0.astype(np.float32) * gain[None, None].astype(np.float32), 0, 255)
     a = cv2.GaussianBlur(edited.astype(np.float32), (0, 0), config.blur_px)
     b = cv2.GaussianBlur(ref, (0, 0), config.blur_px)
-    diff = np.linalg.norm(a - b, axis=2)
+    d = a - b
+    diff = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])  # colour distance
     thr = min(config.change_threshold, max(config.min_change_threshold, config.noise_factor * float(np.percentile(diff, 95))))
     m = diff > thr
     if drop_shadows:
