@@ -92,6 +92,8 @@ class PoseConfig:
             this fraction of it.
         rc_slide: span [m] of the slide along the target's long axis tried per refined hypothesis.
         rc_final_side: crop side [px] of the final refinement.
+        rc_local_pad: margin of the local search's window round the mask (as ``rc_final_pad``; ``None``:
+            the whole crop).
         rc_final_pad: margin of the final refinement's window round the mask, as a fraction of the
             mask's larger side (``HypothesisRenderer.set_resolution``; ``None``: the whole crop).
         rc_final_steps_deg: rotation steps [deg] of the final refinement.
@@ -144,6 +146,7 @@ class PoseConfig:
     rc_slide: float = 0.03
     rc_flip_ratio: float = 0.7
     rc_final_side: int = 288
+    rc_local_pad: float | None = 0.25
     rc_final_pad: float | None = 0.25
     rc_final_steps_deg: tuple[float, ...] = (4.0, 2.0, 1.0)
     rc_final_ratio: float = 0.85
@@ -940,6 +943,9 @@ def render_compare_search(
                     best = (sc_s, Ts)
             slid.append(best)
         slid.sort(key=lambda x: -x[0])
+        if config.rc_local_pad is not None:
+            # The basins' poses now lie on the mask: the local search needs only the pixels round it.
+            hr.set_resolution(config.rc_search_side, pad=config.rc_local_pad)
         # Only basins that come close to the best one are worth the local search; the
         # others stay as they are, as fallback hypotheses.
         local = []
