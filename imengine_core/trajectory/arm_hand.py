@@ -150,7 +150,10 @@ class ArmHandSettings:
         max_bases: base placements tried.
         servo_scale: stiffness factor of the arm's position servos (``ARM_SERVO_SCALE``).
         path_penetration_tol: deepest arm/hand penetration into the object along the timed path
-            to the pre-grasp (kinematics, ``approach_penetration``) before a plan is dropped unreplayed.
+            to the pre-grasp (kinematics, ``approach_penetration``) before a plan is dropped unreplayed
+            (the approach waypoints are solved to 4 mm, so the swept straight line can graze by a
+            millimetre or two: measured, wine_glass-9 at 1.2 mm and power_drill-10 at 1.7 mm lift
+            undisturbed; the replay still judges it).
         plan_approach: choose the approach direction and finger pre-shape by kinematic sweeps
             (``hand_approach``); off: straight in along the palm normal with every finger opened by
             ``preshape_open``.
@@ -193,7 +196,7 @@ class ArmHandSettings:
     base_yaws_deg: tuple = (0.0, 30.0, -30.0)
     max_bases: int = 4
     servo_scale: float = ARM_SERVO_SCALE
-    path_penetration_tol: float = 0.001
+    path_penetration_tol: float = 0.0025
     plan_approach: bool = True
     max_approaches: int = 3
     approach: ApproachSettings = ApproachSettings()
