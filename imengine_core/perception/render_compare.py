@@ -39,9 +39,10 @@ import mujoco
 import numpy as np
 
 from ..assets.asset import Asset
+from ..errors import SimulationError
 from ..geometry.camera import Camera
 from ..geometry.se3 import transform_points
-from ..sim.render import SceneRenderer, _linear_depth
+from ..sim.render import SceneRenderer, _free_camera_like, _linear_depth
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 
 
@@ -51,16 +52,17 @@ class GeometryRenderer(SceneRenderer):
     ``render`` draws a lit, multisampled colour pass and then a flat segmentation pass
     from which it reads depth; ``render_geometry`` draws the second pass only (about a
     fifth of the cost), with the same depth and segmentation to the bit. Searches that
-    need the silhouette and depth of a pose but not its colours use it.
+    need the silhouette and depth of a pose but not its colours use it. (It reuses the
+    renderer's internals; a ``colour=False`` option of ``SceneRenderer.render`` would be its
+    natural home.)
     """
 
     def render_geometry(self, camera: Camera, data: mujoco.MjData | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(depth (H, W) float32 [m], 0 off geometry; seg (H, W) int32)`` of ``camera``, as ``render`` gives them."""
         W, H = int(camera.width), int(camera.height)
         if W > self.max_width or H > self.max_height or self._closed:
-            raise ValueError(f"render_geometry: camera {W}x{H} does not fit the buffer, or the renderer is closed")
-        from ..sim.render import _free_camera_like
-
+            raise SimulationError(f"render_geometry: camera {W}x{H} exceeds the offscreen buffer "
+                                  f"{self.max_width}x{self.max_height}, or the renderer is closed")
         data = self.scene.data if data is None else data
         self._gl.make_current()
         mujoco.mjv_updateScene(self.scene.model, data, self._opt, None, _free_camera_like(camera.T_wc),
