@@ -8,8 +8,10 @@ or, without it, from the semantics-free ``geometric`` candidates (``physics.gras
 rolled out here with the floating hand: the first that is collision-free and lifts the object
 ``>= 0.15 m`` and holds it is given to the arm (no image edit or perception needed; the
 key-fingertip contact filter, which is about the grasp's semantics, is reported as
-``floating_banked`` but not required). Scenes without such a grasp are listed but not
-counted in the rate: it is the rate over the grasps given to the arm.
+``floating_banked`` but not required). With ``--runs DIR`` the grasps are the ``ours`` grasps
+that ``imengine bench grasp --workdir DIR`` (or ``imengine grasp run --out DIR/<scene>``) banked,
+read from ``DIR/<scene>/grasp.json``. Scenes without such a grasp are listed but not counted in
+the rate: it is the rate over the grasps given to the arm.
 """
 
 from __future__ import annotations
@@ -86,8 +88,27 @@ def first_lifting_geometric_grasp(hand, asset, T_wo, n: int, threads: int, rng):
     return None, done
 
 
+def run_grasp(runs: Path, scene_id: str) -> tuple[dict | None, str]:
+    """The ``ours`` grasp (``T_wr``, ``q_pre``, ``q_post``) in ``runs/<scene_id>/grasp.json``, or
+    ``None`` and why not."""
+    path = Path(runs) / scene_id / "grasp.json"
+    if not path.is_file():
+        return None, f"no {path}"
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        return None, f"{path}: not JSON ({e})"
+    row = summary.get("methods", {}).get("ours", summary)
+    if not row.get("lifted"):
+        return None, f"{path}: no banked grasp ({row.get('reason') or row.get('failed_stage')})"
+    missing = [k for k in ("T_wr", "q_pre", "q_post") if k not in row]
+    if missing:
+        return None, f"{path}: ours has no {', '.join(missing)}"
+    return {k: row[k] for k in ("T_wr", "q_pre", "q_post")}, ""
+
+
 def arm_hand_scene_row(scene, grasps: dict | None, n_candidates: int, threads: int, hand=None,
-                       robot=None) -> dict:
+                       robot=None, runs: Path | None = None) -> dict:
     """One scene's row: where its grasp came from, and what the arm-hand replay did with it."""
     import numpy as np
 
@@ -96,11 +117,18 @@ def arm_hand_scene_row(scene, grasps: dict | None, n_candidates: int, threads: i
 
     t0 = time.perf_counter()
     obj = scene_layout(scene).objects[0]
-    row = {"scene": scene.id, "category": scene.grasp_category, "source": "dataset" if grasps is not None else
-           "geometric", "grasp": False, "lifted": False, "lift_height_m": 0.0, "disturbed": False,
-           "failed_step": None, "reason": "", "bases_tried": 0, "timings_s": {}}
+    source = "runs" if runs is not None else "dataset" if grasps is not None else "geometric"
+    row = {"scene": scene.id, "category": scene.grasp_category, "source": source, "grasp": False, "lifted": False,
+           "lift_height_m": 0.0, "disturbed": False, "failed_step": None, "reason": "", "bases_tried": 0,
+           "timings_s": {}}
     T_wo = obj.T_wo
-    if grasps is not None:
+    if runs is not None:
+        rg, why = run_grasp(runs, scene.id)
+        if rg is None:
+            row.update(failed_step="grasp", reason=why)
+        else:
+            g = HandGrasp(*(np.asarray(rg[k], float) for k in ("T_wr", "q_pre", "q_post")))
+    elif grasps is not None:
         idx = np.flatnonzero(grasps["scene_id"] == scene.id)
         if idx.size == 0:
             row.update(failed_step="grasp", reason="no validated grasp for this scene in the dataset")
@@ -142,6 +170,9 @@ def register(app: typer.Typer) -> None:
         grasps: Path | None = typer.Option(None, "--grasps",
                                            help="dataset.zarr whose grasps/ rows are replayed (default: a "
                                                 "geometric grasp validated here per scene)."),
+        runs: Path | None = typer.Option(None, "--runs",
+                                         help="Folder of grasp runs (bench grasp --workdir): their banked 'ours' "
+                                              "grasps are replayed."),
         n_candidates: int = typer.Option(96, "--candidates", min=1,
                                          help="Most geometric candidates rolled out per scene (without --grasps)."),
         threads: int = typer.Option(2, "--threads", min=1, help="Floating-hand rollout threads."),
@@ -171,10 +202,14 @@ def register(app: typer.Typer) -> None:
                 die(f"no grasp scenes selected from {manifest} (split '{split}')")
             if grasps is not None and not Path(grasps).is_dir():
                 die(f"--grasps: no dataset at {grasps}")
+            if runs is not None and not Path(runs).is_dir():
+                die(f"--runs: no folder {runs}")
+            if runs is not None and grasps is not None:
+                die("--runs and --grasps: give one")
             table = read_grasps(grasps) if grasps is not None else None
             hand, robot = load_shadow_hand(), load_xarm7()
             for sc in sel:
-                r = arm_hand_scene_row(sc, table, n_candidates, threads, hand, robot)
+                r = arm_hand_scene_row(sc, table, n_candidates, threads, hand, robot, runs)
                 rows.append(r)
                 if not as_json:
                     mark = "lift" if r["lifted"] else f"{r['failed_step']}: {r['reason']}"

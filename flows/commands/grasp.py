@@ -120,7 +120,7 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
                 fs = functional_check(scene.grasp_category, obj.asset, best)
                 row.update(lifted=bool(best.L), functional=bool(fs.functional), lift_height_m=round(best.z_lift, 4),
                            contacts={names[f]: int(c) for f, c in enumerate(contact_counts(best)) if c},
-                           reason=fs.reason, T_wr=best.T_wr.tolist(), q_post=best.q_post.tolist(),
+                           reason=fs.reason, T_wr=best.T_wr.tolist(), q_pre=best.q_pre.tolist(), q_post=best.q_post.tolist(),
                            reward=round(best.reward, 4))
             row["seconds"] = round(time.perf_counter() - tm, 3)
             summary["methods"][method] = row
