@@ -95,7 +95,8 @@ class PoseConfig:
         rc_local_pad: margin of the local search's window round the mask (as ``rc_final_pad``; ``None``:
             the whole crop).
         rc_final_pad: margin of the final refinement's window round the mask, as a fraction of the
-            mask's larger side (``HypothesisRenderer.set_resolution``; ``None``: the whole crop).
+            mask's larger side (``HypothesisRenderer.set_resolution``; ``None``: the whole crop). Off by
+            default: the window's colour rounding (a few levels) tipped scissor-3 into its flipped basin.
         rc_final_steps_deg: rotation steps [deg] of the final refinement.
         rc_final_ratio: a locally refined basin scoring below this fraction of the best is not
             refined at the final resolution (it stays a fallback hypothesis) [-].
@@ -147,7 +148,7 @@ class PoseConfig:
     rc_flip_ratio: float = 0.7
     rc_final_side: int = 288
     rc_local_pad: float | None = 0.25
-    rc_final_pad: float | None = 0.25
+    rc_final_pad: float | None = None
     rc_final_steps_deg: tuple[float, ...] = (4.0, 2.0, 1.0)
     rc_final_ratio: float = 0.85
     rc_appearance_weight: float = 1.0
