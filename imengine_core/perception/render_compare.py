@@ -39,50 +39,10 @@ import mujoco
 import numpy as np
 
 from ..assets.asset import Asset
-from ..errors import SimulationError
 from ..geometry.camera import Camera
 from ..geometry.se3 import transform_points
-from ..sim.render import SceneRenderer, _free_camera_like, _linear_depth
+from ..sim.render import SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
-
-
-class GeometryRenderer(SceneRenderer):
-    """A ``SceneRenderer`` that also renders z-depth and segmentation alone.
-
-    ``render`` draws a lit, multisampled colour pass and then a flat segmentation pass
-    from which it reads depth; ``render_geometry`` draws the second pass only (about a
-    fifth of the cost), with the same depth and segmentation to the bit. Searches that
-    need the silhouette and depth of a pose but not its colours use it. (It reuses the
-    renderer's internals; a ``colour=False`` option of ``SceneRenderer.render`` would be its
-    natural home.)
-    """
-
-    def render_geometry(self, camera: Camera, data: mujoco.MjData | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(depth (H, W) float32 [m], 0 off geometry; seg (H, W) int32)`` of ``camera``, as ``render`` gives them."""
-        W, H = int(camera.width), int(camera.height)
-        if W > self.max_width or H > self.max_height or self._closed:
-            raise SimulationError(f"render_geometry: camera {W}x{H} exceeds the offscreen buffer "
-                                  f"{self.max_width}x{self.max_height}, or the renderer is closed")
-        data = self.scene.data if data is None else data
-        self._gl.make_current()
-        mujoco.mjv_updateScene(self.scene.model, data, self._opt, None, _free_camera_like(camera.T_wc),
-                               mujoco.mjtCatBit.mjCAT_ALL, self._scn)
-        near, far = self._set_gl_camera(camera.T_wc, np.asarray(camera.K, float), W, H)
-        rect = mujoco.MjrRect(0, 0, W, H)
-        flags = self._scn.flags.copy()
-        try:
-            self._scn.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
-            self._scn.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
-            idrgb = np.empty((H, W, 3), dtype=np.uint8)
-            zbuf = np.empty((H, W), dtype=np.float32)
-            mujoco.mjr_render(rect, self._scn, self._ctx)
-            mujoco.mjr_readPixels(idrgb, zbuf, rect, self._ctx)
-        finally:
-            np.copyto(self._scn.flags, flags)
-        seg = self._decode_segmentation(idrgb)
-        depth = _linear_depth(zbuf, near, far)
-        depth[(seg == 0) | (depth >= 0.999 * far)] = 0.0
-        return np.ascontiguousarray(depth[::-1]), np.ascontiguousarray(seg[::-1])
 
 
 @dataclass(frozen=True)
@@ -168,7 +128,7 @@ class HypothesisRenderer:
         spec = build_spec(layout, offscreen=(max(int(round(w0 * s_max)), 8), max(int(round(h0 * s_max)), 8)))
         spec.visual.quality.shadowsize = 256
         self.sim = compile_scene(layout, spec)
-        self.renderer = GeometryRenderer(self.sim)
+        self.renderer = SceneRenderer(self.sim)
         self.tid = self.sim.object_ids["target"]
         self._pts = asset.sample_surface(600, seed=0)
         self.floor_z = floor_z

@@ -135,6 +135,32 @@ class SceneRenderer:
         Returns:
             ``RenderedScene`` with depth 0 on background pixels.
         """
+        rect, near, far = self._begin(camera, data)
+        W, H = rect.width, rect.height
+        rgb = np.empty((H, W, 3), dtype=np.uint8)
+        mujoco.mjr_render(rect, self._scn, self._ctx)
+        mujoco.mjr_readPixels(rgb, None, rect, self._ctx)
+        depth, seg = self._geometry_pass(rect, near, far)
+        # OpenGL rows start at the bottom of the image.
+        return RenderedScene(
+            rgb=np.ascontiguousarray(rgb[::-1]),
+            depth=depth,
+            seg=seg,
+            camera=camera,
+            object_ids=dict(self.scene.object_ids),
+        )
+
+    def render_geometry(self, camera: Camera, data: mujoco.MjData | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Z-depth ``(H, W)`` float32 [m] (0 off geometry) and segmentation ``(H, W)`` int32 alone.
+
+        The second of ``render``'s two passes (the lit, multisampled colour pass is skipped:
+        about a fifth of the cost), so depth and segmentation are those of ``render`` to the bit.
+        """
+        rect, near, far = self._begin(camera, data)
+        return self._geometry_pass(rect, near, far)
+
+    def _begin(self, camera: Camera, data: mujoco.MjData | None) -> tuple[mujoco.MjrRect, float, float]:
+        """Checks ``camera``, updates the scene and sets the GL camera; returns the viewport and (near, far)."""
         if self._closed:
             raise SimulationError("render called after the renderer was closed")
         W, H = int(camera.width), int(camera.height)
@@ -148,20 +174,17 @@ class SceneRenderer:
             # MuJoCo sets the frustum's left/right from the viewport aspect ratio.
             raise SimulationError(f"camera K must have square pixels and no skew, got fx={K[0, 0]}, fy={K[1, 1]}")
         data = self.scene.data if data is None else data
-        model = self.scene.model
         self._gl.make_current()
-
-        T_wc = camera.T_wc
         mujoco.mjv_updateScene(
-            model, data, self._opt, None, _free_camera_like(T_wc), mujoco.mjtCatBit.mjCAT_ALL, self._scn
+            self.scene.model, data, self._opt, None, _free_camera_like(camera.T_wc), mujoco.mjtCatBit.mjCAT_ALL,
+            self._scn
         )
-        near, far = self._set_gl_camera(T_wc, K, W, H)
-        rect = mujoco.MjrRect(0, 0, W, H)
+        near, far = self._set_gl_camera(camera.T_wc, K, W, H)
+        return mujoco.MjrRect(0, 0, W, H), near, far
 
-        rgb = np.empty((H, W, 3), dtype=np.uint8)
-        mujoco.mjr_render(rect, self._scn, self._ctx)
-        mujoco.mjr_readPixels(rgb, None, rect, self._ctx)
-
+    def _geometry_pass(self, rect: mujoco.MjrRect, near: float, far: float) -> tuple[np.ndarray, np.ndarray]:
+        """The flat segmentation pass: ``(depth, seg)``, top row first."""
+        W, H = rect.width, rect.height
         flags = self._scn.flags.copy()
         try:
             self._scn.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
@@ -183,13 +206,7 @@ class SceneRenderer:
         # reads the far plane; it carries no measurement, so it becomes 0.
         depth[(seg == 0) | (depth >= 0.999 * far)] = 0.0
         # OpenGL rows start at the bottom of the image.
-        return RenderedScene(
-            rgb=np.ascontiguousarray(rgb[::-1]),
-            depth=np.ascontiguousarray(depth[::-1]),
-            seg=np.ascontiguousarray(seg[::-1]),
-            camera=camera,
-            object_ids=dict(self.scene.object_ids),
-        )
+        return np.ascontiguousarray(depth[::-1]), np.ascontiguousarray(seg[::-1])
 
     def _set_gl_camera(self, T_wc: np.ndarray, K: np.ndarray, W: int, H: int) -> tuple[float, float]:
         """Writes the exact view into both eyes of the ``mjvGLCamera``; returns (near, far) [m]."""
