@@ -104,8 +104,8 @@ class HandApproach:
         approach_clearance: least distance to object/table while translating [m] (``detect`` = clear).
         sweep_clearance: least distance during the sweep to ``q_pre`` [m].
         pregrasp_clearance: the pre-grasp state's own distance [m].
-        clear: both clearances met.
-        shortfall: the larger of the two clearance shortfalls [m] (0 when clear).
+        clear: the translation, sweep and stand-off clearances all met.
+        shortfall: the largest of their shortfalls [m] (0 when clear).
     """
 
     direction: np.ndarray
