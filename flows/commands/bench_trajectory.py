@@ -98,7 +98,8 @@ def evaluate_trajectory_scene(scene, warm: bool = True, cold: bool = True, arm: 
         row.update(arm_ok=ok, arm_at_goal=bool(res.ok), arm_relation_ok=rel_ok,
                    failed_step="" if ok else (res.failed_step or "relation"),
                    reason=res.reason if not res.ok else ("" if rel_ok else "relation does not hold after the replay"),
-                   ik_collision_avoidance=res.ik_collision_avoidance, tries=res.tries)
+                   ik_collision_avoidance=res.ik_collision_avoidance, tries=res.tries,
+                   goal_roll_deg=round(res.goal_roll_deg, 1))
         if rep is not None:
             row.update(final_error_mm=rep.final_pos_err * 1000.0, final_error_deg=rep.final_rot_err_deg,
                        arm_penetration_mm=rep.arm_penetration * 1000.0, duration_s=float(rep.t[-1]))

@@ -16,8 +16,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..geometry.se3 import R_from_quat_wxyz, inv_T, make_T, transform_points
+from ..assets.asset import Asset
+from ..geometry.se3 import (
+    R_from_quat_wxyz,
+    inv_T,
+    make_T,
+    rot_axis_angle,
+    transform_points,
+)
 from ..sim.scene import SceneLayout, compile_scene
+from ..sim.settle import settle
 from .arm import (
     PHASES,
     ArmPlan,
@@ -73,6 +81,11 @@ class GoalTrajectorySettings:
             through the 9 mm bar), the undirected search pushed scissor-1's loop against the post for all
             250 steps, whereas drawn along the bar it leaves in 23.
         escape_direction_weight: reward per metre along such a direction (``EscapeSettings.w_direction``).
+        symmetric_roll: for a target with a rotational symmetry axis (annotations ``symmetry_axis``), when the
+            arm fails on the validated goal, plan again for the goal turned about that axis so that the side
+            that is up at the start is up at the goal (``symmetric_goal_roll``, checked by ``rolled_goal``).
+        min_roll_deg: ... only when that turn is at least this large [deg].
+        roll_settle: simulated time the turned goal must rest within the replay's tolerances [s].
     """
 
     escape: EscapeSettings = field(default_factory=EscapeSettings)
@@ -96,6 +109,9 @@ class GoalTrajectorySettings:
     held_direction_weight: float = 1.0
     escape_directions: tuple = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))
     escape_direction_weight: float = 1.0
+    symmetric_roll: bool = True
+    min_roll_deg: float = 30.0
+    roll_settle: float = 2.0
 
 
 @dataclass
@@ -113,6 +129,10 @@ class GoalTrajectory:
         ik_collision_avoidance: the successful plan was solved with the arm-environment collision
             limit (False: it needed the fallback without it; ``replay.arm_penetration`` says how deep
             the arm then touched the table, wall or anchor).
+        tries: one dict per escape / grasp / base / replay try (diagnostics).
+        goal_roll_deg: turn about the target's symmetry axis of the goal the arm was planned for (0: the
+            validated goal itself; ``symmetric_goal_roll``).
+        T_goal: ``(4, 4)`` the goal the replay was judged against (the validated goal, or its turned twin).
     """
 
     ok: bool
@@ -124,6 +144,67 @@ class GoalTrajectory:
     seconds: dict[str, float] = field(default_factory=dict)
     ik_collision_avoidance: bool = True
     tries: list = field(default_factory=list)
+    goal_roll_deg: float = 0.0
+    T_goal: np.ndarray | None = None
+
+
+def symmetric_goal_roll(target: Asset, T_start: np.ndarray, T_goal: np.ndarray, min_perp: float = 0.3) -> float | None:
+    """Turn [rad] about the target's symmetry axis that, applied to ``T_goal`` (``T_goal @ R_axis(turn)``), puts
+    the side of the target that faces up at ``T_start`` up at the goal too; ``None`` without a symmetry axis
+    (annotations ``axes['symmetry_axis']``, through the object origin) or when the axis is near vertical at
+    either pose (``min_perp``: smallest horizontal part of the up direction, object frame).
+
+    A rotationally symmetric target occupies the same space at every such turn of its goal, and its image
+    does not show the turn: the validated goal fixes it only by the hypothesis it started from (the
+    benchmark's bottles lie at a random roll). A parallel-jaw grasp on a lying bottle or tube can only come
+    from above, so with the goal rolled by 180 deg the jaws would reach it from below, through the rack's
+    rails (wine1-0); with the up sides matched the same grasp comes from above at the goal. With a discrete
+    symmetry (``scalars['symmetry_order']`` n > 0) the turn is rounded to a multiple of 2 pi / n.
+    """
+    ann = target.annotations
+    if "symmetry_axis" not in ann.axes:
+        return None
+    a = np.asarray(ann.axes["symmetry_axis"], float)
+    a = a / np.linalg.norm(a)
+    up = np.array([0.0, 0.0, 1.0])
+    u_s, u_g = T_start[:3, :3].T @ up, T_goal[:3, :3].T @ up
+    u_s, u_g = u_s - (u_s @ a) * a, u_g - (u_g @ a) * a
+    if min(np.linalg.norm(u_s), np.linalg.norm(u_g)) < min_perp:
+        return None
+    # R_axis(turn) maps u_s onto u_g, so that (T_goal @ R_axis(turn))^T up = u_s.
+    turn = float(np.arctan2(np.cross(u_s, u_g) @ a, u_s @ u_g))
+    order = int(ann.scalars.get("symmetry_order", 0))
+    if order > 0:
+        step = 2 * np.pi / order
+        turn = float(np.round(turn / step) * step)
+    return turn
+
+
+def rolled_goal(
+    layout: SceneLayout, T_goal: np.ndarray, path: np.ndarray, turn: float, target: str = "target",
+    seconds: float = 2.0, pos_tol: float = 0.01, rot_tol_deg: float = 5.0, max_penetration: float = 0.001,
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """The goal and insertion path turned by ``turn`` [rad] about the target's symmetry axis, with the turned
+    goal checked in physics (``settle``: it must start at most ``max_penetration`` [m] inside anything and
+    drift under ``pos_tol`` [m] / ``rot_tol_deg`` [deg] in ``seconds`` [s]; its collision hulls need not be
+    exactly symmetric).
+
+    Returns:
+        ``(T_goal_turned (4, 4), path_turned (K, 4, 4), reason)``; the goal is the settled pose and ends the
+        path; ``reason`` is empty when the check passed.
+    """
+    objs = {o.name: o for o in layout.objects}
+    a = np.asarray(objs[target].asset.annotations.axes["symmetry_axis"], float)
+    T_r = make_T(rot_axis_angle(a, turn))
+    res = settle(compile_scene(layout), target, T_goal @ T_r, seconds)
+    path_r = np.stack([T @ T_r for T in np.asarray(path, float)])
+    path_r[-1] = res.T_end
+    why = ""
+    if res.initial_penetration > max_penetration:
+        why = f"turned goal starts {res.initial_penetration * 1e3:.1f} mm in collision"
+    elif res.translation_drift > pos_tol or res.rotation_drift > rot_tol_deg:
+        why = f"turned goal drifts {res.translation_drift * 1e3:.1f} mm / {res.rotation_drift:.1f} deg"
+    return res.T_end, path_r, why
 
 
 def in_hand_pose(rep: ReplayResult, traj, plan: ArmPlan) -> np.ndarray:
@@ -288,6 +369,10 @@ def plan_arm_trajectory(
     Grasps (best first) and, for each, the base placements that reach both its start
     and goal TCP poses (``grasp_base_poses``) are tried in turn until a replay puts the
     object at the goal; an IK or replay failure moves on to the next base, then grasp.
+    When all fail on a rotationally symmetric target whose up side at the start is turned
+    away at the goal, the same is done for the goal and path turned about its symmetry
+    axis (``settings.symmetric_roll``); the replay is then judged against that turned,
+    physics-checked goal, which is the same placement of the same shape.
 
     Args:
         layout: the scene (target at its start pose).
@@ -298,6 +383,37 @@ def plan_arm_trajectory(
     Returns:
         A ``GoalTrajectory`` (``insertion_ok`` left False; the caller fills it).
     """
+    res = _plan_arm_for_goal(layout, T_goal, path, settings, target, anchor)
+    if res.ok or not settings.symmetric_roll or res.failed_step not in ("grasp", "ik", "replay"):
+        return res
+    objs = {o.name: o for o in layout.objects}
+    turn = symmetric_goal_roll(objs[target].asset, objs[target].T_wo, T_goal)
+    if turn is None or abs(np.degrees(turn)) < settings.min_roll_deg:
+        return res
+    t = time.perf_counter()
+    T_goal_r, path_r, why = rolled_goal(layout, T_goal, path, turn, target, settings.roll_settle,
+                                        settings.replay.pos_tol, settings.replay.rot_tol_deg)
+    try_ = {"step": "goal_roll", "roll_deg": round(float(np.degrees(turn)), 1), "reason": why}
+    if why:
+        res.tries.append(try_)
+        return res
+    res2 = _plan_arm_for_goal(layout, T_goal_r, path_r, settings, target, anchor)
+    res2.seconds["goal_roll"] = time.perf_counter() - t
+    for k, v in res.seconds.items():
+        res2.seconds[k] = res2.seconds.get(k, 0.0) + v
+    res2.tries = res.tries + [try_] + res2.tries
+    if not res2.ok:
+        res2.reason = f"{res.reason}; with the goal turned {np.degrees(turn):.0f} deg about its symmetry axis: " \
+            f"{res2.reason}"
+    res2.goal_roll_deg = float(np.degrees(turn))
+    return res2
+
+
+def _plan_arm_for_goal(
+    layout: SceneLayout, T_goal: np.ndarray, path: np.ndarray, settings: GoalTrajectorySettings,
+    target: str = "target", anchor: str = "anchor",
+) -> GoalTrajectory:
+    """``plan_arm_trajectory`` for the given goal only."""
     sec: dict[str, float] = {"grasp": 0.0, "ik": 0.0, "replay": 0.0}
     objs = {o.name: o for o in layout.objects}
     T_start = objs[target].T_wo
@@ -313,7 +429,7 @@ def plan_arm_trajectory(
                else "no collision-free parallel-jaw grasp on the target")
         if n_sampled and up_face_towards_wall(layout, T_start, T_goal):
             why += " (the side that is up at the start faces the wall there: it needs a regrasp turning it over)"
-        return GoalTrajectory(False, "grasp", why, path, seconds=sec)
+        return GoalTrajectory(False, "grasp", why, path, seconds=sec, T_goal=T_goal)
     reasons: list[str] = []
     tries: list[dict] = []
     failed_step = "ik"
@@ -425,14 +541,15 @@ def plan_arm_trajectory(
             tries[-1]["held_gripper_path"] = path is not base_path
             if rep.ok:
                 return GoalTrajectory(True, "", "", path, replay=rep, seconds=sec, ik_collision_avoidance=avoided,
-                                      tries=tries)
+                                      tries=tries, T_goal=T_goal)
             failed_step, last_rep = "replay", rep
             reasons.append(f"replay: {rep.reason}")
     if not reasons:
         n_home = sum(t.get("step") == "base" for t in tries)
         why = "no base placement reaches both the grasp and the goal" + (
             f" ({n_home} left out: the home posture collides there)" if n_home else "")
-        return GoalTrajectory(False, "ik", why, base_path, seconds=sec, tries=tries)
+        return GoalTrajectory(False, "ik", why, base_path, seconds=sec, tries=tries, T_goal=T_goal)
     n = len(reasons)
     return GoalTrajectory(False, failed_step, f"{n} base/grasp tries failed; first: {reasons[0] if reasons else ''}; "
-                          f"last: {reasons[-1] if reasons else ''}", base_path, replay=last_rep, seconds=sec, tries=tries)
+                          f"last: {reasons[-1] if reasons else ''}", base_path, replay=last_rep, seconds=sec, tries=tries,
+                          T_goal=T_goal)

@@ -117,3 +117,72 @@ def test_path_anchor_clearance_sees_the_gripper_pass_through_the_anchor(cache_di
     assert path_anchor_clearance(T_og, opening, down, socket, make_T()) < -0.002
     # Wide open (85 mm) they pass outside the walls.
     assert path_anchor_clearance(T_og, GripperProxy().stroke, down, socket, make_T()) > 0.01
+
+
+def test_symmetric_goal_roll_puts_the_start_up_side_up_at_the_goal(cache_dir):
+    from imengine_core.assets.goal.rel_bottle_on_rack import lying_rotation
+    from imengine_core.assets.registry import build_asset
+    from imengine_core.geometry.se3 import make_T, rot_axis_angle
+    from imengine_core.trajectory.goal_trajectory import symmetric_goal_roll
+    from tests.trajectory.peg_socket import SOCKET
+
+    bottle = build_asset("wine_bottle", {}, cache_dir)
+    up = np.array([0.0, 0.0, 1.0])
+    T_start = make_T(lying_rotation(bottle, [1.0, 0.0, 0.0], 0), [0.2, 0.1, 0.037])
+    for steps in (16, 8, 5, 0):  # goal rolled 180, 90, 56 and 0 deg about the bottle's axis, along y
+        T_goal = make_T(lying_rotation(bottle, [0.0, 1.0, 0.0], steps), [0.0, -0.1, 0.2])
+        turn = symmetric_goal_roll(bottle, T_start, T_goal)
+        assert abs(abs(turn) - 2 * np.pi * steps / 32) < 1e-6
+        R = T_goal[:3, :3] @ rot_axis_angle(bottle.annotations.axes["symmetry_axis"], turn)
+        np.testing.assert_allclose(R.T @ up, T_start[:3, :3].T @ up, atol=1e-9)
+        # The turn is about the axis: the axis itself stays where the goal put it.
+        np.testing.assert_allclose(R @ bottle.annotations.axes["bottle_axis"],
+                                   T_goal[:3, :3] @ bottle.annotations.axes["bottle_axis"], atol=1e-9)
+    # Standing upright, the roll does not change which side is up; no symmetry axis, no turn.
+    assert symmetric_goal_roll(bottle, T_start, make_T(t=[0.0, 0.0, 0.2])) is None
+    assert symmetric_goal_roll(build_asset(SOCKET, {}, cache_dir), T_start, T_start) is None
+
+
+def test_rolled_goal_is_checked_in_physics():
+    from imengine_core.geometry.se3 import make_T, pose_error
+    from imengine_core.trajectory.goal_trajectory import rolled_goal
+
+    scene = load_manifest("assets/manifests/goal_benchmark.yaml").scene("wine1-0")
+    layout = scene_layout(scene)
+    T_rest = {o.name: o for o in layout.objects}["target"].T_wo  # lying on the table
+    path = np.stack([make_T(t=[0.0, 0.0, z]) @ T_rest for z in (0.1, 0.05, 0.0)])
+    T_r, path_r, why = rolled_goal(layout, T_rest, path, np.pi, seconds=1.0)
+    assert why == ""
+    dt, dr = pose_error(T_r, T_rest)
+    assert dt < 0.002 and abs(dr - 180.0) < 2.0  # the same place, turned over about the axis
+    np.testing.assert_allclose(path_r[-1], T_r)
+    assert pose_error(path_r[0], path[0])[0] < 1e-9  # the origin lies on the axis: positions unchanged
+    # 5 cm above the table the turned goal falls: rejected with the drift as the reason.
+    lifted = make_T(t=[0.0, 0.0, 0.05]) @ T_rest
+    _, _, why = rolled_goal(layout, lifted, path, np.pi, seconds=1.0)
+    assert "drifts" in why
+
+
+@pytest.mark.slow
+def test_wine_bottle_goal_turned_about_its_axis_is_reached_from_above():
+    """wine1-0: the goal lies rolled 180 deg from the start, so every grasp from above reaches it from below,
+    through the rails; planned for the turned goal, the neck is held from above and the replay lands it."""
+    from imengine_core.evaluation.relations import RelationState, check_relation
+    from imengine_core.trajectory.goal_trajectory import (
+        GoalTrajectorySettings,
+        escape_and_insert,
+        plan_arm_trajectory,
+    )
+
+    scene, layout, T_goal = _validated("wine1-0")
+    esc, _, _ = escape_and_insert(layout, T_goal)
+    r = plan_arm_trajectory(layout, T_goal, esc.insertion())
+    assert r.ok, f"{r.failed_step}: {r.reason}"
+    assert abs(abs(r.goal_roll_deg) - 180.0) < 1.0
+    assert r.replay.arm_penetration < 0.005
+    objs = {o.name: o for o in layout.objects}
+    assert check_relation(scene.relation, objs["target"].asset, objs["anchor"].asset,
+                          RelationState(r.replay.T_final, objs["anchor"].T_wo, r.replay.touching)).ok
+    # Without the turn, no grasp gets there.
+    r0 = plan_arm_trajectory(layout, T_goal, esc.insertion(), GoalTrajectorySettings(symmetric_roll=False))
+    assert not r0.ok
