@@ -79,7 +79,7 @@ class GoalPerception:
         alignment: the anchor alignment fit and verdict.
         pose: the pose hypotheses (best first).
         cloud_w: ``(N, 3)`` DBSCAN-cleaned goal cloud in the world [m].
-        timings: seconds per step.
+        timings: seconds per step (``pose_*``: the pose estimator's steps, part of ``pose``).
     """
 
     mask: np.ndarray
@@ -218,7 +218,10 @@ def _perceive_goal(edited_image: np.ndarray, sidecar: dict | None, s0: RenderedS
     pose = estimate_pose(edited_image, mask, d_aligned, cam, target, config.pose, seed=seed,
                          scene_depth=s0.depth, scene_rgb=s0.rgb)
     tim["pose"] = time.perf_counter() - t
+    tim.update({f"pose_{k}": v for k, v in pose.timings.items() if k != "total"})
+    t = time.perf_counter()
     pc = config.pose
     cloud = goal_cloud(d_aligned, mask, cam, pc.dbscan_eps, pc.dbscan_min_points, pc.edge_threshold)
-    tim["total"] = sum(tim.values())
+    tim["cloud"] = time.perf_counter() - t
+    tim["total"] = sum(v for k, v in tim.items() if not k.startswith("pose_"))
     return GoalPerception(mask, d_mono, d_aligned, al, pose, cloud, tim)

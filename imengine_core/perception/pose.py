@@ -38,7 +38,7 @@ from ..geometry.camera import Camera, backproject
 from ..geometry.hopf import hopf_grid
 from ..geometry.kabsch import kabsch
 from ..geometry.se3 import inv_T, make_T, transform_points
-from ..sim.render import SceneRenderer
+from ..sim.render import SceneRenderer, shared_gl_context
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 
 _reg = o3d.pipelines.registration
@@ -247,7 +247,7 @@ def render_templates(asset: Asset, focal: float, distance: float, rotations: np.
     import mujoco
 
     out = []
-    with SceneRenderer(sim) as r:
+    with SceneRenderer(sim, gl_context=shared_gl_context()) as r:
         for R_co in rotations:
             # Object origin placed so the bounding-sphere centre sits on the optical axis.
             t_co = np.array([0.0, 0.0, distance]) - R_co @ centre

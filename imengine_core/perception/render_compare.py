@@ -41,7 +41,7 @@ import numpy as np
 from ..assets.asset import Asset
 from ..geometry.camera import Camera
 from ..geometry.se3 import transform_points
-from ..sim.render import SceneRenderer
+from ..sim.render import SceneRenderer, shared_gl_context
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 
 
@@ -128,8 +128,11 @@ class HypothesisRenderer:
         spec = build_spec(layout, offscreen=(max(int(round(w0 * s_max)), 8), max(int(round(h0 * s_max)), 8)))
         spec.visual.quality.shadowsize = 256
         self.sim = compile_scene(layout, spec)
-        self.renderer = SceneRenderer(self.sim)
+        # This thread's GL context: a context of its own costs the software rasteriser 0.2-0.3 s.
+        self.renderer = SceneRenderer(self.sim, gl_context=shared_gl_context())
         self.tid = self.sim.object_ids["target"]
+        self._qadr = int(self.sim.model.jnt_qposadr[self.sim.model.body_jntadr[self.sim.body_id("target")]])
+        self._quat = np.zeros(4)
         self._pts = asset.sample_surface(600, seed=0)
         self.floor_z = floor_z
         # Renders and scores by pose: the searches revisit poses (a sweep that found nothing
@@ -242,7 +245,13 @@ class HypothesisRenderer:
         if hit is not None and (hit[0] is not None or not colour):
             self._views.move_to_end(key)
             return hit
-        self.sim.set_object_pose("target", T_wo)
+        # The target's free joint set directly (MuJoCo's own rotation-to-quaternion: SimScene.set_object_pose's
+        # name lookup and SciPy conversion cost a third of a millisecond per render).
+        T_wo = np.asarray(T_wo, float)
+        qpos = self.sim.data.qpos
+        qpos[self._qadr:self._qadr + 3] = T_wo[:3, 3]
+        mujoco.mju_mat2Quat(self._quat, np.ascontiguousarray(T_wo[:3, :3]).ravel())
+        qpos[self._qadr + 3:self._qadr + 7] = self._quat
         mujoco.mj_forward(self.sim.model, self.sim.data)
         if colour:
             v = self.renderer.render(self.camera)

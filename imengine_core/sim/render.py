@@ -3,7 +3,10 @@
 MuJoCo renders through EGL (Mesa's software rasteriser on machines without a GPU);
 ``imengine_core`` sets ``MUJOCO_GL=egl`` before ``mujoco`` is imported. A
 ``SceneRenderer`` creates one GL context and one ``MjrContext`` for a scene and
-renders any number of cameras with it.
+renders any number of cameras with it. Code that opens many short-lived renderers
+on one thread may instead pass them ``shared_gl_context()``: a new GL context costs
+the software rasteriser about 0.2-0.3 s (its shaders are compiled per context), a
+new ``MjrContext`` in an existing one a few hundredths of that.
 
 Cameras are given in the OpenCV convention (``geometry/camera.py``): the view is
 converted once, here, into MuJoCo's OpenGL camera (looking down its -z axis with
@@ -21,6 +24,7 @@ Outputs:
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import mujoco
@@ -73,6 +77,23 @@ def _free_camera_like(T_wc: np.ndarray) -> mujoco.MjvCamera:
     return cam
 
 
+_THREAD_GL = threading.local()
+
+
+def shared_gl_context() -> mujoco.GLContext:
+    """This thread's shared GL context, made on first use and kept until the thread ends.
+
+    ``SceneRenderer(scene, gl_context=shared_gl_context())`` renders exactly what a renderer
+    with its own context renders, without paying for a new context. A GL context is current
+    on one thread at a time, so each thread has its own; a renderer made with it must render
+    on the thread that made it.
+    """
+    gl = getattr(_THREAD_GL, "context", None)
+    if gl is None:
+        gl = _THREAD_GL.context = mujoco.GLContext(1, 1)  # renders go to each MjrContext's offscreen buffer
+    return gl
+
+
 class SceneRenderer:
     """Renders a ``SimScene`` from many cameras with one GL context.
 
@@ -85,14 +106,18 @@ class SceneRenderer:
         scene: the compiled scene; its offscreen buffer (``build_spec(offscreen=)``)
             bounds the largest image that can be rendered.
         max_geom: capacity of the abstract scene.
+        gl_context: a GL context to render in, shared with other renderers on this thread
+            (``shared_gl_context``); ``close`` then frees only this renderer's ``MjrContext``.
+            Default: a context of its own.
     """
 
-    def __init__(self, scene: SimScene, max_geom: int = 10000):
+    def __init__(self, scene: SimScene, max_geom: int = 10000, gl_context: mujoco.GLContext | None = None):
         self.scene = scene
         model = scene.model
         self.max_width = int(model.vis.global_.offwidth)
         self.max_height = int(model.vis.global_.offheight)
-        self._gl = mujoco.GLContext(self.max_width, self.max_height)
+        self._own_gl = gl_context is None
+        self._gl = mujoco.GLContext(self.max_width, self.max_height) if self._own_gl else gl_context
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
@@ -114,7 +139,8 @@ class SceneRenderer:
             return
         self._gl.make_current()
         self._ctx.free()
-        self._gl.free()
+        if self._own_gl:
+            self._gl.free()
         self._closed = True
 
     def __del__(self):
@@ -175,6 +201,9 @@ class SceneRenderer:
             raise SimulationError(f"camera K must have square pixels and no skew, got fx={K[0, 0]}, fy={K[1, 1]}")
         data = self.scene.data if data is None else data
         self._gl.make_current()
+        if not self._own_gl:
+            # Another renderer in the shared context may have bound its own framebuffer.
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         mujoco.mjv_updateScene(
             self.scene.model, data, self._opt, None, _free_camera_like(camera.T_wc), mujoco.mjtCatBit.mjCAT_ALL,
             self._scn

@@ -1,0 +1,38 @@
+"""Renderers sharing one GL context render exactly what renderers with their own contexts render."""
+
+import numpy as np
+
+from imengine_core.sim.render import SceneRenderer, shared_gl_context
+from imengine_core.sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
+
+from .conftest import T_WA, layout_for
+
+
+def _views(r: SceneRenderer, camera) -> tuple:
+    v = r.render(camera)
+    return v.rgb, v.depth, v.seg, *r.render_geometry(camera)
+
+
+def test_shared_context_renders_bit_identical(goal_scene):
+    g = goal_scene
+    cam = g.camera
+    lay = layout_for(g.target, g.anchor, g.T_wo_goal)
+    sim_a = compile_scene(lay, build_spec(lay, offscreen=(cam.width, cam.height)))
+    # Another model with another buffer size, rendering in between in the same context.
+    only = SceneLayout(objects=[SceneObject("anchor", g.anchor, T_WA, fixed=True)], table=None)
+    sim_b = compile_scene(only, build_spec(only, offscreen=(cam.width + 40, cam.height + 40)))
+    with SceneRenderer(sim_a) as own:
+        ref = _views(own, cam)
+    gl = shared_gl_context()
+    assert shared_gl_context() is gl  # one per thread
+    with SceneRenderer(sim_a, gl_context=gl) as a, SceneRenderer(sim_b, gl_context=gl) as b:
+        first = _views(a, cam)
+        other = b.render(cam)
+        again = _views(a, cam)
+    assert (other.seg > 0).sum() > 100 and (ref[2] > 0).sum() > 100
+    for x, y, z in zip(ref, first, again):
+        assert np.array_equal(x, y) and np.array_equal(x, z)
+    # Closing a sharing renderer leaves the context usable for the next one.
+    with SceneRenderer(sim_a, gl_context=gl) as a2:
+        for x, y in zip(ref, _views(a2, cam)):
+            assert np.array_equal(x, y)
