@@ -5,7 +5,8 @@ alignment on the visible object, hand grounding ``T_Δ``) → retarget of the re
 21 joints to the ShadowHand → physics grasp search → functional score. Prints one
 JSON object (``--json``) or a short summary; the retarget, search and functional
 score are ``imengine_core.physics.grasp_pipeline`` (shared with the build's grasp stages), and writes ``s0.png``, ``edited.png``,
-``hand_mask.png`` and ``grasp.json`` into ``--out``. A failing stage is reported as
+``hand_mask.png``, ``hand_joints.npy`` (the grounded 21 hand joints, world frame [m]) and
+``grasp.json`` into ``--out``. A failing stage is reported as
 ``failed_stage``/``reason``, not raised.
 """
 
@@ -34,7 +35,7 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
     """
     import imengine_core  # noqa: F401  (headless GL before mujoco)
     import cv2
-    from imengine_core.dataset.atomic import atomic_write_json
+    from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_json
     from imengine_core.dataset.scene_manifest import load_manifest
     from imengine_core.edit.grasp_editor import SimulatedGraspEditor
     from imengine_core.edit.prompts import grasp_prompt
@@ -92,6 +93,7 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
         gp = perceive_grasp(edited.image, edited.sidecar, s0, obj.asset, obj.T_wo, SimulatedHandEstimator(record_dir),
                             SimulatedDepth(), rng=rng)
         png("hand_mask.png", (gp.hand_mask * 255).astype(np.uint8))
+        atomic_save_npy(out / "hand_joints.npy", gp.joints_w.astype(np.float64))  # the grounded hand [m]
         if gp.hand_mask.sum() == 0:
             raise RuntimeError("no hand found in the edited image")
         tick(stage)
@@ -141,7 +143,7 @@ def register(app: typer.Typer) -> None:
     def run(
         manifest: Path = typer.Option(..., "--manifest", help="Scene manifest (YAML)."),
         scene: str = typer.Option(..., "--scene", help="Grasp scene id in the manifest."),
-        out: Path = typer.Option(..., "--out", help="Folder for s0.png, edited.png, hand_mask.png, grasp.json."),
+        out: Path = typer.Option(..., "--out", help="Folder for s0.png, edited.png, hand_mask.png, hand_joints.npy, grasp.json."),
         width: int = typer.Option(1200, "--width", min=64, help="Image width [px]."),
         height: int = typer.Option(896, "--height", min=64, help="Image height [px]."),
         n_envs: int = typer.Option(24, "--envs", min=2, help="Candidates per search iteration."),

@@ -114,6 +114,8 @@ class GraspSearchConfig:
     shrink_min: float = 0.125
     n_threads: int = 2
     chunk: int = 10
+    reach_aware: bool = True
+    close_tip_weights: tuple = (10.0, 10.0, 10.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -651,7 +653,9 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
     put the fingertips ``pre_gap`` [m] outside their contacts along the surface normals while
     keeping every hand link out of the object, the table and the other fingers
     (``pregrasp_ik``: the wrist moves away from the retarget where the larger robot hand does
-    not fit), then whatever still penetrates is opened (``collision_free_pregrasp``;
+    not fit; with ``reach_aware``, the same solve also closes the fingers onto their squeeze
+    targets below, so the wrist sits where every finger, the thumb above all, can reach its
+    contact by closing), then whatever still penetrates is opened (``collision_free_pregrasp``;
     a penetrating thumb opens its two curl joints before its base, so it keeps its opposition,
     a thumb touching another finger is left as it is; a finger in the table opens rather than
     tilting the hand) and opened by ``pre_open`` [rad]
@@ -668,7 +672,14 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
         c = np.asarray(target.contacts_w, float)
         n = np.asarray(target.contact_normals_w, float)
         w = np.asarray(cfg.tip_weights, float)
-        pre = pregrasp_ik(sim, ret.T_wr, ret.q, c + cfg.pre_gap * n, w)
+        depth = np.minimum(cfg.squeeze_depth, np.maximum(0.5 * inward_thickness(sim, c, n), cfg.squeeze_min))
+        close_w = c - depth[:, None] * n
+        closing = h.closing_dir != 0
+        if cfg.reach_aware:
+            pre = pregrasp_ik(sim, ret.T_wr, ret.q, c + cfg.pre_gap * n, w, close_tips_w=close_w,
+                              close_joints=closing, q_close0=ret.q, close_tip_weights=cfg.close_tip_weights)
+        else:
+            pre = pregrasp_ik(sim, ret.T_wr, ret.q, c + cfg.pre_gap * n, w)
         T_pre, q_pre = collision_free_pregrasp(sim, pre.T_wr, pre.q, cfg.penetration_tol,
                                                thumb_in_fingers=False, fingers_in_table=True)
         # Clearance: open the flexion joints by ``pre_open`` more (the thumb's outer two only), so
@@ -678,10 +689,8 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
         q_wide = h.couple(np.where(js, q_pre - cfg.pre_open * h.closing_dir, q_pre))
         if pregrasp_penetration(sim, T_pre, q_wide) <= cfg.penetration_tol:
             q_pre = q_wide
-        q_start = np.where(h.closing_dir != 0, ret.q, q_pre)
-        depth = np.minimum(cfg.squeeze_depth, np.maximum(0.5 * inward_thickness(sim, c, n), cfg.squeeze_min))
-        q_close = fingertip_ik(h, T_pre, c - depth[:, None] * n, q_start, movable=h.closing_dir != 0,
-                               tip_weights=w)
+        q_start = np.where(closing, ret.q if pre.q_close is None else pre.q_close, q_pre)
+        q_close = fingertip_ik(h, T_pre, close_w, q_start, movable=closing, tip_weights=w)
         dq = np.where(h.closing_dir != 0, q_close - q_pre, 0.0)
         dq[h.coupled] = 0.0
         return sim.vector(T_pre, q_pre, dq)

@@ -83,3 +83,34 @@ def test_inward_thickness_is_the_chord_through_the_object(setup):
     assert np.allclose(th, 2 * r, atol=0.004)
     # From outside, pointing away from the object: the ray never meets it.
     assert np.isinf(inward_thickness(sim, p[:1] + 0.05 * n[:1], -n[:1]))[0]
+
+
+def test_closing_targets_move_the_wrist_to_where_the_closed_fingers_reach_them(setup):
+    hand, sim = setup
+    cfg = GraspSearchConfig()
+    w = np.array(cfg.tip_weights)
+    closing = hand.closing_dir != 0
+    # A clear open pre-grasp and the same hand closed 0.15 rad: both shapes' fingertips are the
+    # targets, so one wrist pose reaches both.
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033, gap=0.01)
+    T, q = collision_free_pregrasp(sim, T, q, cfg.penetration_tol)
+    q_c = hand.couple(np.where(closing, q + 0.15 * hand.closing_dir, q))
+    pre_tips = hand.keypoints_w(T, q)[list(TIP_IDX)]
+    close_tips = hand.keypoints_w(T, q_c)[list(TIP_IDX)]
+    # Start 15 mm off along the palm's x (sideways): the open fingertips alone can be met by
+    # bending the fingers sideways, the closed ones only by moving the wrist back.
+    T0 = T.copy()
+    T0[:3, 3] += 0.015 * T[:3, 0]
+    plain = pregrasp_ik(sim, T0, q, pre_tips, w)
+    assert plain.q_close is None and plain.close_tip_errors is None
+    r = pregrasp_ik(sim, T0, q, pre_tips, w, close_tips_w=close_tips, close_joints=closing, q_close0=q)
+    assert r.max_penetration <= cfg.penetration_tol
+    assert np.all(r.close_tip_errors[:3] < 0.004)  # thumb, index, middle close onto their targets
+    assert np.linalg.norm(r.T_wr[:3, 3] - T[:3, 3]) < np.linalg.norm(T0[:3, 3] - T[:3, 3])
+    # Joints the closing does not move (abduction, thumb rotation) are shared by both shapes.
+    assert np.allclose(r.q_close[~closing], r.q[~closing])
+    # The closed shape at the plain solve's wrist misses by more.
+    from imengine_core.trajectory.retarget import fingertip_ik
+    q_plain = fingertip_ik(hand, plain.T_wr, close_tips, q_c, movable=closing, tip_weights=w)
+    err_plain = np.linalg.norm(hand.keypoints_w(plain.T_wr, q_plain)[list(TIP_IDX)] - close_tips, axis=1)
+    assert (w * r.close_tip_errors).sum() < (w * err_plain).sum()
