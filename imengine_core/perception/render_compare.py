@@ -41,7 +41,7 @@ import numpy as np
 from ..assets.asset import Asset
 from ..geometry.camera import Camera
 from ..geometry.se3 import transform_points
-from ..sim.render import SceneRenderer, shared_gl_context
+from ..sim.render import SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 
 
@@ -128,8 +128,7 @@ class HypothesisRenderer:
         spec = build_spec(layout, offscreen=(max(int(round(w0 * s_max)), 8), max(int(round(h0 * s_max)), 8)))
         spec.visual.quality.shadowsize = 256
         self.sim = compile_scene(layout, spec)
-        # This thread's GL context: a context of its own costs the software rasteriser 0.2-0.3 s.
-        self.renderer = SceneRenderer(self.sim, gl_context=shared_gl_context())
+        self.renderer = SceneRenderer(self.sim)
         self.tid = self.sim.object_ids["target"]
         self._qadr = int(self.sim.model.jnt_qposadr[self.sim.model.body_jntadr[self.sim.body_id("target")]])
         self._quat = np.zeros(4)

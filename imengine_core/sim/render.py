@@ -3,10 +3,11 @@
 MuJoCo renders through EGL (Mesa's software rasteriser on machines without a GPU);
 ``imengine_core`` sets ``MUJOCO_GL=egl`` before ``mujoco`` is imported. A
 ``SceneRenderer`` creates one GL context and one ``MjrContext`` for a scene and
-renders any number of cameras with it. Code that opens many short-lived renderers
-on one thread may instead pass them ``shared_gl_context()``: a new GL context costs
-the software rasteriser about 0.2-0.3 s (its shaders are compiled per context), a
-new ``MjrContext`` in an existing one a few hundredths of that.
+renders any number of cameras with it. The GL context is the thread's shared one
+(``shared_gl_context``) unless the renderer is asked for its own: a new GL context
+costs the software rasteriser about 0.2-0.3 s (its shaders are compiled per context),
+a new ``MjrContext`` in an existing one a few hundredths of that, and the images are
+the same to the bit.
 
 Cameras are given in the OpenCV convention (``geometry/camera.py``): the view is
 converted once, here, into MuJoCo's OpenGL camera (looking down its -z axis with
@@ -24,6 +25,7 @@ Outputs:
 
 from __future__ import annotations
 
+import os
 import threading
 from dataclasses import dataclass
 
@@ -83,19 +85,25 @@ _THREAD_GL = threading.local()
 def shared_gl_context() -> mujoco.GLContext:
     """This thread's shared GL context, made on first use and kept until the thread ends.
 
-    ``SceneRenderer(scene, gl_context=shared_gl_context())`` renders exactly what a renderer
-    with its own context renders, without paying for a new context. A GL context is current
-    on one thread at a time, so each thread has its own; a renderer made with it must render
-    on the thread that made it.
+    ``SceneRenderer`` renders in it by default: exactly what a renderer with its own context
+    renders, without paying for a new context. A GL context is current on one thread at a
+    time, so each thread has its own; a renderer must render on the thread that made it.
+    A process forked from one that held a context makes its own (the parent's is not used).
     """
     gl = getattr(_THREAD_GL, "context", None)
-    if gl is None:
+    if gl is None or _THREAD_GL.pid != os.getpid():
+        if gl is not None:
+            _FORKED_CONTEXTS.append(gl)  # the parent's: never freed here
         gl = _THREAD_GL.context = mujoco.GLContext(1, 1)  # renders go to each MjrContext's offscreen buffer
+        _THREAD_GL.pid = os.getpid()
     return gl
 
 
+_FORKED_CONTEXTS: list = []
+
+
 class SceneRenderer:
-    """Renders a ``SimScene`` from many cameras with one GL context.
+    """Renders a ``SimScene`` from many cameras with one ``MjrContext``.
 
     Use as a context manager (or call ``close``) so the GL resources are freed::
 
@@ -106,18 +114,18 @@ class SceneRenderer:
         scene: the compiled scene; its offscreen buffer (``build_spec(offscreen=)``)
             bounds the largest image that can be rendered.
         max_geom: capacity of the abstract scene.
-        gl_context: a GL context to render in, shared with other renderers on this thread
-            (``shared_gl_context``); ``close`` then frees only this renderer's ``MjrContext``.
-            Default: a context of its own.
+        own_context: render in a GL context of its own (freed by ``close``) instead of the
+            thread's shared one (``shared_gl_context``; ``close`` frees only this renderer's
+            ``MjrContext``).
     """
 
-    def __init__(self, scene: SimScene, max_geom: int = 10000, gl_context: mujoco.GLContext | None = None):
+    def __init__(self, scene: SimScene, max_geom: int = 10000, own_context: bool = False):
         self.scene = scene
         model = scene.model
         self.max_width = int(model.vis.global_.offwidth)
         self.max_height = int(model.vis.global_.offheight)
-        self._own_gl = gl_context is None
-        self._gl = mujoco.GLContext(self.max_width, self.max_height) if self._own_gl else gl_context
+        self._own_gl = bool(own_context)
+        self._gl = mujoco.GLContext(self.max_width, self.max_height) if self._own_gl else shared_gl_context()
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)

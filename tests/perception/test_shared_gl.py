@@ -1,4 +1,4 @@
-"""Renderers sharing one GL context render exactly what renderers with their own contexts render."""
+"""Renderers sharing the thread's GL context render exactly what renderers with their own contexts render."""
 
 import numpy as np
 
@@ -21,11 +21,12 @@ def test_shared_context_renders_bit_identical(goal_scene):
     # Another model with another buffer size, rendering in between in the same context.
     only = SceneLayout(objects=[SceneObject("anchor", g.anchor, T_WA, fixed=True)], table=None)
     sim_b = compile_scene(only, build_spec(only, offscreen=(cam.width + 40, cam.height + 40)))
-    with SceneRenderer(sim_a) as own:
+    with SceneRenderer(sim_a, own_context=True) as own:
         ref = _views(own, cam)
     gl = shared_gl_context()
     assert shared_gl_context() is gl  # one per thread
-    with SceneRenderer(sim_a, gl_context=gl) as a, SceneRenderer(sim_b, gl_context=gl) as b:
+    with SceneRenderer(sim_a) as a, SceneRenderer(sim_b) as b:
+        assert a._gl is gl and b._gl is gl
         first = _views(a, cam)
         other = b.render(cam)
         again = _views(a, cam)
@@ -33,6 +34,16 @@ def test_shared_context_renders_bit_identical(goal_scene):
     for x, y, z in zip(ref, first, again):
         assert np.array_equal(x, y) and np.array_equal(x, z)
     # Closing a sharing renderer leaves the context usable for the next one.
-    with SceneRenderer(sim_a, gl_context=gl) as a2:
+    with SceneRenderer(sim_a) as a2:
         for x, y in zip(ref, _views(a2, cam)):
             assert np.array_equal(x, y)
+
+
+def test_each_thread_has_its_own_context():
+    import threading
+
+    seen = []
+    t = threading.Thread(target=lambda: seen.append(shared_gl_context()))
+    t.start()
+    t.join()
+    assert seen and seen[0] is not shared_gl_context()
