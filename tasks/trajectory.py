@@ -35,6 +35,7 @@ def trajectory(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
             "ok": res.ok, "failed_step": res.failed_step, "reason": res.reason,
             "insertion_ok": res.insertion_ok, "insertion_path": res.insertion_path, "seconds": res.seconds,
             "ik_collision_avoidance": res.ik_collision_avoidance, "tries": res.tries,
+            "goal_roll_deg": res.goal_roll_deg, "T_goal": res.T_goal,
         })
         if not res.ok:
             raise TrajectoryFailed(f"{res.failed_step}: {res.reason}")

@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import trimesh
 
 from ..assets.asset import Asset
 from ..geometry.se3 import (
@@ -81,6 +82,12 @@ class GoalTrajectorySettings:
             through the 9 mm bar), the undirected search pushed scissor-1's loop against the post for all
             250 steps, whereas drawn along the bar it leaves in 23.
         escape_direction_weight: reward per metre along such a direction (``EscapeSettings.w_direction``).
+        hopeless_path_depth: when the gripper proxy of every grasp gets deeper than this [m] into the anchor
+            along the object's insertion path (``path_anchor_clearance``) and no path of object and gripper
+            together (``held_gripper_path``) exists for the least deep one, the arm plan fails at once (step
+            ``grasp``) instead of trying every grasp and base; ``None`` turns the check off. On the goal
+            benchmark the flipped scissors' grasps are 11.4-12.3 mm deep, while scenes that succeed reach at
+            most 7.2 mm (wine2-3, bottle in a cell) with their least deep grasp.
         symmetric_roll: for a target with a rotational symmetry axis (annotations ``symmetry_axis``), when the
             arm fails on the validated goal, plan again for the goal turned about that axis so that the side
             that is up at the start is up at the goal (``symmetric_goal_roll``, checked by ``rolled_goal``).
@@ -109,6 +116,7 @@ class GoalTrajectorySettings:
     held_direction_weight: float = 1.0
     escape_directions: tuple = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))
     escape_direction_weight: float = 1.0
+    hopeless_path_depth: float | None = 0.01
     symmetric_roll: bool = True
     min_roll_deg: float = 30.0
     roll_settle: float = 2.0
@@ -299,6 +307,31 @@ def up_face_towards_wall(layout: SceneLayout, T_start: np.ndarray, T_goal: np.nd
     return bool(-up_goal[0] >= cos_min)
 
 
+def up_face_towards(layout: SceneLayout, T_start: np.ndarray, T_goal: np.ndarray, target: str = "target",
+                    anchor: str = "anchor", reach: float = 0.25, radius: float = 0.06) -> bool:
+    """Whether the object's side that faces up at ``T_start`` faces the anchor or the wall at ``T_goal``: part
+    of the anchor's surface lies in the cylinder of ``radius`` [m] (about the palm's half width) that runs
+    ``reach`` [m] (about the gripper's length from the TCP to the wrist's end) from the target's centre at
+    the goal along that side's normal, or ``up_face_towards_wall``.
+
+    A grasp from above at the start then has the gripper between the object and the anchor at the goal
+    (scissor-0: the loops face the bar's post, 6 cm away).
+    """
+    if up_face_towards_wall(layout, T_start, T_goal):
+        return True
+    objs = {o.name: o for o in layout.objects}
+    if anchor not in objs:
+        return False
+    u = T_goal[:3, :3] @ T_start[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    tgt, anc = objs[target], objs[anchor]
+    c = transform_points(T_goal, tgt.asset.mesh.bounds.mean(axis=0)[None])[0]
+    pts, _ = trimesh.sample.sample_surface_even(anc.asset.mesh, 4000, seed=0)
+    d = transform_points(anc.T_wo, np.concatenate([pts, anc.asset.mesh.vertices])) - c
+    along = d @ u
+    side = np.linalg.norm(d - along[:, None] * u, axis=1)
+    return bool(np.any((along > 0) & (along <= reach) & (side <= radius)))
+
+
 def held_gripper_path(
     layout: SceneLayout, T_goal: np.ndarray, T_og: np.ndarray, opening: float,
     settings: GoalTrajectorySettings = GoalTrajectorySettings(), target: str = "target", anchor: str = "anchor",
@@ -436,11 +469,34 @@ def _plan_arm_for_goal(
     last_rep = None
     arms: dict[tuple, object] = {}
     base_path = path
-    for gi, g in enumerate(grasps[: settings.max_grasps]):
-        held_path: np.ndarray | None | bool = False  # not planned yet
-        # Diagnostic: how far the held gripper proxy gets into the anchor along the object's insertion path.
-        path_clear = round(1e3 * path_anchor_clearance(g.T_og, min(robot.stroke, g.width + g.open_margin), base_path,
-                                                       objs[anchor].asset, objs[anchor].T_wo), 1)
+    grasps = grasps[: settings.max_grasps]
+    # How far the held gripper proxy gets into the anchor along the object's insertion path, per grasp [m].
+    path_clears = [path_anchor_clearance(g.T_og, min(robot.stroke, g.width + g.open_margin), base_path,
+                                         objs[anchor].asset, objs[anchor].T_wo) for g in grasps]
+    held_paths: dict[int, np.ndarray | None] = {}
+    if settings.hopeless_path_depth is not None and max(path_clears) < -settings.hopeless_path_depth:
+        # Every grasp drives the gripper deep through the anchor on the object's path. Only a path of object
+        # and gripper together could still work; when there is none for the least deep grasp, the scene fails
+        # here instead of after every grasp, base and collision-blind replay (scissor-0: 2 min, 5 under load).
+        t = time.perf_counter()
+        gb = int(np.argmax(path_clears))
+        g = grasps[gb]
+        held_paths[gb] = held_gripper_path(layout, T_goal, g.T_og, min(robot.stroke, g.width + g.open_margin),
+                                           settings, target, anchor)
+        sec["held_gripper_escape"] = time.perf_counter() - t
+        if held_paths[gb] is None:
+            why = (f"with each of the {len(grasps)} grasps the gripper passes at least "
+                   f"{-max(path_clears) * 1e3:.1f} mm through the anchor along the insertion path, and no escape "
+                   f"path of object and gripper together clears it")
+            if up_face_towards(layout, T_start, T_goal, target, anchor):
+                why += " (the side that is up at the start faces the anchor at the goal: it needs a regrasp " \
+                       "turning it over)"
+            tries.append({"grasp": gb, "step": "hopeless", "reason": why,
+                          "proxy_anchor_clearance_on_path_mm": [round(c * 1e3, 1) for c in path_clears]})
+            return GoalTrajectory(False, "grasp", why, base_path, seconds=sec, tries=tries, T_goal=T_goal)
+    for gi, g in enumerate(grasps):
+        held_path: np.ndarray | None | bool = held_paths.get(gi, False)  # False: not planned yet
+        path_clear = round(1e3 * path_clears[gi], 1)
         T_reach = np.stack([T_start @ g.T_og, T_goal @ g.T_og, base_path[0] @ g.T_og])
         # The jaws open only as far as the sampler checked them clear of the table and anchor.
         plan_st = replace(settings.plan, open_margin=g.open_margin)

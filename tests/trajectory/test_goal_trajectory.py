@@ -186,3 +186,42 @@ def test_wine_bottle_goal_turned_about_its_axis_is_reached_from_above():
     # Without the turn, no grasp gets there.
     r0 = plan_arm_trajectory(layout, T_goal, esc.insertion(), GoalTrajectorySettings(symmetric_roll=False))
     assert not r0.ok
+
+
+def test_up_face_towards_sees_the_start_up_side_face_the_anchor(cache_dir):
+    from imengine_core.assets.registry import build_asset
+    from imengine_core.geometry.se3 import make_T, rot_y
+    from imengine_core.sim.scene import SceneLayout, SceneObject
+    from imengine_core.trajectory.goal_trajectory import up_face_towards
+    from tests.trajectory.peg_socket import PEG, SOCKET
+
+    # The socket 12 cm behind (-x) the goal; the peg lying at the start with its object z up.
+    layout = SceneLayout([
+        SceneObject("anchor", build_asset(SOCKET, {}, cache_dir), make_T(t=[-0.12, 0.0, 0.0]), fixed=True),
+        SceneObject("target", build_asset(PEG, {}, cache_dir), make_T(t=[0.3, 0.0, 0.0])),
+    ])
+    T_start = make_T(t=[0.3, 0.0, 0.0])
+    towards = make_T(rot_y(-np.pi / 2), [0.0, 0.0, 0.04])  # object z -> world -x, at the socket
+    away = make_T(rot_y(np.pi / 2), [0.0, 0.0, 0.04])
+    assert up_face_towards(layout, T_start, towards)
+    assert not up_face_towards(layout, T_start, away)
+    assert not up_face_towards(layout, T_start, T_start)  # up is still up: nothing above
+    # Farther than the gripper reaches, the anchor is not in the way (its nearest point is 4.5 cm off), and a
+    # narrow gripper passes beside it.
+    assert not up_face_towards(layout, T_start, towards, reach=0.04)
+    assert up_face_towards(layout, T_start, make_T(t=[0.0, 0.08, 0.0]) @ towards)
+    assert not up_face_towards(layout, T_start, make_T(t=[0.0, 0.08, 0.0]) @ towards, radius=0.02)
+
+
+@pytest.mark.slow
+def test_flipped_scissors_fail_early_with_the_regrasp_reason():
+    """scissor-0: every grasp from above holds the loops on the side that faces the post at the goal."""
+    from imengine_core.trajectory.goal_trajectory import escape_and_insert, plan_arm_trajectory
+
+    _, layout, T_goal = _validated("scissor-0")
+    esc, _, _ = escape_and_insert(layout, T_goal)
+    r = plan_arm_trajectory(layout, T_goal, esc.insertion())
+    assert not r.ok and r.failed_step == "grasp"
+    assert "regrasp" in r.reason and "through the anchor" in r.reason
+    assert [t["step"] for t in r.tries] == ["hopeless"]
+    assert r.seconds["ik"] == 0.0 and r.seconds["replay"] == 0.0
