@@ -28,7 +28,7 @@ from ..geometry.hopf import hopf_grid
 from ..sim.render import RenderedScene
 from .alignment import AlignmentResult, FieldAlignmentResult, align_depth, align_depth_field, visible_anchor_mask
 from .depth import DepthEstimator
-from .pose import PoseConfig, PoseResult, estimate_pose, goal_cloud, render_templates
+from .pose import PoseConfig, PoseResult, estimate_pose, render_templates
 from .segmentation import AppearanceModel, SegmentationConfig, change_mask, segment_target_classic
 
 
@@ -219,9 +219,5 @@ def _perceive_goal(edited_image: np.ndarray, sidecar: dict | None, s0: RenderedS
                          scene_depth=s0.depth, scene_rgb=s0.rgb)
     tim["pose"] = time.perf_counter() - t
     tim.update({f"pose_{k}": v for k, v in pose.timings.items() if k != "total"})
-    t = time.perf_counter()
-    pc = config.pose
-    cloud = goal_cloud(d_aligned, mask, cam, pc.dbscan_eps, pc.dbscan_min_points, pc.edge_threshold)
-    tim["cloud"] = time.perf_counter() - t
     tim["total"] = sum(v for k, v in tim.items() if not k.startswith("pose_"))
-    return GoalPerception(mask, d_mono, d_aligned, al, pose, cloud, tim)
+    return GoalPerception(mask, d_mono, d_aligned, al, pose, pose.cloud_w, tim)

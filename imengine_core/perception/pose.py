@@ -519,12 +519,21 @@ def unoccluded_points(points_o: np.ndarray, T_wo: np.ndarray, camera: Camera, sc
 
 @dataclass
 class PoseResult:
-    """Output of ``estimate_pose``: hypotheses best-first plus diagnostics."""
+    """Output of ``estimate_pose``: hypotheses best-first plus diagnostics.
+
+    Attributes:
+        hypotheses: the pose hypotheses, best first.
+        provider: correspondence provider of the best.
+        timings: seconds per step.
+        n_goal_points: points of the goal cloud.
+        cloud_w: ``(N, 3)`` the DBSCAN-cleaned goal cloud in the world [m] the poses were fitted to.
+    """
 
     hypotheses: list[PoseHypothesis]
     provider: str
     timings: dict[str, float] = field(default_factory=dict)
     n_goal_points: int = 0
+    cloud_w: np.ndarray | None = None
 
     @property
     def best(self) -> PoseHypothesis:
@@ -662,7 +671,7 @@ def estimate_pose(
     hyps.sort(key=lambda h: -h.score)
     tim["icp"] = time.perf_counter() - t
     tim["total"] = time.perf_counter() - t0
-    return PoseResult(hyps, provider_name, tim, len(cloud))
+    return PoseResult(hyps, provider_name, tim, len(cloud), cloud)
 
 
 # ----------------------------------------------------------------------------- depth-geometric provider
@@ -1035,4 +1044,4 @@ def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, ini
                for sc, T, iou in rc] + out
         tim["render_compare"] = time.perf_counter() - t
     tim["total"] = time.perf_counter() - t0
-    return PoseResult(out[: config.top_k], out[0].provider, tim, len(cloud))
+    return PoseResult(out[: config.top_k], out[0].provider, tim, len(cloud), cloud)

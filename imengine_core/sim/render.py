@@ -128,9 +128,22 @@ class SceneRenderer:
         self._gl = mujoco.GLContext(self.max_width, self.max_height) if self._own_gl else shared_gl_context()
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        # The flat (segmentation) pass draws without multisampling; in a single-sample buffer of its
+        # own it gives the same pixels without a multisampled buffer to fill and resolve (a third of
+        # the pass). It draws no shadows, so its shadow map is the smallest.
+        self._ctx_flat = self._ctx
+        quality = model.vis.quality
+        if quality.offsamples > 0:
+            samples, shadow = int(quality.offsamples), int(quality.shadowsize)
+            try:
+                quality.offsamples, quality.shadowsize = 0, 16
+                self._ctx_flat = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+            finally:
+                quality.offsamples, quality.shadowsize = samples, shadow
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         # Reversed z: the depth buffer reads 0 at the far plane, with far more precision.
         self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._ctx_flat.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scn = mujoco.MjvScene(model, maxgeom=max_geom)
         self._opt = mujoco.MjvOption()  # geom groups 0-2 visible: table, wall, visual meshes
         self._closed = False
@@ -146,6 +159,8 @@ class SceneRenderer:
         if self._closed:
             return
         self._gl.make_current()
+        if self._ctx_flat is not self._ctx:
+            self._ctx_flat.free()
         self._ctx.free()
         if self._own_gl:
             self._gl.free()
@@ -232,10 +247,12 @@ class SceneRenderer:
             # agrees pixel for pixel with the segmentation.
             idrgb = np.empty((H, W, 3), dtype=np.uint8)
             zbuf = np.empty((H, W), dtype=np.float32)
-            mujoco.mjr_render(rect, self._scn, self._ctx)
-            mujoco.mjr_readPixels(idrgb, zbuf, rect, self._ctx)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx_flat)
+            mujoco.mjr_render(rect, self._scn, self._ctx_flat)
+            mujoco.mjr_readPixels(idrgb, zbuf, rect, self._ctx_flat)
         finally:
             np.copyto(self._scn.flags, flags)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
 
         seg = self._decode_segmentation(idrgb)
         depth = _linear_depth(zbuf, near, far)

@@ -47,3 +47,23 @@ def test_each_thread_has_its_own_context():
     t.start()
     t.join()
     assert seen and seen[0] is not shared_gl_context()
+
+
+def test_flat_pass_in_its_own_buffer_is_bit_identical(goal_scene):
+    """Depth and segmentation from the single-sample buffer equal those from the multisampled one."""
+    g = goal_scene
+    cam = g.camera
+    lay = layout_for(g.target, g.anchor, g.T_wo_goal)
+    sim = compile_scene(lay, build_spec(lay, offscreen=(cam.width, cam.height)))
+    with SceneRenderer(sim) as r:
+        assert r._ctx_flat is not r._ctx  # multisampled scenes get a single-sample buffer
+        new = _views(r, cam)
+        flat = r._ctx_flat
+        r._ctx_flat = r._ctx  # the flat pass drawn in the multisampled buffer
+        try:
+            old = _views(r, cam)
+        finally:
+            r._ctx_flat = flat
+    assert (new[2] > 0).sum() > 100
+    for x, y in zip(new, old):
+        assert np.array_equal(x, y)
