@@ -216,7 +216,10 @@ def test_up_face_towards_sees_the_start_up_side_face_the_anchor(cache_dir):
 @pytest.mark.slow
 def test_flipped_scissors_fail_early_with_the_regrasp_reason():
     """scissor-0: every grasp from above holds the loops on the side that faces the post at the goal."""
-    from imengine_core.trajectory.goal_trajectory import escape_and_insert, plan_arm_trajectory
+    from imengine_core.trajectory.goal_trajectory import (
+        escape_and_insert,
+        plan_arm_trajectory,
+    )
 
     _, layout, T_goal = _validated("scissor-0")
     esc, _, _ = escape_and_insert(layout, T_goal)
