@@ -420,6 +420,9 @@ def plan_arm_trajectory(
     if res.ok or not settings.symmetric_roll or res.failed_step not in ("grasp", "ik", "replay"):
         return res
     objs = {o.name: o for o in layout.objects}
+    # Deliberate difference from the paper, whose replay must end within 1 cm / 5 deg of the validated goal:
+    # for a target with a declared rotational symmetry the turn about that axis is not counted (as in the
+    # symmetry-aware perception metrics), so the replay is judged against the turned, physics-checked goal.
     turn = symmetric_goal_roll(objs[target].asset, objs[target].T_wo, T_goal)
     if turn is None or abs(np.degrees(turn)) < settings.min_roll_deg:
         return res
