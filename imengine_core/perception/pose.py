@@ -904,7 +904,9 @@ def render_compare_search(
        (along the ray and in the image plane; thin targets' depth is biased by edge
        bleeding) and in rotation (texture fixes the angle about a symmetry axis), then
        moved along the view to the distance the depth shows for a drawn size within
-       ``rc_scale_range`` (``fit_scale``).
+       ``rc_scale_range`` (``fit_scale``). For an untextured target of revolution
+       (``continuous_symmetry_axis``), basins that differ only by a turn about its axis are
+       one finalist: they show the same image.
 
     Deviation from the paper: the paper ranks template matches and refines one pose by
     ICP; this adds a render-and-compare stage, since with simulated depth the plain
