@@ -117,3 +117,32 @@ def test_guarded_closing_brings_short_fingertips_onto_the_object(setup):
     assert np.allclose(finals[0.0], q_short)
     assert touched[3.0] >= 3 > touched[0.0]
     assert np.all(hand.closing_dir * (finals[3.0] - q_short) >= -1e-9)  # only ever closed further
+
+
+def test_search_that_banks_nothing_restarts_once_from_the_plain_pre_grasp(setup, monkeypatch):
+    import imengine_core.physics.grasp_search as gs
+
+    hand, sim = setup
+    T, q = side_grasp(hand, np.array([0, 0, 0.09]), 0.033)
+    J = hand.keypoints_w(T, q)
+    tgt = GraspTarget(retarget(hand, HandKeypoints(J)), J[TIP_IDX], contacts_w=J[TIP_IDX],
+                      contact_normals_w=np.tile([1.0, 0.0, 0.0], (5, 1)))
+    runs = []
+
+    def fake_search(sim_, target, cfg, rng, x0):
+        runs.append(cfg.reach_aware)
+        best = None if cfg.reach_aware else "banked"
+        return gs.GraspSearchResult(best=best, banked=[], n_candidates=10, n_collision=3, n_lift=4,
+                                    n_lift_without_contacts=4, candidates_per_s=5.0)
+
+    monkeypatch.setattr(gs, "_search", fake_search)
+    monkeypatch.setattr(gs, "initial_mean", lambda *a: np.zeros(3))
+    res = grasp_search(sim, tgt, GraspSearchConfig())
+    assert runs == [True, False] and res.best == "banked"
+    assert res.n_candidates == 20 and res.n_collision == 6 and res.candidates_per_s == pytest.approx(5.0)
+    runs.clear()
+    grasp_search(sim, tgt, GraspSearchConfig(reach_aware=False))  # nothing to fall back to
+    assert runs == [False]
+    runs.clear()
+    grasp_search(sim, tgt, GraspSearchConfig(), x0=np.zeros(3))  # a given start is not replaced
+    assert runs == [True]
