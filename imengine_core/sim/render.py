@@ -80,6 +80,7 @@ def _free_camera_like(T_wc: np.ndarray) -> mujoco.MjvCamera:
 
 
 _THREAD_GL = threading.local()
+_FORKED_CONTEXTS: list = []  # contexts a forked process inherited: kept, never freed or used
 
 
 def shared_gl_context() -> mujoco.GLContext:
@@ -93,13 +94,10 @@ def shared_gl_context() -> mujoco.GLContext:
     gl = getattr(_THREAD_GL, "context", None)
     if gl is None or _THREAD_GL.pid != os.getpid():
         if gl is not None:
-            _FORKED_CONTEXTS.append(gl)  # the parent's: never freed here
+            _FORKED_CONTEXTS.append(gl)
         gl = _THREAD_GL.context = mujoco.GLContext(1, 1)  # renders go to each MjrContext's offscreen buffer
         _THREAD_GL.pid = os.getpid()
     return gl
-
-
-_FORKED_CONTEXTS: list = []
 
 
 class SceneRenderer:
