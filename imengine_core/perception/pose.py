@@ -142,7 +142,7 @@ class PoseConfig:
     rc_icp: int = 6
     rc_final: int = 3
     rc_refine: int = 6
-    rc_keep_ratio: float = 0.5
+    rc_keep_ratio: float = 0.0
     rc_search_side: int = 112
     rc_slide: float = 0.03
     rc_flip_ratio: float = 0.7
@@ -802,40 +802,16 @@ def geometric_hypotheses(
     return coarse
 
 
-def _rotation_deg(R_a: np.ndarray, R_b: np.ndarray, symmetry_axis: np.ndarray | None = None) -> float:
-    """Angle [deg] between two object orientations; with a continuous ``symmetry_axis`` (object frame), the
-    angle between that axis's world directions (a turn about it changes nothing the image shows)."""
-    if symmetry_axis is not None:
-        return float(np.degrees(np.arccos(np.clip((R_a @ symmetry_axis) @ (R_b @ symmetry_axis), -1.0, 1.0))))
-    return float(np.degrees(np.arccos(np.clip((np.trace(R_a.T @ R_b) - 1) / 2, -1, 1))))
-
-
-def _distinct(hyps: list, min_deg: float = 20.0, min_dist: float = 0.02,
-              symmetry_axis: np.ndarray | None = None) -> list:
-    """Hypotheses (best first) with pairwise rotation (``_rotation_deg``) or translation differences above the limits."""
+def _distinct(hyps: list, min_deg: float = 20.0, min_dist: float = 0.02) -> list:
+    """Hypotheses (best first) with pairwise rotation or translation differences above the limits."""
     out = []
     for h in hyps:
         T = h[1][1]
         if all(np.linalg.norm(T[:3, 3] - o[1][1][:3, 3]) > min_dist
-               or _rotation_deg(T[:3, :3], o[1][1][:3, :3], symmetry_axis) > min_deg
+               or np.degrees(np.arccos(np.clip((np.trace(T[:3, :3].T @ o[1][1][:3, :3]) - 1) / 2, -1, 1))) > min_deg
                for o in out):
             out.append(h)
     return out
-
-
-def continuous_symmetry_axis(asset: Asset) -> np.ndarray | None:
-    """The unit axis (object frame, through the origin) of a target of revolution that shows no texture.
-
-    Read from the asset's annotations (``axes['symmetry_axis']`` with ``scalars['symmetry_order']`` 0). Only
-    untextured targets count: a texture (a bottle's label) shows the turn about the axis, so it is searched.
-    """
-    ann = asset.annotations
-    if "symmetry_axis" not in ann.axes or float(ann.scalars.get("symmetry_order", -1.0)) != 0.0:
-        return None
-    if any(p.texture is not None for p in asset.visual):
-        return None
-    a = np.asarray(ann.axes["symmetry_axis"], float)
-    return a / np.linalg.norm(a)
 
 
 def principal_axes(asset: Asset) -> tuple[np.ndarray, np.ndarray]:
@@ -904,9 +880,7 @@ def render_compare_search(
        (along the ray and in the image plane; thin targets' depth is biased by edge
        bleeding) and in rotation (texture fixes the angle about a symmetry axis), then
        moved along the view to the distance the depth shows for a drawn size within
-       ``rc_scale_range`` (``fit_scale``). For an untextured target of revolution
-       (``continuous_symmetry_axis``), basins that differ only by a turn about its axis are
-       one finalist: they show the same image.
+       ``rc_scale_range`` (``fit_scale``).
 
     Deviation from the paper: the paper ranks template matches and refines one pose by
     ICP; this adds a render-and-compare stage, since with simulated depth the plain
@@ -923,7 +897,6 @@ def render_compare_search(
     from .render_compare import HypothesisRenderer
 
     c_o, axes_o = turn_axes(asset)
-    sym = continuous_symmetry_axis(asset)
     long_axis = principal_axes(asset)[1][:, -1]
     angles = np.radians(np.arange(config.rc_step_deg, 360.0 - 1e-6, config.rc_step_deg))
     turns = [make_T()] + [make_T(R, c_o[:, k] - R @ c_o[:, k])
@@ -1006,9 +979,7 @@ def render_compare_search(
                 T, sc = hr.refine_translation(T, rounds=1)
                 local.append((sc.total, T))
             local.sort(key=lambda x: -x[0])
-        # Basins that differ only by a turn about the axis of an untextured target of revolution show the
-        # same image: one of them (the best) is refined at the final resolution.
-        local = [(h[1][0], h[1][1]) for h in _distinct([(0, h) for h in local], symmetry_axis=sym)]
+        local = [(h[1][0], h[1][1]) for h in _distinct([(0, h) for h in local])]
         hr.set_resolution(config.rc_final_side, pad=config.rc_final_pad)
         out = []
         keep = max(config.rc_keep_ratio, config.rc_final_ratio)
