@@ -696,7 +696,7 @@ def initial_mean(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
             q_pre = q_wide
         q_start = np.where(closing, ret.q if pre.q_close is None else pre.q_close, q_pre)
         q_close = fingertip_ik(h, T_pre, close_w, q_start, movable=closing, tip_weights=w)
-        dq = np.where(h.closing_dir != 0, q_close - q_pre, 0.0)
+        dq = np.where(closing, q_close - q_pre, 0.0)
         dq[h.coupled] = 0.0
         return sim.vector(T_pre, q_pre, dq)
     T_pre, q_pre = collision_free_pregrasp(sim, ret.T_wr, ret.q, cfg.penetration_tol)
@@ -711,7 +711,7 @@ def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
 
     With ``cfg.reach_aware`` and predicted contacts, a search that banks nothing is run once
     more from the plain pre-grasp (``reach_aware`` off): the thumb-first wrist placement can
-    also cost a grasp (a paper cup whose wrap then slips), and the two starts fail on different
+    also cost a grasp (a paper cup it no longer lifts), and the two starts fail on different
     objects. This restart is not in the paper; the counts cover both runs.
 
     Args:
