@@ -162,8 +162,9 @@ def symmetric_goal_roll(target: Asset, T_start: np.ndarray, T_goal: np.ndarray, 
     (annotations ``axes['symmetry_axis']``, through the object origin) or when the axis is near vertical at
     either pose (``min_perp``: smallest horizontal part of the up direction, object frame).
 
-    A rotationally symmetric target occupies the same space at every such turn of its goal, and its image
-    does not show the turn: the validated goal fixes it only by the hypothesis it started from (the
+    A rotationally symmetric target occupies the same space at every such turn of its goal, and the goal
+    relation does not depend on it; only a label shows the turn in the image (the bottle's six stripes,
+    modulo 60 deg), and the validated goal's roll comes from the hypothesis it started from (the
     benchmark's bottles lie at a random roll). A parallel-jaw grasp on a lying bottle or tube can only come
     from above, so with the goal rolled by 180 deg the jaws would reach it from below, through the rack's
     rails (wine1-0); with the up sides matched the same grasp comes from above at the goal. With a discrete
