@@ -465,16 +465,20 @@ class HypothesisRenderer:
         ys_o, xs_o = np.nonzero(self.mask)
         if not len(ys_o):
             return T
-        R_wc = self.camera.T_wc[:3, :3]
         for _ in range(iterations):
             d_r, m_r = self._render_geometry(T)
             ys, xs = np.nonzero(self.seen_mask(d_r, m_r))
             if len(ys) < 5:
                 break
-            z = float((self.camera.T_cw @ np.append(T[:3, 3], 1.0))[2])  # depth of the origin [m]
-            px = z / float(self.camera.K[0, 0])  # metres per crop pixel at that depth
-            T[:3, 3] += px * ((xs_o.mean() - xs.mean()) * R_wc[:, 0] + (ys_o.mean() - ys.mean()) * R_wc[:, 1])
+            T[:3, 3] += self._image_shift(T, xs_o.mean() - xs.mean(), ys_o.mean() - ys.mean())
         return T
+
+    def _image_shift(self, T_wo: np.ndarray, dx: float, dy: float) -> np.ndarray:
+        """World translation [m] that moves ``T_wo``'s origin by ``(dx, dy)`` crop pixels at its depth."""
+        z = float((self.camera.T_cw @ np.append(T_wo[:3, 3], 1.0))[2])  # depth of the origin [m]
+        px = z / float(self.camera.K[0, 0])  # metres per crop pixel at that depth
+        R_wc = self.camera.T_wc[:3, :3]
+        return px * (dx * R_wc[:, 0] + dy * R_wc[:, 1])
 
     def centred_silhouette(self, T_wo: np.ndarray) -> tuple[np.ndarray, float]:
         """``centre_on_mask`` (one round) and an estimate of the centred pose's silhouette cue, from one depth render.
@@ -495,10 +499,7 @@ class HypothesisRenderer:
         if len(ys) < 5 or not len(ys_o):
             return T, 0.0
         dx, dy = xs_o.mean() - xs.mean(), ys_o.mean() - ys.mean()
-        z = float((self.camera.T_cw @ np.append(T[:3, 3], 1.0))[2])  # depth of the origin [m]
-        px = z / float(self.camera.K[0, 0])  # metres per crop pixel at that depth
-        R_wc = self.camera.T_wc[:3, :3]
-        T[:3, 3] += px * (dx * R_wc[:, 0] + dy * R_wc[:, 1])
+        T[:3, 3] += self._image_shift(T, dx, dy)
         h, w = seen.shape
         ys, xs = ys + int(round(dy)), xs + int(round(dx))
         ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)

@@ -126,8 +126,9 @@ def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w
     need = np.array([st.clearance if b in tip_bodies else st.link_clearance for b in hand_body])
     tips_w = np.asarray(tips_w, float)
     closing = close_tips_w is not None
-    cfree = free & (np.ones(h.nq, bool) if close_joints is None else np.asarray(close_joints, bool))
-    nc = int(cfree.sum()) if closing else 0
+    # Joints of the closed shape (none without closing targets).
+    cfree = free & (np.ones(h.nq, bool) if close_joints is None else np.asarray(close_joints, bool)) & closing
+    nc = int(cfree.sum())
     qc0 = h.couple(q0 if q_close0 is None else q_close0)
 
     def state(x):
@@ -144,14 +145,14 @@ def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w
     cache: dict[bytes, np.ndarray] = {}
 
     def residual(x):
+        if not closing:
+            return pre_residual(x)
         key = x[:6 + nf].tobytes()
         r_pre = cache.get(key)
         if r_pre is None:  # finite differences in the closed shape's joints reuse the collision pass
             r_pre = pre_residual(x)
             if len(cache) < 4096:
                 cache[key] = r_pre
-        if not closing:
-            return r_pre
         T, q = state(x)
         qc = closed(x, q)
         tips_c = h.keypoints_w(T, qc)[TIP_IDX]
@@ -176,10 +177,10 @@ def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w
 
     close_w = np.asarray(close_tips_w, float) if closing else None
     wc = w if close_tip_weights is None else np.sqrt(np.asarray(close_tip_weights, float))[:, None]
-    lo = np.concatenate([np.full(3, -st.max_shift), np.full(3, -st.max_turn), h.q_lower[free], h.q_lower[cfree][:nc]])
-    hi = np.concatenate([np.full(3, st.max_shift), np.full(3, st.max_turn), h.q_upper[free], h.q_upper[cfree][:nc]])
+    lo = np.concatenate([np.full(3, -st.max_shift), np.full(3, -st.max_turn), h.q_lower[free], h.q_lower[cfree]])
+    hi = np.concatenate([np.full(3, st.max_shift), np.full(3, st.max_turn), h.q_upper[free], h.q_upper[cfree]])
     span = hi - lo
-    q_start = np.concatenate([q0[free], qc0[cfree][:nc]])
+    q_start = np.concatenate([q0[free], qc0[cfree]])
     x0 = np.concatenate([np.zeros(6), np.clip(q_start, lo[6:] + 0.02 * span[6:], hi[6:] - 0.02 * span[6:])])
     sol = least_squares(residual, x0, bounds=(lo, hi), diff_step=st.diff_step, max_nfev=st.max_nfev,
                         x_scale=np.concatenate([np.full(3, 0.01), np.full(3, 0.1), np.full(nf + nc, 0.1)]))
