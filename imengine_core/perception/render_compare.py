@@ -112,6 +112,7 @@ class HypothesisRenderer:
         self.occlusion_tolerance = occlusion_tolerance
         self.appearance_weight = appearance_weight
         self.gain = None
+        self._backdrop = None
         if scene_rgb is not None:
             from .segmentation import photometric_gain
 
@@ -207,6 +208,7 @@ class HypothesisRenderer:
                                                                           cv2.COLOR_RGB2GRAY),
                                                               cv2.INTER_AREA).astype(np.float32))[win])
         self.bg = None
+        self._backdrop = None
         if inp["scene_rgb"] is not None:
             obs = crop(inp["image"], cv2.INTER_AREA).astype(np.float32) / self.gain[None, None]
             self.obs_rgb = np.ascontiguousarray(cv2.GaussianBlur(obs, (0, 0), self.blur)[win])
@@ -215,7 +217,11 @@ class HypothesisRenderer:
             # The studio background behind a transparent target in the template render.
             far = np.eye(4)
             far[:3, 3] = self.camera.T_wc[:3, 3] - 100.0 * self.camera.T_wc[:3, 2]
-            self.sky = self._render_rgb(far)[0].astype(np.float32)
+            sky = self._render_rgb(far)[0]
+            self.sky = sky.astype(np.float32)
+            # An opaque target's renders are laid over that background by their coverage instead of
+            # drawing the skybox again (the same colours at less cost: SceneRenderer.render).
+            self._backdrop = sky if self.transmission == 0 else None
 
     def _blur_gray(self, g: np.ndarray) -> np.ndarray:
         # Grey levels for the NCC: sharp at the default blur (1 px), low-passed like the composite above it.
@@ -253,7 +259,7 @@ class HypothesisRenderer:
         qpos[self._qadr + 3:self._qadr + 7] = self._quat
         mujoco.mj_forward(self.sim.model, self.sim.data)
         if colour:
-            v = self.renderer.render(self.camera)
+            v = self.renderer.render(self.camera, background=self._backdrop)
             out = (v.rgb, v.depth, v.seg == self.tid)
             self.renders += 1
         else:

@@ -46,10 +46,14 @@ def pose_overlay(
     only = replace(layout, objects=[replace(o, T_wo=np.asarray(T_wo, float), fixed=True)
                                     for o in layout.objects if o.name == name], table=None, wall=None)
     spec = build_spec(only, offscreen=(camera.width, camera.height))
+    # Only the mask is drawn: the flat pass alone, without the colour pass's multisampled
+    # buffer and shadow map (a full-size colour render cost ten times as much).
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.shadowsize = 16
     sim = compile_scene(only, spec)
     with SceneRenderer(sim) as r:
-        v = r.render(camera)
-    mask = (v.seg == v.object_ids[name]).astype(np.uint8)
+        _, seg = r.render_geometry(camera)
+    mask = (seg == sim.object_ids[name]).astype(np.uint8)
     out = image.copy()
     m = mask.astype(bool)
     out[m] = ((1 - alpha) * out[m] + alpha * np.asarray(colour)).astype(np.uint8)

@@ -29,6 +29,7 @@ import os
 import threading
 from dataclasses import dataclass
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -170,7 +171,8 @@ class SceneRenderer:
         except Exception:  # interpreter shutdown: GL may already be gone
             pass
 
-    def render(self, camera: Camera, data: mujoco.MjData | None = None) -> RenderedScene:
+    def render(self, camera: Camera, data: mujoco.MjData | None = None,
+               background: np.ndarray | None = None) -> RenderedScene:
         """Renders RGB, z-depth and segmentation from ``camera``.
 
         Args:
@@ -178,24 +180,65 @@ class SceneRenderer:
                 scene's offscreen buffer in size.
             data: simulation state to render (default ``scene.data``); call
                 ``mj_forward`` after changing ``qpos``.
+            background: ``(H, W, 3) uint8`` colours (top row first) to show where the colour
+                pass draws no geometry, instead of the skybox (``colour_over``); ``None``: the skybox.
 
         Returns:
             ``RenderedScene`` with depth 0 on background pixels.
         """
         rect, near, far = self._begin(camera, data)
         W, H = rect.width, rect.height
-        rgb = np.empty((H, W, 3), dtype=np.uint8)
-        mujoco.mjr_render(rect, self._scn, self._ctx)
-        mujoco.mjr_readPixels(rgb, None, rect, self._ctx)
+        if background is None:
+            rgb = np.empty((H, W, 3), dtype=np.uint8)
+            mujoco.mjr_render(rect, self._scn, self._ctx)
+            mujoco.mjr_readPixels(rgb, None, rect, self._ctx)
+            rgb = rgb[::-1]  # OpenGL rows start at the bottom of the image
+        else:
+            rgb = self._colour_over(rect, background)
         depth, seg = self._geometry_pass(rect, near, far)
-        # OpenGL rows start at the bottom of the image.
         return RenderedScene(
-            rgb=np.ascontiguousarray(rgb[::-1]),
+            rgb=np.ascontiguousarray(rgb),
             depth=depth,
             seg=seg,
             camera=camera,
             object_ids=dict(self.scene.object_ids),
         )
+
+    def _colour_over(self, rect: mujoco.MjrRect, background: np.ndarray) -> np.ndarray:
+        """The colour pass without the skybox, laid over ``background`` by its coverage: ``(H, W, 3) uint8``, top row first.
+
+        The skybox is the costliest part of a small render on the software rasteriser (it fills
+        every pixel, multisampled, after the geometry: 40 % of a 288 px view of one object). Without
+        it the pass clears to black with alpha 0 and opaque geometry writes alpha 1, so the
+        resolved alpha is each pixel's coverage and ``rgb + (1 - alpha) * background`` is the image
+        the skybox would give over the same colours, to a level of rounding. Transparent surfaces
+        blend their alpha as well: over them this is not what the skybox seen through them gives.
+        """
+        from OpenGL import GL  # mujoco's own dependency, current in the renderer's context
+
+        W, H = rect.width, rect.height
+        if background.shape != (H, W, 3) or background.dtype != np.uint8:
+            raise SimulationError(f"background must be ({H}, {W}, 3) uint8 for a {W}x{H} render, "
+                                  f"got {background.shape} {background.dtype}")
+        rgb = np.empty((H, W, 3), dtype=np.uint8)
+        skybox = int(self._scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX])
+        try:
+            self._scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+            mujoco.mjr_render(rect, self._scn, self._ctx)
+            mujoco.mjr_readPixels(rgb, None, rect, self._ctx)
+        finally:
+            self._scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = skybox
+        # mjr_readPixels resolved the multisampled buffer into the single-sample one: its alpha is the coverage.
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._ctx.offFBO_r if self._ctx.offSamples else self._ctx.offFBO)
+        GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT0)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        alpha = np.frombuffer(GL.glReadPixels(0, 0, W, H, GL.GL_ALPHA, GL.GL_UNSIGNED_BYTE), np.uint8).reshape(H, W)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        # Empty pixels are black (the clear colour), so rgb + (1 - alpha) * background everywhere
+        # (OpenCV: a tenth of NumPy's time); OpenGL rows start at the bottom of the image.
+        clear = cv2.cvtColor(255 - alpha, cv2.COLOR_GRAY2RGB)
+        out = cv2.add(rgb, cv2.multiply(cv2.flip(background, 0), clear, scale=1.0 / 255.0))
+        return cv2.flip(out, 0)
 
     def render_geometry(self, camera: Camera, data: mujoco.MjData | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Z-depth ``(H, W)`` float32 [m] (0 off geometry) and segmentation ``(H, W)`` int32 alone.

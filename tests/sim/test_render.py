@@ -173,6 +173,40 @@ def test_render_many_cameras_and_empty_background(two_object_scene):
     assert not np.array_equal(views[0].seg, views[1].seg)
 
 
+def test_render_over_a_background_matches_the_skybox_render(two_object_scene):
+    """An opaque object's colour pass laid over the empty view by its coverage is the skybox render (to a level)."""
+    import mujoco
+
+    from imengine_core.errors import SimulationError
+
+    layout, _, camera, _ = two_object_scene
+    obj = layout.objects[1]
+    sim = compile_scene(SceneLayout([SceneObject("target", obj.asset, obj.T_wo)], table=None))
+    small = Camera(K=camera.K * np.array([[0.25], [0.25], [1.0]]), T_cw=camera.T_cw, width=300, height=224)
+    adr = int(sim.model.jnt_qposadr[0])
+    with SceneRenderer(sim) as r:
+        ref = r.render(small)
+        sim.data.qpos[adr:adr + 3] += 100.0  # out of view: the skybox alone
+        mujoco.mj_forward(sim.model, sim.data)
+        sky = r.render(small).rgb
+        sim.data.qpos[adr:adr + 3] -= 100.0
+        mujoco.mj_forward(sim.model, sim.data)
+        over = r.render(small, background=sky)
+        checker = np.where(((np.indices(sky.shape[:2]).sum(0) // 8) % 2)[..., None] == 1, 40, 220).astype(np.uint8)
+        on_checker = r.render(small, background=np.repeat(checker, 3, axis=2))
+        with pytest.raises(SimulationError, match="background"):
+            r.render(small, background=sky[:-1])
+    obj_px = ref.seg == sim.object_ids["target"]
+    assert obj_px.sum() > 500
+    assert np.abs(over.rgb.astype(int) - ref.rgb.astype(int)).max() <= 1
+    assert np.array_equal(over.depth, ref.depth) and np.array_equal(over.seg, ref.seg)
+    # Away from the object the background shows as given; inside it, the object's colours.
+    far = ~cv2.dilate(obj_px.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    assert np.array_equal(on_checker.rgb[far], np.repeat(checker, 3, axis=2)[far])
+    inner = cv2.erode(obj_px.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    assert np.array_equal(on_checker.rgb[inner], ref.rgb[inner])
+
+
 def test_oversized_camera_and_non_square_pixels_are_rejected(two_object_scene):
     _, _, camera, renderer = two_object_scene
     from imengine_core.errors import SimulationError
