@@ -241,7 +241,7 @@ def render_templates(asset: Asset, focal: float, distance: float, rotations: np.
         raise ImEngineError("templates: the goal view must look downwards (R_wc forward z < -0.2)")
     cam = Camera(K=K, T_cw=inv_T(T_wc), width=S, height=S)
     layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))])
-    spec = build_spec(layout, offscreen=(S, S))
+    spec = build_spec(layout, offscreen=(S, S), table_texture=False)  # the table is never in view
     spec.visual.quality.shadowsize = 512  # small images need no 4k shadow map
     sim = compile_scene(layout, spec)
     import mujoco

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import cv2
 import mujoco
 import numpy as np
+from OpenGL import GL  # mujoco's own dependency; after mujoco, which chose its platform (EGL)
 
 from ..errors import SimulationError
 from ..geometry.camera import R_MJ_FROM_CV, Camera
@@ -214,8 +215,6 @@ class SceneRenderer:
         the skybox would give over the same colours, to a level of rounding. Transparent surfaces
         blend their alpha as well: over them this is not what the skybox seen through them gives.
         """
-        from OpenGL import GL  # mujoco's own dependency, current in the renderer's context
-
         W, H = rect.width, rect.height
         if background.shape != (H, W, 3) or background.dtype != np.uint8:
             raise SimulationError(f"background must be ({H}, {W}, 3) uint8 for a {W}x{H} render, "

@@ -151,8 +151,13 @@ def _add_object(spec: mujoco.MjSpec, obj: SceneObject) -> None:
         )
 
 
-def build_spec(layout: SceneLayout, offscreen: tuple[int, int] = (1200, 896)) -> mujoco.MjSpec:
-    """States the scene as an ``MjSpec`` (not compiled), so callers may add cameras or robots."""
+def build_spec(layout: SceneLayout, offscreen: tuple[int, int] = (1200, 896), table_texture: bool = True) -> mujoco.MjSpec:
+    """States the scene as an ``MjSpec`` (not compiled), so callers may add cameras or robots.
+
+    ``table_texture=False`` leaves the table's wood texture out (its material keeps the rest): for
+    views that never show the table, where uploading the texture is most of a renderer's set-up
+    (0.04 s). Everything else, the table's shadow and the clip planes included, is as with it.
+    """
     names = [o.name for o in layout.objects]
     if len(set(names)) != len(names):
         raise SimulationError(f"scene object names must be unique, got {names}")
@@ -190,12 +195,13 @@ def build_spec(layout: SceneLayout, offscreen: tuple[int, int] = (1200, 896)) ->
 
     tb = layout.table
     if tb is not None:
-        _add_texture(spec, "table_tex", _wood_texture())
+        if table_texture:
+            _add_texture(spec, "table_tex", _wood_texture())
         # texuniform: the texture repeats per metre, so one tile of planks covers
         # 1 / WOOD_TILES_PER_M [m] regardless of the table's size.
         spec.add_material(
-            name="table_mat", textures=_rgb_role("table_tex"), texrepeat=[WOOD_TILES_PER_M, WOOD_TILES_PER_M],
-            texuniform=True, specular=0.1, shininess=0.3,
+            name="table_mat", textures=_rgb_role("table_tex") if table_texture else [""] * 10,
+            texrepeat=[WOOD_TILES_PER_M, WOOD_TILES_PER_M], texuniform=True, specular=0.1, shininess=0.3,
         )
         wb.add_geom(
             name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[tb.size_x / 2, tb.size_y / 2, tb.thickness / 2],

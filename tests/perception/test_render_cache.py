@@ -117,3 +117,23 @@ def test_centred_silhouette_centres_and_ranks(goal_scene):
         assert hr.renders == n  # depth renders only
         assert sil_true > 0.8 and sil_true > sil_turned + 0.1
         assert abs(sil_true - hr.score(g.T_wo_goal).silhouette) < 0.05
+
+
+def test_templates_without_the_table_texture_are_the_same(goal_scene):
+    """The templates' table is never in view: leaving its texture out changes no pixel or depth."""
+    import numpy as np
+
+    from imengine_core.geometry.hopf import hopf_grid
+    from imengine_core.perception import pose
+
+    g = goal_scene
+    args = (g.target, float(g.camera.K[0, 0]), 0.6, hopf_grid(6, 8)[::6])
+    plain = pose.render_templates(*args, R_wc=g.camera.T_wc[:3, :3])
+    build = pose.build_spec
+    try:
+        pose.build_spec = lambda layout, offscreen, table_texture=True: build(layout, offscreen=offscreen)
+        textured = pose.render_templates(*args, R_wc=g.camera.T_wc[:3, :3])
+    finally:
+        pose.build_spec = build
+    for a, b in zip(plain, textured):
+        assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth) and np.array_equal(a.mask, b.mask)
