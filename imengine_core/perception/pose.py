@@ -52,8 +52,8 @@ class PoseConfig:
     Attributes:
         n_sphere: Hopf grid base points; ``n_sphere * n_inplane`` templates.
         n_inplane: Hopf grid in-plane angles.
-        provider: ``auto`` (``geometric`` hypotheses always, plus SIFT ones when SIFT finds at least
-            ``min_matches``; all are ranked by the same depth + silhouette score), ``geometric``,
+        provider: ``auto`` (``geometric`` hypotheses always, plus, for a textured target, SIFT ones when
+            SIFT finds at least ``min_matches``; all are ranked by the same depth + silhouette score), ``geometric``,
             ``sift``, ``fpfh``, ``dinov3``.
         min_matches: SIFT matches in the best template below which ``auto`` switches to FPFH.
         ratio: Lowe ratio-test threshold.
@@ -588,7 +588,10 @@ def estimate_pose(
     ok_goal = _edge_free(gv.depth, gv.mask, config.edge_threshold)
     tim["goal_cloud"] = time.perf_counter() - t0
 
-    if config.provider == "geometric":
+    if config.provider == "geometric" or (config.provider == "auto" and not _textured(asset)):
+        # A plain-coloured target gives image features nothing to hold on to: ``auto`` leaves
+        # out the templates and their matching (0.6 s a scene; on the goal benchmark's plates,
+        # hanger and tubes its SIFT starts never changed a result).
         return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, [], tim, t0, image, depth,
                                  scene_rgb)
     t = time.perf_counter()
@@ -998,6 +1001,11 @@ def render_compare_search(
             sc = hr.score(T)
             out.append((min(sc.total, out[-1][0] - 1e-6) if out else sc.total, T, sc.silhouette))
     return out
+
+
+def _textured(asset: Asset) -> bool:
+    """Whether any visual part of ``asset`` carries a texture image."""
+    return any(part.texture is not None for part in asset.visual)
 
 
 def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, initial, tim, t0,
