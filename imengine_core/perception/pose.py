@@ -75,7 +75,6 @@ class PoseConfig:
         geo_icp_scales: ICP correspondence distances of the successive stages, as multiples of
             ``icp_distance`` (a wide first stage widens the basin of each start).
         geo_silhouette_weight: weight of the silhouette IoU against the depth fit in the score.
-        geo_refine_k: best coarse hypotheses of ``geometric`` refined further.
         rc_candidates: distinct coarse hypotheses expanded by the render-and-compare search
             (0 turns render-and-compare off).
         rc_step_deg: angle step [deg] of the turns about the ``turn_axes`` tried per candidate.
@@ -135,7 +134,6 @@ class PoseConfig:
     geo_n_inplane: int = 6
     geo_icp_scales: tuple[float, ...] = (5.0, 2.0, 1.0)
     geo_silhouette_weight: float = 1.0
-    geo_refine_k: int = 4
     rc_candidates: int = 3
     rc_step_deg: float = 30.0
     rc_colour_fraction: float = 0.5
@@ -770,7 +768,7 @@ def geometric_hypotheses(
     tree = cKDTree(cloud_w)  # built once: every start's model-to-goal distances query it
     d_in = 0.5 * config.icp_distance
 
-    def run(T0: np.ndarray, coarse: bool) -> tuple[float, np.ndarray, float, float, float]:
+    def run(T0: np.ndarray) -> tuple[float, np.ndarray, float, float, float]:
         T = T0
         for dist, iters in ((f * config.icp_distance, config.geo_icp_iters) for f in config.geo_icp_scales):
             vis = unoccluded_points(pts, T, camera, scene_depth)
@@ -800,7 +798,7 @@ def geometric_hypotheses(
         T[:3, 3] = centroid - R_wo @ vis.mean(axis=0)
         starts.append(T)
     starts += list(initial or [])
-    coarse = [(i, run(T0, True)) for i, T0 in enumerate(starts)]
+    coarse = [(i, run(T0)) for i, T0 in enumerate(starts)]
     coarse.sort(key=lambda h: -h[1][0])
     return coarse
 
