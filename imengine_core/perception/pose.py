@@ -53,7 +53,8 @@ class PoseConfig:
         n_sphere: Hopf grid base points; ``n_sphere * n_inplane`` templates.
         n_inplane: Hopf grid in-plane angles.
         provider: ``auto`` (``geometric`` hypotheses always, plus, for a textured target, SIFT ones when
-            SIFT finds at least ``min_matches``; all are ranked by the same depth + silhouette score), ``geometric``,
+            SIFT finds at least ``min_matches`` (first in a spread quarter of the templates, the rest rendered
+            only when one of those does); all are ranked by the same depth + silhouette score), ``geometric``,
             ``sift``, ``fpfh``, ``dinov3``.
         min_matches: SIFT matches in the best template below which ``auto`` switches to FPFH.
         ratio: Lowe ratio-test threshold.
@@ -596,31 +597,57 @@ def estimate_pose(
     radius = float(asset.mesh.bounding_sphere.primitive.radius)
     c_c = transform_points(camera.T_cw, cloud)
     distance = float(np.median(c_c[:, 2])) + 0.5 * radius
-    templates = render_templates(asset, float(camera.K[0, 0]), distance, hopf_grid(config.n_sphere, config.n_inplane),
-                                 R_wc=camera.T_wc[:3, :3], margin=config.template_margin)
+    rotations = hopf_grid(config.n_sphere, config.n_inplane)
+
+    def render(idx: np.ndarray) -> dict[int, Template]:
+        tpls = render_templates(asset, float(camera.K[0, 0]), distance, rotations[idx], R_wc=camera.T_wc[:3, :3],
+                                margin=config.template_margin)
+        return dict(zip(idx.tolist(), tpls))
+
+    # ``auto`` matches a spread quarter of the grid first and renders the rest only when one of
+    # those templates finds ``min_matches``: a textured target seen from where its texture barely
+    # shows (most of the goal benchmark's scenes) costs a quarter of the templates.
+    every = np.arange(len(rotations))
+    first = every[::4] if config.provider == "auto" else every
+    templates = render(first)
     tim["templates"] = time.perf_counter() - t
 
     t = time.perf_counter()
     provider_name = config.provider
-    cands = []
+    found: dict[int, tuple] = {}
     if provider_name in ("auto", "sift", "dinov3"):
         prov = SiftProvider(config.ratio) if provider_name != "dinov3" else DinoProvider(config.dino_path or "")
         prov.prepare(gv)
         n_goal = max(prov.n_goal, 1)
-        for m, tpl in enumerate(templates):
-            uv_t, uv_g = prov.match(tpl, gv)
-            ok_t = _edge_free(tpl.depth, tpl.mask, config.edge_threshold)
-            a_c, va = _lift(uv_t, tpl.depth, ok_t, tpl.K)
-            b_c, vb = _lift(uv_g, gv.depth, ok_goal, gv.K)
-            v = va & vb
-            A = transform_points(inv_T(tpl.T_co), a_c[v])
-            B = transform_points(camera.T_wc, b_c[v])
-            cands.append((m, A, B, n_goal))
-        best_n = max((len(c[1]) for c in cands), default=0)
+
+        def match(idx) -> None:
+            for m in idx:
+                tpl = templates[m]
+                uv_t, uv_g = prov.match(tpl, gv)
+                ok_t = _edge_free(tpl.depth, tpl.mask, config.edge_threshold)
+                a_c, va = _lift(uv_t, tpl.depth, ok_t, tpl.K)
+                b_c, vb = _lift(uv_g, gv.depth, ok_goal, gv.K)
+                v = va & vb
+                A = transform_points(inv_T(tpl.T_co), a_c[v])
+                B = transform_points(camera.T_wc, b_c[v])
+                found[m] = (m, A, B, n_goal)
+
+        match(first.tolist())
+        if len(first) < len(every) and max((len(c[1]) for c in found.values()), default=0) >= config.min_matches:
+            rest = np.setdiff1d(every, first)
+            t_r = time.perf_counter()
+            templates.update(render(rest))
+            dt = time.perf_counter() - t_r
+            tim["templates"] += dt
+            t += dt  # matching's time leaves the rendering out
+            match(rest.tolist())
+        best_n = max((len(c[1]) for c in found.values()), default=0)
         if provider_name == "auto":
             provider_name = "sift"
             if best_n < config.min_matches:
-                cands = []
+                found = {}
+    cands = [found[m] for m in sorted(found)]  # template order: RANSAC draws its samples in it
+    templates = [templates[m] for m in sorted(templates)]
     if provider_name == "fpfh":
         n_goal = max(len(_o3d_cloud(cloud).voxel_down_sample(config.voxel).points), 1)
         for m, tpl in enumerate(templates):

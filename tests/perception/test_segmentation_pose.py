@@ -71,6 +71,42 @@ def test_pose_from_simulated_aligned_depth(goal_scene, edited):
     # machine's load decides it.
 
 
+def test_auto_renders_templates_only_where_features_can_match(goal_scene, edited, monkeypatch):
+    """``auto``: a quarter of the grid first, the rest only when it matches; none for a plain target."""
+    import dataclasses
+
+    from imengine_core.perception import pose
+
+    g = goal_scene
+    fg = g.goal.mask("target")
+    calls: list[int] = []
+    render = pose.render_templates
+
+    def counting(asset, focal, distance, rotations, **kw):
+        calls.append(len(rotations))
+        return render(asset, focal, distance, rotations, **kw)
+
+    monkeypatch.setattr(pose, "render_templates", counting)
+    cfg = PoseConfig(rc_candidates=0)  # the templates are the point here, not the ranking
+    sift = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, PoseConfig(provider="sift", rc_candidates=0))
+    assert calls == [48]
+    calls.clear()
+    # Here the sticker's best template of the spread quarter has fewer than the 6 SIFT matches
+    # ``auto`` asks for (the best of all 48 has 12; the pose is the same without them): the rest
+    # is rendered only when fewer are enough.
+    estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, cfg)
+    assert calls == [12]
+    calls.clear()
+    auto = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, dataclasses.replace(cfg, min_matches=3))
+    assert calls == [12, 36]
+    assert auto.timings["templates"] > 0 and auto.timings["matching"] > 0
+    calls.clear()
+    plain = dataclasses.replace(g.target, visual=[dataclasses.replace(v, texture=None) for v in g.target.visual])
+    res = estimate_pose(edited, fg, g.goal.depth, g.camera, plain, cfg)
+    assert calls == [] and "templates" not in res.timings
+    assert sift.best.provider == "sift"
+
+
 
 @pytest.fixture(scope="module")
 def hanger_scene(tmp_path_factory):
