@@ -182,7 +182,7 @@ class SceneRenderer:
             data: simulation state to render (default ``scene.data``); call
                 ``mj_forward`` after changing ``qpos``.
             background: ``(H, W, 3) uint8`` colours (top row first) to show where the colour
-                pass draws no geometry, instead of the skybox (``colour_over``); ``None``: the skybox.
+                pass draws no geometry, instead of the skybox (``_colour_over``); ``None``: the skybox.
 
         Returns:
             ``RenderedScene`` with depth 0 on background pixels.
@@ -208,8 +208,8 @@ class SceneRenderer:
     def _colour_over(self, rect: mujoco.MjrRect, background: np.ndarray) -> np.ndarray:
         """The colour pass without the skybox, laid over ``background`` by its coverage: ``(H, W, 3) uint8``, top row first.
 
-        The skybox is the costliest part of a small render on the software rasteriser (it fills
-        every pixel, multisampled, after the geometry: 40 % of a 288 px view of one object). Without
+        The skybox fills every pixel, multisampled, after the geometry: on the software rasteriser
+        a fifth of a 288 px view of one object (6.6 -> 5.4 ms for a mug, with the flat pass). Without
         it the pass clears to black with alpha 0 and opaque geometry writes alpha 1, so the
         resolved alpha is each pixel's coverage and ``rgb + (1 - alpha) * background`` is the image
         the skybox would give over the same colours, to a level of rounding. Transparent surfaces
