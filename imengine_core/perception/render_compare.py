@@ -112,7 +112,6 @@ class HypothesisRenderer:
         self.occlusion_tolerance = occlusion_tolerance
         self.appearance_weight = appearance_weight
         self.gain = None
-        self._backdrop = None
         if scene_rgb is not None:
             from .segmentation import photometric_gain
 
