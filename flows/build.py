@@ -15,7 +15,7 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-from . import settings  # noqa: F401  (Prefect environment defaults before Prefect starts)
+from . import settings  # Prefect environment defaults before Prefect starts
 
 from prefect import flow, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
@@ -255,4 +255,5 @@ def build_dataset(
 
 def run_build(manifest: str, out: str, runner: Runner = "thread", workers: int = 2, **kwargs) -> dict:
     """Runs ``build_dataset`` on the chosen task runner (the CLI's entry point)."""
+    settings.share_cores(workers)
     return build_dataset.with_options(task_runner=make_task_runner(runner, workers))(manifest=manifest, out=out, **kwargs)

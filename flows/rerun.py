@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from . import settings  # noqa: F401  (Prefect environment defaults before Prefect starts)
+from . import settings  # Prefect environment defaults before Prefect starts
 
 from prefect import flow
 from prefect.task_runners import ThreadPoolTaskRunner
@@ -53,4 +53,5 @@ def rerun_failed(out: str) -> dict:
 
 def run_rerun(out: str, runner: Runner = "thread", workers: int = 2) -> dict:
     """Runs ``rerun_failed`` on the chosen task runner (the CLI's entry point)."""
+    settings.share_cores(workers)
     return rerun_failed.with_options(task_runner=make_task_runner(runner, workers))(out=out)

@@ -53,3 +53,21 @@ def configure_prefect_env(environ: dict | None = None) -> dict[str, str]:
 
 
 configure_prefect_env()
+
+
+def share_cores(workers: int, environ: dict | None = None) -> str | None:
+    """Gives each of ``workers`` scenes processed at once its share of the cores for perception.
+
+    Goal perception shares one scene's pose search among ``IMENGINE_PERCEPTION_PROCESSES``
+    processes (``imengine_core.perception.search_pool``; default: all available cores). With
+    several scenes at once, their helpers would only take turns on the same cores, so this sets
+    it to ``cores // workers`` (at least 1), unless the user exported it. Returns what it set.
+    """
+    from imengine_core.perception.search_pool import ENV_PROCESSES, available_cores
+
+    env = os.environ if environ is None else environ
+    if ENV_PROCESSES in env:
+        return None
+    env[ENV_PROCESSES] = str(max(1, available_cores() // max(int(workers), 1)))
+    return env[ENV_PROCESSES]
+

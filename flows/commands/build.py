@@ -220,7 +220,9 @@ def serve(
             die(f"--cron: not a valid cron expression: {cron!r}")
         load_manifest(manifest)
     from flows.build import build_dataset, make_task_runner
+    from flows.settings import share_cores
 
+    share_cores(workers)
     flow_ = build_dataset.with_options(task_runner=make_task_runner("thread", workers))
     flow_.serve(
         name=name, cron=cron,

@@ -119,10 +119,15 @@ def register(app: typer.Typer) -> None:
         scenes: Optional[str] = typer.Option(None, "--scenes", help="Comma-separated scene ids (default: all goal scenes)."),
         editor_config: Optional[Path] = typer.Option(None, "--editor-config"),
         depth_config: Optional[Path] = typer.Option(None, "--depth-config"),
-        workers: int = typer.Option(2, "--workers", help="Scenes in parallel (processes)."),
+        workers: int = typer.Option(1, "--workers", help="Scenes in parallel (processes); each perceives with its "
+                                                         "share of the cores."),
         as_json: bool = typer.Option(False, "--json"),
     ):
-        """Perception accuracy per task and overall: medians and 90th percentiles, time per scene."""
+        """Perception accuracy per task and overall: medians and 90th percentiles, time per scene.
+
+        One scene at a time by default, its pose search on all cores: ``s / scene`` is then the time a
+        scene's perception takes on this machine. ``--workers 2`` perceives two at once, each on one core.
+        """
         from rich.console import Console
         from rich.progress import track
         from rich.table import Table
@@ -134,6 +139,9 @@ def register(app: typer.Typer) -> None:
             ids = scenes.split(",") if scenes else [s.id for s in m.scenes if s.task == "goal"]
             todo = [m.scene(i).model_dump(mode="json") for i in ids]
             config = _config(editor_config, depth_config)
+        from flows.settings import share_cores
+
+        share_cores(workers)
         rows = []
         with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
             futs = [pool.submit(perceive_one, s, str(out), config) for s in todo]

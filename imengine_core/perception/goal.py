@@ -29,6 +29,7 @@ from ..sim.render import RenderedScene
 from .alignment import AlignmentResult, FieldAlignmentResult, align_depth, align_depth_field, visible_anchor_mask
 from .depth import DepthEstimator
 from .pose import PoseConfig, PoseResult, estimate_pose, render_templates
+from .search_pool import start_helpers
 from .segmentation import AppearanceModel, SegmentationConfig, change_mask, segment_target_classic
 
 
@@ -175,6 +176,8 @@ def perceive_goal(
     Raises:
         PerceptionRejected: the anchor changed, is not visible, or no target was found.
     """
+    # The pose searches' helper processes start now and import while the target is segmented.
+    start_helpers(config.pose.processes)
     with blas_threads(config.blas_threads):
         return _perceive_goal(edited_image, sidecar, s0, target, depth, config, seed, target_name, anchor_name)
 

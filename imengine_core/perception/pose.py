@@ -40,6 +40,7 @@ from ..geometry.kabsch import kabsch
 from ..geometry.se3 import inv_T, make_T, transform_points
 from ..sim.render import SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
+from .search_pool import SceneMap, scene_map
 
 _reg = o3d.pipelines.registration
 o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
@@ -108,6 +109,8 @@ class PoseConfig:
         rc_scale_range: sizes [-] of the drawn target relative to its mesh the finalists are fitted over
             (``HypothesisRenderer.fit_scale``; ``(1, 1)``: off).
         rc_scale_steps: scales tried in ``rc_scale_range``.
+        processes: processes that share the geometric and render-and-compare searches (``search_pool``);
+            ``None``: ``IMENGINE_PERCEPTION_PROCESSES``, else the available cores. The pose does not depend on it.
     """
 
     n_sphere: int = 6
@@ -155,6 +158,7 @@ class PoseConfig:
     rc_depth_smoothing_px: float = 3.0
     rc_scale_range: tuple[float, float] = (0.95, 1.05)
     rc_scale_steps: int = 81
+    processes: int | None = None
 
 
 @dataclass
@@ -751,6 +755,106 @@ def silhouette_iou(points_o: np.ndarray, T_wo: np.ndarray, camera: Camera, mask:
     return inter / union if union else 0.0
 
 
+@dataclass
+class PoseSearchInputs:
+    """One scene's inputs to the geometric and render-and-compare searches.
+
+    Picklable: every process that takes part in the search (``search_pool``) opens its own
+    ``PoseSearchState`` from them. ``image`` and ``depth`` are needed by render-and-compare only.
+    """
+
+    cloud_w: np.ndarray
+    mask: np.ndarray
+    camera: Camera
+    asset: Asset
+    config: PoseConfig
+    scene_depth: np.ndarray | None = None
+    seed: int = 0
+    image: np.ndarray | None = None
+    depth: np.ndarray | None = None
+    scene_rgb: np.ndarray | None = None
+
+    def open(self) -> "PoseSearchState":
+        return PoseSearchState(self)
+
+
+class PoseSearchState:
+    """What the searches' steps work with in one process: surface samples, the goal cloud's
+    Open3D cloud and KD-tree, and (given an image) the render-and-compare renderer."""
+
+    def __init__(self, inputs: PoseSearchInputs):
+        from scipy.spatial.transform import Rotation
+
+        self.inputs = inputs
+        self.config, self.camera, self.mask = inputs.config, inputs.camera, inputs.mask
+        self.scene_depth = inputs.scene_depth
+        config, asset = inputs.config, inputs.asset
+        self.pts = asset.sample_surface(config.geo_points, seed=inputs.seed)
+        self.dense = asset.sample_surface(4 * config.geo_points, seed=inputs.seed + 1)
+        self.centroid = inputs.cloud_w.mean(axis=0)
+        self.tgt = _o3d_cloud(inputs.cloud_w)
+        self.tree = cKDTree(inputs.cloud_w)  # built once: every start's model-to-goal distances query it
+        if inputs.image is not None and inputs.depth is not None:
+            self.c_o, self.axes_o = turn_axes(asset)
+            self.long_axis = principal_axes(asset)[1][:, -1]
+            angles = np.radians(np.arange(config.rc_step_deg, 360.0 - 1e-6, config.rc_step_deg))
+            rot = Rotation.from_rotvec
+            self.turns = [make_T()] + [make_T(R, self.c_o[:, k] - R @ self.c_o[:, k])
+                                       for k in range(self.axes_o.shape[1]) for a in angles
+                                       for R in [rot(a * self.axes_o[:, k]).as_matrix()]]
+            self.half_turns = [(rot(np.pi * self.axes_o[:, k]).as_matrix(), self.c_o[:, k])
+                               for k in range(self.axes_o.shape[1])]
+        self._hr = None
+        self._resolution = None
+
+    @property
+    def hr(self):
+        """The render-and-compare renderer (``render_compare.HypothesisRenderer``), built on first use:
+        the geometric search does not wait for it."""
+        if self._hr is None:
+            from .render_compare import HypothesisRenderer
+
+            inp, config = self.inputs, self.config
+            if inp.image is None or inp.depth is None:
+                raise ImEngineError("pose search: render-and-compare needs the image and its depth")
+            self._hr = HypothesisRenderer(inp.asset, self.camera, inp.image, self.mask, inp.depth, self.scene_depth,
+                                          max_side=config.rc_final_side, appearance_weight=config.rc_appearance_weight,
+                                          scene_rgb=inp.scene_rgb, composite_weight=config.rc_composite_weight,
+                                          depth_smoothing_px=config.rc_depth_smoothing_px)
+            self._resolution = (config.rc_final_side, None)  # the renderer's own
+        return self._hr
+
+    def at(self, side: int, pad: float | None = None) -> None:
+        """Renders and compares at ``side`` [px] in the window ``pad`` from now on (``HypothesisRenderer.set_resolution``)."""
+        if (side, pad) != self._resolution:
+            self.hr.set_resolution(side, pad=pad)
+            self._resolution = (side, pad)
+
+    def icp_refine(self, T: np.ndarray) -> np.ndarray:
+        """The pose registered to the goal cloud: its unoccluded points, point-to-point ICP at twice, then once the ICP distance."""
+        config = self.config
+        for dist in (2 * config.icp_distance, config.icp_distance):
+            vis = unoccluded_points(self.pts, T, self.camera, self.scene_depth)
+            if len(vis) < 10:
+                break
+            r = _reg.registration_icp(_o3d_cloud(vis), self.tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
+                                      _reg.ICPConvergenceCriteria(max_iteration=config.geo_icp_iters))
+            T = np.asarray(r.transformation).copy()
+        return T
+
+    def recentre(self, T: np.ndarray) -> np.ndarray:
+        """The pose moved so that its unoccluded points' mean lies on the goal cloud's centroid."""
+        vis = unoccluded_points(self.pts, T, self.camera, self.scene_depth)
+        if len(vis):
+            T = T.copy()
+            T[:3, 3] += self.centroid - transform_points(T, vis).mean(axis=0)
+        return T
+
+    def close(self) -> None:
+        if self._hr is not None:
+            self._hr.close()
+
+
 def geometric_hypotheses(
     cloud_w: np.ndarray,
     mask: np.ndarray,
@@ -786,48 +890,52 @@ def geometric_hypotheses(
         ``(start index, (score, T_wo, rmse, fitness, silhouette_iou))`` tuples, best first
         (indices past the grid are the ``initial`` poses).
     """
-    pts = asset.sample_surface(config.geo_points, seed=seed)
-    dense = asset.sample_surface(4 * config.geo_points, seed=seed + 1)
-    cam_pos = camera.T_wc[:3, 3]
-    R_wc = camera.T_wc[:3, :3]
-    centroid = cloud_w.mean(axis=0)
-    tgt = _o3d_cloud(cloud_w)
-    tree = cKDTree(cloud_w)  # built once: every start's model-to-goal distances query it
-    d_in = 0.5 * config.icp_distance
+    inputs = PoseSearchInputs(cloud_w, mask, camera, asset, config, scene_depth, seed)
+    with scene_map(inputs, config.processes) as pmap:
+        return _geometric_search(pmap, initial)
 
-    def run(T0: np.ndarray) -> tuple[float, np.ndarray, float, float, float]:
-        T = T0
-        for dist, iters in ((f * config.icp_distance, config.geo_icp_iters) for f in config.geo_icp_scales):
-            vis = unoccluded_points(pts, T, camera, scene_depth)
-            if len(vis) < 10:
-                return 0.0, T, np.inf, 0.0, 0.0
-            r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
-                                      _reg.ICPConvergenceCriteria(max_iteration=iters))
-            T = np.asarray(r.transformation).copy()
-        vis_w = transform_points(T, unoccluded_points(pts, T, camera, scene_depth))
-        if len(vis_w) < 10:
-            return 0.0, T, np.inf, 0.0, 0.0
-        d_model = tree.query(vis_w)[0]
-        d_goal = np.asarray(tgt.compute_point_cloud_distance(_o3d_cloud(vis_w)))
-        f_m, f_g = float((d_model < d_in).mean()), float((d_goal < d_in).mean())
-        rmse = float(np.sqrt(np.mean(np.minimum(d_model, 3 * d_in) ** 2)))
-        iou = silhouette_iou(dense, T, camera, mask, scene_depth)
-        score = f_m * f_g * np.exp(-rmse / d_in) * (1.0 + config.geo_silhouette_weight * iou)
-        return float(score), T, rmse, f_m, iou
 
-    starts = []
-    for R_co in hopf_grid(config.geo_n_sphere, config.geo_n_inplane):
-        R_wo = R_wc @ R_co
-        T = make_T(R_wo, np.zeros(3))
-        vis = unoccluded_points(pts, make_T(R_wo, centroid), camera, scene_depth)
-        if len(vis) < 10:
-            vis = visible_points(pts, make_T(R_wo, centroid), cam_pos)
-        T[:3, 3] = centroid - R_wo @ vis.mean(axis=0)
-        starts.append(T)
-    starts += list(initial or [])
-    coarse = [(i, run(T0)) for i, T0 in enumerate(starts)]
+def _geometric_search(pmap: SceneMap, initial: list[np.ndarray] | None) -> list:
+    """``geometric_hypotheses`` on an opened scene: the ICP starts mapped over its processes."""
+    starts = [("grid", R_co) for R_co in hopf_grid(pmap.state.config.geo_n_sphere, pmap.state.config.geo_n_inplane)]
+    starts += [("initial", T0) for T0 in initial or []]
+    coarse = list(enumerate(pmap.map(_geo_run, starts)))
     coarse.sort(key=lambda h: -h[1][0])
     return coarse
+
+
+def _geo_run(st: "PoseSearchState", start: tuple) -> tuple[float, np.ndarray, float, float, float]:
+    """One ICP start of the geometric search, registered and scored (``geometric_hypotheses``)."""
+    config, camera, scene_depth, pts = st.config, st.camera, st.scene_depth, st.pts
+    kind, X = start
+    if kind == "grid":
+        # The rotation's camera-facing points centred on the goal cloud.
+        R_wo = camera.T_wc[:3, :3] @ X
+        T = make_T(R_wo, np.zeros(3))
+        vis = unoccluded_points(pts, make_T(R_wo, st.centroid), camera, scene_depth)
+        if len(vis) < 10:
+            vis = visible_points(pts, make_T(R_wo, st.centroid), camera.T_wc[:3, 3])
+        T[:3, 3] = st.centroid - R_wo @ vis.mean(axis=0)
+    else:
+        T = X
+    for dist, iters in ((f * config.icp_distance, config.geo_icp_iters) for f in config.geo_icp_scales):
+        vis = unoccluded_points(pts, T, camera, scene_depth)
+        if len(vis) < 10:
+            return 0.0, T, np.inf, 0.0, 0.0
+        r = _reg.registration_icp(_o3d_cloud(vis), st.tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
+                                  _reg.ICPConvergenceCriteria(max_iteration=iters))
+        T = np.asarray(r.transformation).copy()
+    vis_w = transform_points(T, unoccluded_points(pts, T, camera, scene_depth))
+    if len(vis_w) < 10:
+        return 0.0, T, np.inf, 0.0, 0.0
+    d_in = 0.5 * config.icp_distance
+    d_model = st.tree.query(vis_w)[0]
+    d_goal = np.asarray(st.tgt.compute_point_cloud_distance(_o3d_cloud(vis_w)))
+    f_m, f_g = float((d_model < d_in).mean()), float((d_goal < d_in).mean())
+    rmse = float(np.sqrt(np.mean(np.minimum(d_model, 3 * d_in) ** 2)))
+    iou = silhouette_iou(st.dense, T, camera, st.mask, scene_depth)
+    score = f_m * f_g * np.exp(-rmse / d_in) * (1.0 + config.geo_silhouette_weight * iou)
+    return float(score), T, rmse, f_m, iou
 
 
 def _distinct(hyps: list, min_deg: float = 20.0, min_dist: float = 0.02) -> list:
@@ -920,112 +1028,121 @@ def render_compare_search(
         ``(render score, T_wo, silhouette IoU)`` best first: the refined finalists, then the
         other locally refined basins (the top hypotheses later stages may fall back on).
     """
-    from scipy.spatial.transform import Rotation
+    inputs = PoseSearchInputs(cloud_w, mask, camera, asset, config, scene_depth, seed, image, depth, scene_rgb)
+    with scene_map(inputs, config.processes) as pmap:
+        return _render_compare(pmap, hyps)
 
-    from .render_compare import HypothesisRenderer
 
-    c_o, axes_o = turn_axes(asset)
-    long_axis = principal_axes(asset)[1][:, -1]
-    angles = np.radians(np.arange(config.rc_step_deg, 360.0 - 1e-6, config.rc_step_deg))
-    turns = [make_T()] + [make_T(R, c_o[:, k] - R @ c_o[:, k])
-                          for k in range(axes_o.shape[1]) for a in angles
-                          for R in [Rotation.from_rotvec(a * axes_o[:, k]).as_matrix()]]
-    pts = asset.sample_surface(config.geo_points, seed=seed)
-    tgt = _o3d_cloud(cloud_w)
-    centroid = cloud_w.mean(axis=0)
-
-    def icp_refine(T: np.ndarray) -> np.ndarray:
-        for dist in (2 * config.icp_distance, config.icp_distance):
-            vis = unoccluded_points(pts, T, camera, scene_depth)
-            if len(vis) < 10:
-                break
-            r = _reg.registration_icp(_o3d_cloud(vis), tgt, dist, T, _reg.TransformationEstimationPointToPoint(),
-                                      _reg.ICPConvergenceCriteria(max_iteration=config.geo_icp_iters))
-            T = np.asarray(r.transformation).copy()
-        return T
-
-    def recentre(T: np.ndarray) -> np.ndarray:
-        # The turned object's unoccluded points on the goal cloud's centroid.
-        vis = unoccluded_points(pts, T, camera, scene_depth)
-        if len(vis):
-            T = T.copy()
-            T[:3, 3] += centroid - transform_points(T, vis).mean(axis=0)
-        return T
-
-    with HypothesisRenderer(asset, camera, image, mask, depth, scene_depth, max_side=config.rc_final_side,
-                            appearance_weight=config.rc_appearance_weight, scene_rgb=scene_rgb,
-                            composite_weight=config.rc_composite_weight,
-                            depth_smoothing_px=config.rc_depth_smoothing_px) as hr:
-        hr.set_resolution(config.rc_search_side)
-        cands = []
-        n_colour = max(int(np.ceil(config.rc_colour_fraction * len(turns))), 1)
-        for T in [h[1][1] for h in _distinct(hyps)[: config.rc_candidates]]:
-            # A turn about an axis through c: T · [R | c - R c], on the cloud, then on the mask.
-            turned = [hr.centred_silhouette(recentre(T @ D)) for D in turns]
-            # The silhouette (a depth render) ranks the turns; the best are scored in full (colour).
-            for i in np.argsort([-sil for _, sil in turned], kind="stable")[:n_colour]:
-                cands.append((hr.score(turned[i][0]).total, turned[i][0]))
-        cands.sort(key=lambda x: -x[0])
-        slid = []
-        for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]:
-            T = hr.centre_on_mask(icp_refine(h[1][1]))
-            # Slide along the long axis: a partly hidden, elongated target (a tube in its rack)
-            # fits the depth about as well shifted along itself; the silhouette ends decide.
-            axis_w = T[:3, :3] @ long_axis
-            best = (hr.score(T).total, T)
-            for off in np.linspace(-config.rc_slide, config.rc_slide, 13):
-                Ts = T.copy()
-                Ts[:3, 3] += off * axis_w
-                sc_s = hr.score(Ts).total
-                if sc_s > best[0]:
-                    best = (sc_s, Ts)
-            slid.append(best)
-        slid.sort(key=lambda x: -x[0])
-        if config.rc_local_pad is not None:
-            # The basins' poses now lie on the mask: the local search needs only the pixels round it.
-            hr.set_resolution(config.rc_search_side, pad=config.rc_local_pad)
-        # Only basins that come close to the best one are worth the local search; the
-        # others stay as they are, as fallback hypotheses.
-        local = []
-        for i, (sc0, T) in enumerate(slid):
-            if i < config.rc_refine and sc0 >= config.rc_keep_ratio * slid[0][0]:
-                T, _ = hr.refine_rotation(T, c_o, axes_o, steps_deg=(10.0, 5.0))
-                T, sc = hr.refine_translation(T, rounds=1)
-                sc0 = sc.total
-            local.append((sc0, T))
+def _render_compare(pmap: SceneMap, hyps: list) -> list[tuple[float, np.ndarray, float]]:
+    """``render_compare_search`` on an opened scene, each stage's independent poses mapped over its processes."""
+    st: PoseSearchState = pmap.state
+    config = st.config
+    # 1. Turns: a turn about an axis through c is T · [R | c - R c].
+    bases = [h[1][1] for h in _distinct(hyps)[: config.rc_candidates]]
+    turned = pmap.map(_rc_turn, [T @ D for T in bases for D in st.turns])
+    n_turns = len(st.turns)
+    n_colour = max(int(np.ceil(config.rc_colour_fraction * n_turns)), 1)
+    chosen = []
+    for b in range(len(bases)):
+        sils = [-sil for _, sil in turned[b * n_turns:(b + 1) * n_turns]]
+        # The silhouette (a depth render) ranks the turns; the best are scored in full (colour).
+        chosen += [turned[b * n_turns + i][0] for i in np.argsort(sils, kind="stable")[:n_colour]]
+    cands = list(zip(pmap.map(_rc_score, chosen), chosen))
+    cands.sort(key=lambda x: -x[0])
+    # 2. Each distinct basin on the goal cloud (ICP), centred on the mask and slid along its long axis.
+    slid = pmap.map(_rc_basin, [h[1][1] for h in _distinct([(0, (0, T)) for _, T in cands])[: config.rc_icp]])
+    slid.sort(key=lambda x: -x[0])
+    # Only basins that come close to the best one are worth the local search; the
+    # others stay as they are, as fallback hypotheses.
+    searched = [i for i, (sc0, _) in enumerate(slid) if i < config.rc_refine and sc0 >= config.rc_keep_ratio * slid[0][0]]
+    local = list(slid)
+    for i, r in zip(searched, pmap.map(_rc_local, [slid[i][1] for i in searched])):
+        local[i] = r
+    local.sort(key=lambda x: -x[0])
+    # Symmetric alternatives of the best: its half turns about the turn axes, each
+    # refined like the rest, so a flip is judged at its own optimum.
+    if local:
+        T0, limit = local[0][1], config.rc_flip_ratio * local[0][0]
+        flips = [(T0 @ make_T(R, c - R @ c), limit) for R, c in st.half_turns]
+        local += [r for r in pmap.map(_rc_flip, flips) if r is not None]
         local.sort(key=lambda x: -x[0])
-        # Symmetric alternatives of the best: its half turns about the turn axes, each
-        # refined like the rest, so a flip is judged at its own optimum.
-        if local:
-            T0 = local[0][1]
-            for k in range(axes_o.shape[1]):
-                R = Rotation.from_rotvec(np.pi * axes_o[:, k]).as_matrix()
-                T = T0 @ make_T(R, c_o[:, k] - R @ c_o[:, k])
-                if hr.score(T).total < config.rc_flip_ratio * local[0][0]:
-                    continue
-                T, _ = hr.refine_rotation(T, c_o, axes_o, steps_deg=(5.0,))
-                T, sc = hr.refine_translation(T, rounds=1)
-                local.append((sc.total, T))
-            local.sort(key=lambda x: -x[0])
-        local = [(h[1][0], h[1][1]) for h in _distinct([(0, h) for h in local])]
-        hr.set_resolution(config.rc_final_side, pad=config.rc_final_pad)
-        out = []
-        keep = max(config.rc_keep_ratio, config.rc_final_ratio)
-        finalists = [T for i, (sc0, T) in enumerate(local) if i < config.rc_final and sc0 >= keep * local[0][0]]
-        scales = np.linspace(*config.rc_scale_range, max(config.rc_scale_steps, 1))
-        for T in finalists:
-            T, _ = hr.refine_translation(T)
-            T, sc = hr.refine_rotation(T, c_o, axes_o, steps_deg=config.rc_final_steps_deg)
-            # The edit may draw the target slightly larger or smaller than its mesh: the
-            # silhouette fits the size over the distance, the depth decides the distance.
-            T, _, _ = hr.fit_scale(T, scales)
-            out.append((sc.total, T, sc.silhouette))
-        out.sort(key=lambda x: -x[0])
-        # The other basins follow, scored at the final resolution as well.
-        for _, T in local[len(finalists):]:
-            sc = hr.score(T)
-            out.append((min(sc.total, out[-1][0] - 1e-6) if out else sc.total, T, sc.silhouette))
+    local = [(h[1][0], h[1][1]) for h in _distinct([(0, h) for h in local])]
+    # 3. Final: the finalists refined at the final resolution; the other basins follow, scored there.
+    keep = max(config.rc_keep_ratio, config.rc_final_ratio)
+    finalists = [T for i, (sc0, T) in enumerate(local) if i < config.rc_final and sc0 >= keep * local[0][0]]
+    out = pmap.map(_rc_final, finalists)
+    out.sort(key=lambda x: -x[0])
+    for (_, T), (total, sil) in zip(local[len(finalists):], pmap.map(_rc_final_score, [T for _, T in local[len(finalists):]])):
+        out.append((min(total, out[-1][0] - 1e-6) if out else total, T, sil))
     return out
+
+
+# The render-and-compare search's steps: each takes the process's opened scene and one pose.
+
+def _rc_turn(st: "PoseSearchState", T: np.ndarray) -> tuple[np.ndarray, float]:
+    """A turned candidate re-centred on the goal cloud, then across the view on the mask, and its silhouette cue."""
+    st.at(st.config.rc_search_side)
+    return st.hr.centred_silhouette(st.recentre(T))
+
+
+def _rc_score(st: "PoseSearchState", T: np.ndarray) -> float:
+    st.at(st.config.rc_search_side)
+    return st.hr.score(T).total
+
+
+def _rc_basin(st: "PoseSearchState", T: np.ndarray) -> tuple[float, np.ndarray]:
+    """ICP on the goal cloud, centring on the mask, then the best slide along the long axis."""
+    st.at(st.config.rc_search_side)
+    hr, config = st.hr, st.config
+    T = hr.centre_on_mask(st.icp_refine(T))
+    # Slide along the long axis: a partly hidden, elongated target (a tube in its rack)
+    # fits the depth about as well shifted along itself; the silhouette ends decide.
+    axis_w = T[:3, :3] @ st.long_axis
+    best = (hr.score(T).total, T)
+    for off in np.linspace(-config.rc_slide, config.rc_slide, 13):
+        Ts = T.copy()
+        Ts[:3, 3] += off * axis_w
+        sc_s = hr.score(Ts).total
+        if sc_s > best[0]:
+            best = (sc_s, Ts)
+    return best
+
+
+def _rc_local(st: "PoseSearchState", T: np.ndarray, steps_deg: tuple[float, ...] = (10.0, 5.0)) -> tuple[float, np.ndarray]:
+    """The coarse local search of a basin in rotation, then translation."""
+    # The basins' poses now lie on the mask: the local search needs only the pixels round it.
+    st.at(st.config.rc_search_side, st.config.rc_local_pad)
+    T, _ = st.hr.refine_rotation(T, st.c_o, st.axes_o, steps_deg=steps_deg)
+    T, sc = st.hr.refine_translation(T, rounds=1)
+    return sc.total, T
+
+
+def _rc_flip(st: "PoseSearchState", item: tuple[np.ndarray, float]) -> tuple[float, np.ndarray] | None:
+    """A half turn of the best basin, searched locally when it scores at least the limit (``None``: it does not)."""
+    T, limit = item
+    st.at(st.config.rc_search_side, st.config.rc_local_pad)
+    if st.hr.score(T).total < limit:
+        return None
+    return _rc_local(st, T, steps_deg=(5.0,))
+
+
+def _rc_final(st: "PoseSearchState", T: np.ndarray) -> tuple[float, np.ndarray, float]:
+    """A finalist refined at the final resolution in translation and rotation, then fitted in size."""
+    st.at(st.config.rc_final_side, st.config.rc_final_pad)
+    config, hr = st.config, st.hr
+    T, _ = hr.refine_translation(T)
+    T, sc = hr.refine_rotation(T, st.c_o, st.axes_o, steps_deg=config.rc_final_steps_deg)
+    # The edit may draw the target slightly larger or smaller than its mesh: the
+    # silhouette fits the size over the distance, the depth decides the distance.
+    scales = np.linspace(*config.rc_scale_range, max(config.rc_scale_steps, 1))
+    T, _, _ = hr.fit_scale(T, scales)
+    return sc.total, T, sc.silhouette
+
+
+def _rc_final_score(st: "PoseSearchState", T: np.ndarray) -> tuple[float, float]:
+    st.at(st.config.rc_final_side, st.config.rc_final_pad)
+    sc = st.hr.score(T)
+    return sc.total, sc.silhouette
 
 
 def _textured(asset: Asset) -> bool:
@@ -1036,18 +1153,23 @@ def _textured(asset: Asset) -> bool:
 def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, initial, tim, t0,
                       image=None, depth=None, scene_rgb=None) -> PoseResult:
     t = time.perf_counter()
-    hyps = geometric_hypotheses(cloud, mask, camera, asset, config, scene_depth, seed, initial)
-    n_grid = config.geo_n_sphere * config.geo_n_inplane
-    out = [PoseHypothesis(T, sc, rmse, fit, "geometric" if i_start < n_grid else "sift", i_start, 0, float("nan"))
-           for i_start, (sc, T, rmse, fit, iou) in hyps]
-    out.sort(key=lambda h: -h.score)
-    tim["geometric"] = time.perf_counter() - t
-    if image is not None and depth is not None and config.rc_candidates > 0:
+    rc = image is not None and depth is not None and config.rc_candidates > 0
+    inputs = PoseSearchInputs(cloud, mask, camera, asset, config, scene_depth, seed,
+                              *((image, depth, scene_rgb) if rc else (None, None, None)))
+    with scene_map(inputs, config.processes) as pmap:
+        tim["search_setup"] = time.perf_counter() - t
         t = time.perf_counter()
-        rc = render_compare_search(hyps, image, mask, depth, cloud, camera, asset, config, scene_depth, seed, scene_rgb)
-        # Render scores rank first; the geometric ones follow as fallbacks.
-        out = [PoseHypothesis(T, 10.0 + sc, float("nan"), iou, "render_compare", -1, 0, float("nan"))
-               for sc, T, iou in rc] + out
-        tim["render_compare"] = time.perf_counter() - t
+        hyps = _geometric_search(pmap, initial)
+        n_grid = config.geo_n_sphere * config.geo_n_inplane
+        out = [PoseHypothesis(T, sc, rmse, fit, "geometric" if i_start < n_grid else "sift", i_start, 0, float("nan"))
+               for i_start, (sc, T, rmse, fit, iou) in hyps]
+        out.sort(key=lambda h: -h.score)
+        tim["geometric"] = time.perf_counter() - t
+        if rc:
+            t = time.perf_counter()
+            # Render scores rank first; the geometric ones follow as fallbacks.
+            out = [PoseHypothesis(T, 10.0 + sc, float("nan"), iou, "render_compare", -1, 0, float("nan"))
+                   for sc, T, iou in _render_compare(pmap, hyps)] + out
+            tim["render_compare"] = time.perf_counter() - t
     tim["total"] = time.perf_counter() - t0
     return PoseResult(out[: config.top_k], out[0].provider, tim, len(cloud), cloud)
