@@ -215,52 +215,69 @@ class PoseHypothesis:
 # ----------------------------------------------------------------------------- templates
 
 
-def render_templates(asset: Asset, focal: float, distance: float, rotations: np.ndarray,
-                     R_wc: np.ndarray | None = None, margin: float = 1.15) -> list[Template]:
-    """Renders the target alone under each rotation ``R_co`` at ``distance`` on the optical axis.
+class TemplateRenderer:
+    """Renders the target alone under object-to-camera rotations ``R_co`` at ``distance`` on the optical axis.
 
     Args:
         asset: the target asset.
         focal: focal length [px] of the goal image (templates share its scale).
         distance: z of the object origin in the template camera [m].
-        rotations: ``(M, 3, 3)`` object-to-camera rotations.
         R_wc: camera orientation in the world (lighting as in the goal view); it must look
             downwards. Default: the paper's 45° pitch view along -x.
         margin: image side over the projected bounding-sphere diameter.
     """
-    centre = asset.mesh.bounding_sphere.primitive.center
-    radius = float(asset.mesh.bounding_sphere.primitive.radius)
-    S = int(np.clip(np.ceil(margin * 2 * radius * focal / max(distance - radius, 1e-3)), 32, 1024))
-    K = np.array([[focal, 0, S / 2], [0, focal, S / 2], [0, 0, 1.0]])
-    if R_wc is None:
-        from ..sim.view import view_axes
 
-        R_wc = np.stack(view_axes(180.0, 45.0), axis=1)
-    # The layout type always holds a table (top at z = 0). The template camera sits
-    # 3 m below it, looking downwards as the goal view does, so the table is behind it
-    # and out of view (far-away tables would stretch MuJoCo's extent-relative clip planes).
-    T_wc = make_T(R_wc, [0.0, 0.0, -3.0])
-    if R_wc[2, 2] > -0.2:
-        raise ImEngineError("templates: the goal view must look downwards (R_wc forward z < -0.2)")
-    cam = Camera(K=K, T_cw=inv_T(T_wc), width=S, height=S)
-    layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))])
-    spec = build_spec(layout, offscreen=(S, S), table_texture=False)  # the table is never in view
-    spec.visual.quality.shadowsize = 512  # small images need no 4k shadow map
-    sim = compile_scene(layout, spec)
-    import mujoco
+    def __init__(self, asset: Asset, focal: float, distance: float, R_wc: np.ndarray | None = None,
+                 margin: float = 1.15):
+        self.centre = asset.mesh.bounding_sphere.primitive.center
+        radius = float(asset.mesh.bounding_sphere.primitive.radius)
+        S = int(np.clip(np.ceil(margin * 2 * radius * focal / max(distance - radius, 1e-3)), 32, 1024))
+        self.K = np.array([[focal, 0, S / 2], [0, focal, S / 2], [0, 0, 1.0]])
+        self.distance = distance
+        if R_wc is None:
+            from ..sim.view import view_axes
 
-    out = []
-    with SceneRenderer(sim) as r:
-        for R_co in rotations:
-            # Object origin placed so the bounding-sphere centre sits on the optical axis.
-            t_co = np.array([0.0, 0.0, distance]) - R_co @ centre
-            T_co = make_T(R_co, t_co)
-            sim.set_object_pose("target", T_wc @ T_co)
-            mujoco.mj_forward(sim.model, sim.data)
-            v = r.render(cam)
-            m = v.seg == sim.object_ids["target"]
-            out.append(Template(R_co, T_co, v.rgb, np.where(m, v.depth, 0.0).astype(np.float32), m, K))
-    return out
+            R_wc = np.stack(view_axes(180.0, 45.0), axis=1)
+        # The layout type always holds a table (top at z = 0). The template camera sits
+        # 3 m below it, looking downwards as the goal view does, so the table is behind it
+        # and out of view (far-away tables would stretch MuJoCo's extent-relative clip planes).
+        self.T_wc = make_T(R_wc, [0.0, 0.0, -3.0])
+        if R_wc[2, 2] > -0.2:
+            raise ImEngineError("templates: the goal view must look downwards (R_wc forward z < -0.2)")
+        self.camera = Camera(K=self.K, T_cw=inv_T(self.T_wc), width=S, height=S)
+        layout = SceneLayout(objects=[SceneObject("target", asset, np.eye(4))])
+        spec = build_spec(layout, offscreen=(S, S), table_texture=False)  # the table is never in view
+        spec.visual.quality.shadowsize = 512  # small images need no 4k shadow map
+        self.sim = compile_scene(layout, spec)
+        self.renderer = SceneRenderer(self.sim)
+
+    def render(self, R_co: np.ndarray) -> Template:
+        import mujoco
+
+        # Object origin placed so the bounding-sphere centre sits on the optical axis.
+        t_co = np.array([0.0, 0.0, self.distance]) - R_co @ self.centre
+        T_co = make_T(R_co, t_co)
+        self.sim.set_object_pose("target", self.T_wc @ T_co)
+        mujoco.mj_forward(self.sim.model, self.sim.data)
+        v = self.renderer.render(self.camera)
+        m = v.seg == self.sim.object_ids["target"]
+        return Template(R_co, T_co, v.rgb, np.where(m, v.depth, 0.0).astype(np.float32), m, self.K)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> "TemplateRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def render_templates(asset: Asset, focal: float, distance: float, rotations: np.ndarray,
+                     R_wc: np.ndarray | None = None, margin: float = 1.15) -> list[Template]:
+    """The target under each rotation ``R_co`` of ``rotations`` ``(M, 3, 3)`` (``TemplateRenderer``)."""
+    with TemplateRenderer(asset, focal, distance, R_wc, margin) as r:
+        return [r.render(R_co) for R_co in rotations]
 
 
 # ----------------------------------------------------------------------------- correspondences
@@ -579,6 +596,15 @@ def estimate_pose(
     if mask.sum() < 30:
         raise ImEngineError(f"pose: target mask has only {int(mask.sum())} pixels")
     cloud = goal_cloud(depth, mask, camera, config.dbscan_eps, config.dbscan_min_points, config.edge_threshold)
+    tim["goal_cloud"] = time.perf_counter() - t0
+    inputs = PoseSearchInputs(cloud, mask, camera, asset, config, scene_depth, seed, image, depth, scene_rgb)
+    with scene_map(inputs, config.processes) as pmap:
+        return _estimate_pose(pmap, rng, tim, t0)
+
+
+def _goal_view(inputs: "PoseSearchInputs") -> tuple[GoalView, np.ndarray]:
+    """The goal crop a provider matches against, and its pixels off depth edges (``_edge_free``)."""
+    image, mask, depth, camera, config = inputs.image, inputs.mask, inputs.depth, inputs.camera, inputs.config
     ys, xs = np.nonzero(mask)
     pad = 4
     y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
@@ -587,78 +613,81 @@ def estimate_pose(
     Kc[0, 2] -= x0
     Kc[1, 2] -= y0
     gv = GoalView(np.ascontiguousarray(image[y0:y1, x0:x1]), depth[y0:y1, x0:x1], mask[y0:y1, x0:x1], Kc,
-                  camera.T_wc, cloud)
-    ok_goal = _edge_free(gv.depth, gv.mask, config.edge_threshold)
-    tim["goal_cloud"] = time.perf_counter() - t0
+                  camera.T_wc, inputs.cloud_w)
+    return gv, _edge_free(gv.depth, gv.mask, config.edge_threshold)
 
+
+def _lifted_pairs(prov, tpl: Template, gv: GoalView, ok_goal: np.ndarray, config: PoseConfig,
+                  camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """``(A (N, 3) object frame, B (N, 3) world)``: the provider's matches of ``tpl`` lifted through both depths."""
+    uv_t, uv_g = prov.match(tpl, gv)
+    ok_t = _edge_free(tpl.depth, tpl.mask, config.edge_threshold)
+    a_c, va = _lift(uv_t, tpl.depth, ok_t, tpl.K)
+    b_c, vb = _lift(uv_g, gv.depth, ok_goal, gv.K)
+    v = va & vb
+    return transform_points(inv_T(tpl.T_co), a_c[v]), transform_points(camera.T_wc, b_c[v])
+
+
+def _sift_template(st: "PoseSearchState", m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Template ``m`` of the Hopf grid rendered, SIFT-matched to the goal crop and lifted (``_lifted_pairs``)."""
+    return _lifted_pairs(st.sift, st.template(m), st.goal_view, st.ok_goal, st.config, st.camera)
+
+
+def _estimate_pose(pmap: SceneMap, rng: np.random.Generator, tim: dict, t0: float) -> PoseResult:
+    st: PoseSearchState = pmap.state
+    inp, config, camera, asset, cloud = st.inputs, st.config, st.camera, st.inputs.asset, st.inputs.cloud_w
     if config.provider == "geometric" or (config.provider == "auto" and not _textured(asset)):
         # A plain-coloured target gives image features nothing to hold on to: ``auto`` leaves
         # out the templates and their matching (0.6 s a scene; on the goal benchmark's plates,
         # hanger and tubes its SIFT starts never changed a result).
-        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, [], tim, t0, image, depth,
-                                 scene_rgb)
+        return _geometric_result(pmap, [], tim, t0)
     t = time.perf_counter()
-    radius = float(asset.mesh.bounding_sphere.primitive.radius)
-    c_c = transform_points(camera.T_cw, cloud)
-    distance = float(np.median(c_c[:, 2])) + 0.5 * radius
     rotations = hopf_grid(config.n_sphere, config.n_inplane)
-
-    def render(idx: np.ndarray) -> dict[int, Template]:
-        tpls = render_templates(asset, float(camera.K[0, 0]), distance, rotations[idx], R_wc=camera.T_wc[:3, :3],
-                                margin=config.template_margin)
-        return dict(zip(idx.tolist(), tpls))
-
-    # ``auto`` matches a spread quarter of the grid first and renders the rest only when one of
-    # those templates finds ``min_matches``: a textured target seen from where its texture barely
-    # shows (most of the goal benchmark's scenes) costs a quarter of the templates.
     every = np.arange(len(rotations))
-    first = every[::4] if config.provider == "auto" else every
-    templates = render(first)
-    tim["templates"] = time.perf_counter() - t
-
-    t = time.perf_counter()
     provider_name = config.provider
     found: dict[int, tuple] = {}
-    if provider_name in ("auto", "sift", "dinov3"):
-        prov = SiftProvider(config.ratio) if provider_name != "dinov3" else DinoProvider(config.dino_path or "")
-        prov.prepare(gv)
-        n_goal = max(prov.n_goal, 1)
+    templates: list[Template] = []
+    if provider_name in ("auto", "sift"):
+        # Rendered and matched template by template on the search's processes. ``auto`` matches a
+        # spread quarter of the grid first and renders the rest only when one of those templates
+        # finds ``min_matches``: a textured target seen from where its texture barely shows (most
+        # of the goal benchmark's scenes) costs a quarter of the templates.
+        first = every[::4] if provider_name == "auto" else every
+        n_goal = max(st.sift.n_goal, 1)
 
-        def match(idx) -> None:
-            for m in idx:
-                tpl = templates[m]
-                uv_t, uv_g = prov.match(tpl, gv)
-                ok_t = _edge_free(tpl.depth, tpl.mask, config.edge_threshold)
-                a_c, va = _lift(uv_t, tpl.depth, ok_t, tpl.K)
-                b_c, vb = _lift(uv_g, gv.depth, ok_goal, gv.K)
-                v = va & vb
-                A = transform_points(inv_T(tpl.T_co), a_c[v])
-                B = transform_points(camera.T_wc, b_c[v])
+        def match(idx: np.ndarray) -> None:
+            for m, (A, B) in zip(idx.tolist(), pmap.map(_sift_template, idx.tolist())):
                 found[m] = (m, A, B, n_goal)
 
-        match(first.tolist())
+        match(first)
         if len(first) < len(every) and max((len(c[1]) for c in found.values()), default=0) >= config.min_matches:
-            rest = np.setdiff1d(every, first)
-            t_r = time.perf_counter()
-            templates.update(render(rest))
-            dt = time.perf_counter() - t_r
-            tim["templates"] += dt
-            t += dt  # matching's time leaves the rendering out
-            match(rest.tolist())
-        best_n = max((len(c[1]) for c in found.values()), default=0)
+            match(np.setdiff1d(every, first))
+        tim["templates"] = time.perf_counter() - t  # rendering and matching, interleaved
+        t = time.perf_counter()
         if provider_name == "auto":
             provider_name = "sift"
-            if best_n < config.min_matches:
+            if max((len(c[1]) for c in found.values()), default=0) < config.min_matches:
                 found = {}
-    cands = [found[m] for m in sorted(found)]  # template order: RANSAC draws its samples in it
-    templates = [templates[m] for m in sorted(templates)]
-    if provider_name == "fpfh":
-        n_goal = max(len(_o3d_cloud(cloud).voxel_down_sample(config.voxel).points), 1)
-        for m, tpl in enumerate(templates):
-            A, B = fpfh_pairs(tpl, gv, config.voxel, seed + m)
-            cands.append((m, A, B, n_goal))
-    if provider_name not in ("sift", "fpfh", "dinov3", "geometric"):
+    elif provider_name in ("dinov3", "fpfh"):
+        templates = render_templates(asset, float(camera.K[0, 0]), st.template_distance, rotations,
+                                     R_wc=camera.T_wc[:3, :3], margin=config.template_margin)
+        tim["templates"] = time.perf_counter() - t
+        t = time.perf_counter()
+        gv, ok_goal = st.goal_view, st.ok_goal
+        if provider_name == "dinov3":
+            prov = DinoProvider(config.dino_path or "")
+            prov.prepare(gv)
+            n_goal = max(prov.n_goal, 1)
+            for m, tpl in enumerate(templates):
+                found[m] = (m, *_lifted_pairs(prov, tpl, gv, ok_goal, config, camera), n_goal)
+        else:
+            n_goal = max(len(_o3d_cloud(cloud).voxel_down_sample(config.voxel).points), 1)
+            for m, tpl in enumerate(templates):
+                A, B = fpfh_pairs(tpl, gv, config.voxel, inp.seed + m)
+                found[m] = (m, A, B, n_goal)
+    else:
         raise ImEngineError(f"pose: unknown correspondence provider '{config.provider}'")
+    cands = [found[m] for m in sorted(found)]  # template order: RANSAC draws its samples in it
 
     if config.provider == "auto":
         # Feature poses become extra starts of the geometric search; one score ranks all.
@@ -671,8 +700,7 @@ def estimate_pose(
                 inits.append((int(inl.sum()), fit.T))
         inits.sort(key=lambda x: -x[0])
         tim["matching"] = time.perf_counter() - t
-        return _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed,
-                                 [T for _, T in inits[: config.top_k]], tim, t0, image, depth, scene_rgb)
+        return _geometric_result(pmap, [T for _, T in inits[: config.top_k]], tim, t0)
     scored = []
     for m, A, B, n_goal in cands:
         fit, inl = ransac_kabsch(A, B, config.inlier_threshold, config.ransac_iters, rng)
@@ -687,7 +715,7 @@ def estimate_pose(
     scored.sort(key=lambda s: -s[0])
 
     t = time.perf_counter()
-    mesh_pts = asset.sample_surface(config.n_mesh_points, seed=seed)
+    mesh_pts = asset.sample_surface(config.n_mesh_points, seed=inp.seed)
     cam_pos = camera.T_wc[:3, 3]
     hyps = []
     for score, m, fit, A_in, n_in in scored[: config.top_k]:
@@ -806,6 +834,44 @@ class PoseSearchState:
                                for k in range(self.axes_o.shape[1])]
         self._hr = None
         self._resolution = None
+        self._templates = None
+        self._goal_view = None
+        self._sift = None
+
+    @property
+    def template_distance(self) -> float:
+        """z [m] of the templates' object origin: the goal cloud's median depth plus half the target's radius."""
+        radius = float(self.inputs.asset.mesh.bounding_sphere.primitive.radius)
+        c_c = transform_points(self.camera.T_cw, self.inputs.cloud_w)
+        return float(np.median(c_c[:, 2])) + 0.5 * radius
+
+    def template(self, m: int) -> Template:
+        """Template ``m`` of the Hopf grid (``n_sphere`` x ``n_inplane``), lit as the goal view."""
+        config = self.config
+        if self._templates is None:
+            self._rotations = hopf_grid(config.n_sphere, config.n_inplane)
+            self._templates = TemplateRenderer(self.inputs.asset, float(self.camera.K[0, 0]), self.template_distance,
+                                               R_wc=self.camera.T_wc[:3, :3], margin=config.template_margin)
+        return self._templates.render(self._rotations[m])
+
+    @property
+    def goal_view(self) -> GoalView:
+        if self._goal_view is None:
+            self._goal_view = _goal_view(self.inputs)
+        return self._goal_view[0]
+
+    @property
+    def ok_goal(self) -> np.ndarray:
+        self.goal_view
+        return self._goal_view[1]
+
+    @property
+    def sift(self) -> SiftProvider:
+        """SIFT prepared on the goal crop."""
+        if self._sift is None:
+            self._sift = SiftProvider(self.config.ratio)
+            self._sift.prepare(self.goal_view)
+        return self._sift
 
     @property
     def hr(self):
@@ -853,6 +919,8 @@ class PoseSearchState:
     def close(self) -> None:
         if self._hr is not None:
             self._hr.close()
+        if self._templates is not None:
+            self._templates.close()
 
 
 def geometric_hypotheses(
@@ -1150,26 +1218,22 @@ def _textured(asset: Asset) -> bool:
     return any(part.texture is not None for part in asset.visual)
 
 
-def _geometric_result(cloud, mask, camera, asset, config, scene_depth, seed, initial, tim, t0,
-                      image=None, depth=None, scene_rgb=None) -> PoseResult:
+def _geometric_result(pmap: SceneMap, initial: list[np.ndarray], tim: dict, t0: float) -> PoseResult:
+    """The geometric search from the Hopf grid and ``initial``, then render-and-compare (given an image)."""
+    st: PoseSearchState = pmap.state
+    inp, config = st.inputs, st.config
     t = time.perf_counter()
-    rc = image is not None and depth is not None and config.rc_candidates > 0
-    inputs = PoseSearchInputs(cloud, mask, camera, asset, config, scene_depth, seed,
-                              *((image, depth, scene_rgb) if rc else (None, None, None)))
-    with scene_map(inputs, config.processes) as pmap:
-        tim["search_setup"] = time.perf_counter() - t
+    hyps = _geometric_search(pmap, initial)
+    n_grid = config.geo_n_sphere * config.geo_n_inplane
+    out = [PoseHypothesis(T, sc, rmse, fit, "geometric" if i_start < n_grid else "sift", i_start, 0, float("nan"))
+           for i_start, (sc, T, rmse, fit, iou) in hyps]
+    out.sort(key=lambda h: -h.score)
+    tim["geometric"] = time.perf_counter() - t
+    if inp.image is not None and inp.depth is not None and config.rc_candidates > 0:
         t = time.perf_counter()
-        hyps = _geometric_search(pmap, initial)
-        n_grid = config.geo_n_sphere * config.geo_n_inplane
-        out = [PoseHypothesis(T, sc, rmse, fit, "geometric" if i_start < n_grid else "sift", i_start, 0, float("nan"))
-               for i_start, (sc, T, rmse, fit, iou) in hyps]
-        out.sort(key=lambda h: -h.score)
-        tim["geometric"] = time.perf_counter() - t
-        if rc:
-            t = time.perf_counter()
-            # Render scores rank first; the geometric ones follow as fallbacks.
-            out = [PoseHypothesis(T, 10.0 + sc, float("nan"), iou, "render_compare", -1, 0, float("nan"))
-                   for sc, T, iou in _render_compare(pmap, hyps)] + out
-            tim["render_compare"] = time.perf_counter() - t
+        # Render scores rank first; the geometric ones follow as fallbacks.
+        out = [PoseHypothesis(T, 10.0 + sc, float("nan"), iou, "render_compare", -1, 0, float("nan"))
+               for sc, T, iou in _render_compare(pmap, hyps)] + out
+        tim["render_compare"] = time.perf_counter() - t
     tim["total"] = time.perf_counter() - t0
-    return PoseResult(out[: config.top_k], out[0].provider, tim, len(cloud), cloud)
+    return PoseResult(out[: config.top_k], out[0].provider, tim, len(inp.cloud_w), inp.cloud_w)
