@@ -1138,7 +1138,17 @@ def _render_compare(pmap: SceneMap, hyps: list) -> list[tuple[float, np.ndarray,
     # 3. Final: the finalists refined at the final resolution; the other basins follow, scored there.
     keep = max(config.rc_keep_ratio, config.rc_final_ratio)
     finalists = [T for i, (sc0, T) in enumerate(local) if i < config.rc_final and sc0 >= keep * local[0][0]]
-    out = pmap.map(_rc_final, finalists)
+    # Finalists take the processes one each; those left over (3 on 2 processes) are refined here,
+    # each sweep's poses scored on all of them (``HypothesisRenderer.score_many``).
+    n_each = len(finalists) - len(finalists) % pmap.processes
+    out = pmap.map(_rc_final, finalists[:n_each])
+    if n_each < len(finalists):
+        st.at(config.rc_final_side, config.rc_final_pad)
+        st.hr.score_many = lambda poses: pmap.map(_rc_final_render_score, poses)
+        try:
+            out += [_rc_final(st, T) for T in finalists[n_each:]]
+        finally:
+            st.hr.score_many = None
     out.sort(key=lambda x: -x[0])
     for (_, T), (total, sil) in zip(local[len(finalists):], pmap.map(_rc_final_score, [T for _, T in local[len(finalists):]])):
         out.append((min(total, out[-1][0] - 1e-6) if out else total, T, sil))
@@ -1205,6 +1215,12 @@ def _rc_final(st: "PoseSearchState", T: np.ndarray) -> tuple[float, np.ndarray, 
     scales = np.linspace(*config.rc_scale_range, max(config.rc_scale_steps, 1))
     T, _, _ = hr.fit_scale(T, scales)
     return sc.total, T, sc.silhouette
+
+
+def _rc_final_render_score(st: "PoseSearchState", T: np.ndarray):
+    """``RenderScore`` of a pose at the final resolution."""
+    st.at(st.config.rc_final_side, st.config.rc_final_pad)
+    return st.hr.score(T)
 
 
 def _rc_final_score(st: "PoseSearchState", T: np.ndarray) -> tuple[float, float]:

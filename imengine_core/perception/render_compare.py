@@ -138,7 +138,9 @@ class HypothesisRenderer:
         # repeats the previous sweep's moves, a ray scan's zero offset is its start). Keys are
         # the exact pose bytes, so a hit returns what rendering that pose again would.
         self._views: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
-        self._scores: dict[tuple, RenderScore] = {}
+        self._scores_by_key: dict[tuple, RenderScore] = {}
+        # Scores poses at once (``_sweep``; e.g. in several processes); ``None``: one by one with ``score``.
+        self.score_many = None
         self.renders = 0  # colour renders
         self.geometry_renders = 0  # depth and segmentation only
         self.set_resolution(max_side)
@@ -355,9 +357,9 @@ class HypothesisRenderer:
     def score(self, T_wo: np.ndarray) -> RenderScore:
         """Silhouette, depth, appearance (and composite) agreement of the pose ``T_wo``."""
         key = self._score_key(T_wo)
-        hit = self._scores.get(key)
+        hit = self._scores_by_key.get(key)
         if hit is None:
-            hit = self._scores[key] = self._score(T_wo)
+            hit = self._scores_by_key[key] = self._score(T_wo)
         return hit
 
     def _score(self, T_wo: np.ndarray) -> RenderScore:
@@ -537,27 +539,28 @@ class HypothesisRenderer:
             ray /= dist
             span = ray_range / (3.0 ** k)
             T_ray, s_ray = T_best, s_best
+            scan = []
             for s in np.linspace(-span, span, ray_steps):
                 T = T_best.copy()
                 T[:3, 3] = T_best[:3, 3] + s * ray
-                sc = self.score(T)
+                scan.append(T)
+            for T, sc in zip(scan, self._scores(scan)):
                 if sc.total > s_ray.total + 1e-6:
                     T_ray, s_ray = T, sc
             T_best, s_best = T_ray, s_ray
             px = dist / (f / self.scale)  # metres per full-resolution pixel at the object
             for step in (2.0 * px / (2 ** k), 1.0 * px / (2 ** k)):
+                def shifted(T: np.ndarray, move: tuple[int, float], step=step) -> np.ndarray:
+                    axis, sign = move
+                    T = T.copy()
+                    T[:3, 3] += sign * step * R_wc[:, axis]
+                    return T
+
+                moves = [(axis, sign) for axis in (0, 1) for sign in (-1.0, 1.0)]
                 improved, sweeps, back = True, 0, None
                 while improved and sweeps < max_sweeps:
-                    improved, sweeps = False, sweeps + 1
-                    for axis in (0, 1):
-                        for sign in (-1.0, 1.0):
-                            if back == (axis, sign):
-                                continue  # undoes the move just taken: the pose it left, which scored lower
-                            T = T_best.copy()
-                            T[:3, 3] = T_best[:3, 3] + sign * step * R_wc[:, axis]
-                            sc = self.score(T)
-                            if sc.total > s_best.total + 1e-6:
-                                T_best, s_best, improved, back = T, sc, True, (axis, -sign)
+                    sweeps += 1
+                    T_best, s_best, improved, back = self._sweep(T_best, s_best, moves, back, shifted)
         return T_best, s_best
 
 
@@ -578,22 +581,64 @@ class HypothesisRenderer:
         T_best = np.asarray(T_wo, float).copy()
         s_best = self.score(T_best)
         for step in steps_deg:
+            def turned(T: np.ndarray, move: tuple[int, float], step=step) -> np.ndarray:
+                k, sign = move
+                R = Rotation.from_rotvec(np.radians(sign * step) * axes_o[:, k]).as_matrix()
+                D = np.eye(4)
+                D[:3, :3] = R
+                D[:3, 3] = centre_o[:, k] - R @ centre_o[:, k]
+                return T @ D
+
+            moves = [(k, sign) for k in range(axes_o.shape[1]) for sign in (-1.0, 1.0)]
             improved, sweeps, back = True, 0, None
             while improved and sweeps < max_sweeps:
-                improved, sweeps = False, sweeps + 1
-                for k in range(axes_o.shape[1]):
-                    for sign in (-1.0, 1.0):
-                        if back == (k, sign):
-                            continue  # undoes the turn just taken: the pose it left, which scored lower
-                        R = Rotation.from_rotvec(np.radians(sign * step) * axes_o[:, k]).as_matrix()
-                        D = np.eye(4)
-                        D[:3, :3] = R
-                        D[:3, 3] = centre_o[:, k] - R @ centre_o[:, k]
-                        T = T_best @ D
-                        sc = self.score(T)
-                        if sc.total > s_best.total + 1e-6:
-                            T_best, s_best, improved, back = T, sc, True, (k, -sign)
+                sweeps += 1
+                T_best, s_best, improved, back = self._sweep(T_best, s_best, moves, back, turned)
         return T_best, s_best
+
+    def _scores(self, poses: list[np.ndarray]) -> list[RenderScore]:
+        """``score`` of each pose: here one by one, or by ``score_many`` (the poses at once, in other
+        processes too); the latter's scores are kept as this renderer's own (they are the same)."""
+        if self.score_many is None:
+            return [self.score(T) for T in poses]
+        out = self.score_many(poses)
+        for T, sc in zip(poses, out):
+            self._scores_by_key.setdefault(self._score_key(T), sc)
+        return out
+
+    def _sweep(self, T_best: np.ndarray, s_best: RenderScore, moves: list[tuple[int, float]],
+               back: tuple[int, float] | None, apply) -> tuple[np.ndarray, RenderScore, bool, tuple | None]:
+        """One sweep of a coordinate search: each of ``moves`` in turn (``apply(T, move)``), taken when it
+        improves the score; ``back`` (the move undoing the last one taken: the pose it left, which
+        scored lower) is skipped.
+
+        With ``score_many`` the remaining moves are scored at once from the current pose and the
+        first that improves is taken, then the rest again from there: the same moves taken, the
+        same poses, as one at a time.
+
+        Returns:
+            ``(T_best, s_best, improved, back)``.
+        """
+        improved = False
+        i = 0
+        while i < len(moves):
+            todo = [j for j in range(i, len(moves)) if moves[j] != back]
+            if not todo:
+                break
+            if self.score_many is None:
+                todo = todo[:1]
+            poses = [apply(T_best, moves[j]) for j in todo]
+            scores = self._scores(poses)
+            hit = next((n for n, sc in enumerate(scores) if sc.total > s_best.total + 1e-6), None)
+            if hit is None:
+                if self.score_many is not None:
+                    break
+                i = todo[0] + 1
+                continue
+            axis, sign = moves[todo[hit]]
+            T_best, s_best, improved, back = poses[hit], scores[hit], True, (axis, -sign)
+            i = todo[hit] + 1
+        return T_best, s_best, improved, back
 
 
 def _bbox_window(m: np.ndarray, margin: int) -> tuple[slice, slice]:

@@ -242,6 +242,11 @@ class SceneMap:
         self.state = state
         self.pool = pool
 
+    @property
+    def processes(self) -> int:
+        """Processes that take items now (1: this one alone)."""
+        return self.pool.processes if self.pool is not None and self.pool.alive else 1
+
     def map(self, fn: Callable[[Any, Any], Any], items) -> list:
         items = list(items)
         if self.pool is None:

@@ -137,3 +137,31 @@ def test_templates_without_the_table_texture_are_the_same(goal_scene):
         pose.build_spec = build
     for a, b in zip(plain, textured):
         assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth) and np.array_equal(a.mask, b.mask)
+
+
+def test_sweeps_scored_at_once_take_the_same_moves(goal_scene):
+    """``score_many`` (a sweep's poses scored at once, speculatively) ends where one at a time does."""
+    import numpy as np
+
+    from imengine_core.perception.pose import turn_axes
+
+    g = goal_scene
+    args = (g.target, g.camera, g.goal.rgb, g.goal.mask("target"), g.goal.depth, g.s0.depth)
+    kw = dict(scene_rgb=g.s0.rgb, depth_smoothing_px=3.0)
+    c_o, axes_o = turn_axes(g.target)
+    T0 = make_T(t=[0.006, -0.004, 0.003]) @ g.T_wo_goal
+    with HypothesisRenderer(*args, **kw) as one, HypothesisRenderer(*args, **kw) as many, \
+            HypothesisRenderer(*args, **kw) as other:
+        for hr in (one, many, other):
+            hr.set_resolution(112)
+        batches = []
+        many.score_many = lambda poses: batches.append(len(poses)) or [other.score(T) for T in poses]
+        Ta, sa = one.refine_translation(T0, rounds=1)
+        Tb, sb = many.refine_translation(T0, rounds=1)
+        np.testing.assert_array_equal(Ta, Tb)
+        assert sa == sb and not np.allclose(Ta, T0)
+        Ta, sa = one.refine_rotation(Ta, c_o, axes_o, steps_deg=(5.0,))
+        Tb, sb = many.refine_rotation(Tb, c_o, axes_o, steps_deg=(5.0,))
+        np.testing.assert_array_equal(Ta, Tb)
+        assert sa == sb
+        assert max(batches) > 1  # poses went out together

@@ -79,26 +79,28 @@ def test_auto_renders_templates_only_where_features_can_match(goal_scene, edited
 
     g = goal_scene
     fg = g.goal.mask("target")
-    calls: list[int] = []
-    render = pose.render_templates
+    calls: list[int] = []  # the Hopf-grid index of each template rendered
+    template = pose.PoseSearchState.template
 
-    def counting(asset, focal, distance, rotations, **kw):
-        calls.append(len(rotations))
-        return render(asset, focal, distance, rotations, **kw)
+    def counting(self, m):
+        calls.append(m)
+        return template(self, m)
 
-    monkeypatch.setattr(pose, "render_templates", counting)
-    cfg = PoseConfig(rc_candidates=0)  # the templates are the point here, not the ranking
-    sift = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, PoseConfig(provider="sift", rc_candidates=0))
-    assert calls == [48]
+    monkeypatch.setattr(pose.PoseSearchState, "template", counting)
+    # One process, so that every template is rendered where it is counted; the templates are the
+    # point here, not the ranking.
+    cfg = PoseConfig(rc_candidates=0, processes=1)
+    sift = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, dataclasses.replace(cfg, provider="sift"))
+    assert calls == list(range(48))
     calls.clear()
     # Here the sticker's best template of the spread quarter has fewer than the 6 SIFT matches
     # ``auto`` asks for (the best of all 48 has 12; the pose is the same without them): the rest
     # is rendered only when fewer are enough.
     estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, cfg)
-    assert calls == [12]
+    assert calls == list(range(0, 48, 4))
     calls.clear()
     auto = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, dataclasses.replace(cfg, min_matches=3))
-    assert calls == [12, 36]
+    assert calls[:12] == list(range(0, 48, 4)) and sorted(calls) == list(range(48))
     assert auto.timings["templates"] > 0 and auto.timings["matching"] > 0
     calls.clear()
     plain = dataclasses.replace(g.target, visual=[dataclasses.replace(v, texture=None) for v in g.target.visual])
