@@ -1,7 +1,8 @@
 """One scene's pose search shared between this process and helper processes.
 
-The pose searches score many poses that do not depend on each other: the ICP starts of the
-geometric search, the turns of a render-and-compare candidate, the basins it refines. A
+The pose searches do many things that do not depend on each other: the templates SIFT
+matches against, the ICP starts of the geometric search, the turns of a render-and-compare
+candidate, the basins it refines, the poses of one sweep of a coordinate search. A
 ``SceneMap`` runs such a list of items on this process and on the pool's helpers, each item
 where a process is free (a shared counter hands them out), and returns the results in item
 order. Every process holds its own copy of the scene (``SearchInputs.open``: its own GL
@@ -10,7 +11,7 @@ renderers' caches hold what rendering again would give; the software rasteriser 
 deterministic), so the pose does not depend on how many processes searched for it.
 
 Threads cannot share this work: ``mjr_render`` holds the GIL. Helpers are started with
-``spawn`` (Open3D's OpenMP runtime and an EGL context do not survive a fork), which costs
+``spawn`` (neither Open3D's OpenMP runtime nor an EGL context is safe across a fork), which costs
 an interpreter and its imports, about 1.4 s of one core; ``start_helpers`` starts them early
 (perception starts them before segmentation) and they serve every later scene of the process.
 
@@ -29,6 +30,7 @@ import sys
 import threading
 import traceback
 import types
+import warnings
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Protocol
 
@@ -79,9 +81,15 @@ def _helper_main(inbox, results, lock, job, nxt) -> None:
     from .goal import blas_threads
 
     state, key = None, None
+    parent = os.getppid()
     with blas_threads(1):
         while True:
-            msg = inbox.get()
+            try:
+                msg = inbox.get(timeout=2.0)
+            except queue.Empty:
+                if os.getppid() != parent:
+                    break  # the parent is gone (killed: it could not stop this helper)
+                continue
             if msg is None:
                 break
             if msg[0] == "scene":
@@ -139,13 +147,17 @@ class SearchPool:
         self._next = ctx.RawValue("q", 0)
         self._results = ctx.Queue()
         self._helpers = []
-        for _ in range(max(processes - 1, 0)):
-            inbox = ctx.Queue()
-            p = ctx.Process(target=_helper_main, args=(inbox, self._results, self._lock, self._job, self._next),
-                            name="imengine-search", daemon=True)
-            with _main_hidden():
-                p.start()
-            self._helpers.append((p, inbox))
+        try:
+            for _ in range(max(processes - 1, 0)):
+                inbox = ctx.Queue()
+                p = ctx.Process(target=_helper_main, args=(inbox, self._results, self._lock, self._job, self._next),
+                                name="imengine-search", daemon=True)
+                with _main_hidden():
+                    p.start()
+                self._helpers.append((p, inbox))
+        except BaseException:
+            self.close()
+            raise
         self.processes = 1 + len(self._helpers)
         self._jobs = itertools.count(1)
         self._keys = itertools.count(1)
@@ -231,7 +243,13 @@ def start_helpers(processes: int | None = None) -> SearchPool | None:
         if _POOL is None or _POOL.processes != n or not _POOL.alive:
             if _POOL is not None:
                 _POOL.close()
-            _POOL = SearchPool(n)
+                _POOL = None
+            try:
+                _POOL = SearchPool(n)
+            except Exception as e:  # noqa: BLE001 — the search runs in this process alone
+                warnings.warn(f"perception: no helper processes ({type(e).__name__}: {e}); searching in one process",
+                              RuntimeWarning, stacklevel=2)
+                return None
         return _POOL
 
 
