@@ -255,5 +255,6 @@ def build_dataset(
 
 def run_build(manifest: str, out: str, runner: Runner = "thread", workers: int = 2, **kwargs) -> dict:
     """Runs ``build_dataset`` on the chosen task runner (the CLI's entry point)."""
-    settings.share_cores(workers)
-    return build_dataset.with_options(task_runner=make_task_runner(runner, workers))(manifest=manifest, out=out, **kwargs)
+    with settings.shared_cores(workers):
+        return build_dataset.with_options(task_runner=make_task_runner(runner, workers))(manifest=manifest, out=out,
+                                                                                          **kwargs)

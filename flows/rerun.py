@@ -53,5 +53,5 @@ def rerun_failed(out: str) -> dict:
 
 def run_rerun(out: str, runner: Runner = "thread", workers: int = 2) -> dict:
     """Runs ``rerun_failed`` on the chosen task runner (the CLI's entry point)."""
-    settings.share_cores(workers)
-    return rerun_failed.with_options(task_runner=make_task_runner(runner, workers))(out=out)
+    with settings.shared_cores(workers):
+        return rerun_failed.with_options(task_runner=make_task_runner(runner, workers))(out=out)

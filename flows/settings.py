@@ -31,6 +31,8 @@ Why each is here:
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
+from typing import Iterator
 
 EMBEDDED_SERVER_DEFAULTS = {
     "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
@@ -55,19 +57,24 @@ def configure_prefect_env(environ: dict | None = None) -> dict[str, str]:
 configure_prefect_env()
 
 
-def share_cores(workers: int, environ: dict | None = None) -> str | None:
-    """Gives each of ``workers`` scenes processed at once its share of the cores for perception.
+@contextmanager
+def shared_cores(workers: int, environ: dict | None = None) -> Iterator[str | None]:
+    """Within the block, each of ``workers`` scenes processed at once perceives on its share of the cores.
 
-    Goal perception shares one scene's pose search among ``IMENGINE_PERCEPTION_PROCESSES``
+    Goal perception spreads one scene's pose search over ``IMENGINE_PERCEPTION_PROCESSES``
     processes (``imengine_core.perception.search_pool``; default: all available cores). With
-    several scenes at once, their helpers would only take turns on the same cores, so this sets
-    it to ``cores // workers`` (at least 1), unless the user exported it. Returns what it set.
+    several scenes at once their helpers would only take turns on the same cores, so the block
+    runs with it set to ``cores // workers`` (at least 1), unless the user exported it; it is
+    restored after. Yields what it set (``None``: the user's value stands).
     """
     from imengine_core.perception.search_pool import ENV_PROCESSES, available_cores
 
     env = os.environ if environ is None else environ
     if ENV_PROCESSES in env:
-        return None
-    env[ENV_PROCESSES] = str(max(1, available_cores() // max(int(workers), 1)))
-    return env[ENV_PROCESSES]
-
+        yield None
+        return
+    env[ENV_PROCESSES] = value = str(max(1, available_cores() // max(int(workers), 1)))
+    try:
+        yield value
+    finally:
+        env.pop(ENV_PROCESSES, None)

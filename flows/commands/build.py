@@ -220,14 +220,14 @@ def serve(
             die(f"--cron: not a valid cron expression: {cron!r}")
         load_manifest(manifest)
     from flows.build import build_dataset, make_task_runner
-    from flows.settings import share_cores
+    from flows.settings import shared_cores
 
-    share_cores(workers)
     flow_ = build_dataset.with_options(task_runner=make_task_runner("thread", workers))
-    flow_.serve(
-        name=name, cron=cron,
-        parameters={"manifest": str(manifest.resolve()), "out": str(out.resolve()), "editor": editor},
-    )
+    with shared_cores(workers):
+        flow_.serve(
+            name=name, cron=cron,
+            parameters={"manifest": str(manifest.resolve()), "out": str(out.resolve()), "editor": editor},
+        )
 
 
 def register(app: typer.Typer) -> None:

@@ -139,11 +139,10 @@ def register(app: typer.Typer) -> None:
             ids = scenes.split(",") if scenes else [s.id for s in m.scenes if s.task == "goal"]
             todo = [m.scene(i).model_dump(mode="json") for i in ids]
             config = _config(editor_config, depth_config)
-        from flows.settings import share_cores
+        from flows.settings import shared_cores
 
-        share_cores(workers)
         rows = []
-        with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        with shared_cores(workers), ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
             futs = [pool.submit(perceive_one, s, str(out), config) for s in todo]
             for f in track(futs, description="perception", transient=True):
                 rows.append(f.result())

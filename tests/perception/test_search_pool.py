@@ -114,13 +114,17 @@ def test_default_processes_reads_the_environment(monkeypatch):
     assert sp.start_helpers(1) is None
 
 
-def test_share_cores_leaves_a_users_setting():
-    from flows.settings import share_cores
+def test_shared_cores_gives_each_scene_its_share_and_leaves_a_users_setting():
+    from flows.settings import shared_cores
 
     env = {}
-    assert share_cores(2, env) == str(max(1, sp.available_cores() // 2))
+    with shared_cores(2, env) as v:
+        assert v == env[sp.ENV_PROCESSES] == str(max(1, sp.available_cores() // 2))
+    assert env == {}  # restored
     env = {sp.ENV_PROCESSES: "1"}
-    assert share_cores(1, env) is None and env[sp.ENV_PROCESSES] == "1"
+    with shared_cores(1, env) as v:
+        assert v is None and env[sp.ENV_PROCESSES] == "1"
+    assert env == {sp.ENV_PROCESSES: "1"}
 
 
 def test_a_script_without_a_main_guard_runs_once(tmp_path: Path):
