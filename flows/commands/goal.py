@@ -35,8 +35,10 @@ def _scene(manifest: Path, scene_id: str) -> dict:
 
 def perceive_one(scene: dict, out: str, config: dict) -> dict:
     """render → edit → perceive → evaluate of one scene; the figures of ``goal perceive``."""
+    from imengine_core.perception.search_pool import start_helpers
     from tasks.local import run_local
 
+    start_helpers()  # the pose search's helper processes import while the scene is rendered and edited
     run = run_local(scene, out, config, only=PERCEPTION_STAGES)
     m = run.results.get("evaluate").metrics if "evaluate" in run.results else {}
     pose = run.folder / "pose.json"
@@ -89,8 +91,10 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     ):
         """The whole goal pipeline for one scene: render → edit → perceive → validate → trajectory → episode."""
+        from imengine_core.perception.search_pool import start_helpers
         from tasks.local import run_local
 
+        start_helpers()  # the pose search's helper processes import while the scene is rendered and edited
         with user_errors():
             r = run_local(_scene(manifest, scene), str(out), _config(editor_config, depth_config))
         res = r.results

@@ -832,6 +832,7 @@ class PoseSearchState:
                                        for R in [rot(a * self.axes_o[:, k]).as_matrix()]]
             self.half_turns = [(rot(np.pi * self.axes_o[:, k]).as_matrix(), self.c_o[:, k])
                                for k in range(self.axes_o.shape[1])]
+        self._rotations = hopf_grid(config.n_sphere, config.n_inplane)  # the templates' grid
         self._hr = None
         self._resolution = None
         self._templates = None
@@ -849,21 +850,24 @@ class PoseSearchState:
         """Template ``m`` of the Hopf grid (``n_sphere`` x ``n_inplane``), lit as the goal view."""
         config = self.config
         if self._templates is None:
-            self._rotations = hopf_grid(config.n_sphere, config.n_inplane)
             self._templates = TemplateRenderer(self.inputs.asset, float(self.camera.K[0, 0]), self.template_distance,
                                                R_wc=self.camera.T_wc[:3, :3], margin=config.template_margin)
         return self._templates.render(self._rotations[m])
 
-    @property
-    def goal_view(self) -> GoalView:
+    def _view(self) -> tuple[GoalView, np.ndarray]:
         if self._goal_view is None:
             self._goal_view = _goal_view(self.inputs)
-        return self._goal_view[0]
+        return self._goal_view
+
+    @property
+    def goal_view(self) -> GoalView:
+        """The goal crop providers match against."""
+        return self._view()[0]
 
     @property
     def ok_goal(self) -> np.ndarray:
-        self.goal_view
-        return self._goal_view[1]
+        """The goal crop's pixels off depth edges (``_edge_free``)."""
+        return self._view()[1]
 
     @property
     def sift(self) -> SiftProvider:
