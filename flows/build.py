@@ -12,12 +12,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any, Literal
 
 from . import settings  # Prefect environment defaults before Prefect starts
 
-from prefect import flow, task
+from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import as_completed
@@ -25,6 +26,7 @@ from prefect.task_runners import ThreadPoolTaskRunner
 from prefect.transactions import CommitMode, transaction
 
 from imengine_core.dataset.atomic import atomic_write_json
+from imengine_core.dataset.report import scene_markdown
 from imengine_core.dataset.run_manifest import read_run_manifest, upsert_rows
 from imengine_core.dataset.scene_manifest import Manifest, Scene, load_manifest
 from imengine_core.errors import ImEngineError
@@ -37,6 +39,8 @@ from tasks.common import (
     scene_dir,
     stage_config,
 )
+
+from .ui_server import report_to_ui_server
 
 Runner = Literal["thread", "dask"]
 BUILD_FILE = "build.json"
@@ -136,7 +140,24 @@ def process_scene(
     else:
         row.update(status="succeeded", failed_stage="", reason="")
     row["artifacts"] = {name: r.artifacts for name, r in upstream.items()}
+    publish_scene_artifact(sid, kind, folder, row)
     return {**row, "computed": computed, "cached": cached}
+
+
+def artifact_key(scene_id: str) -> str:
+    """The Prefect artifact key of a scene's pictures (lowercase letters, digits and dashes)."""
+    return "scene-" + re.sub(r"[^a-z0-9]+", "-", scene_id.lower()).strip("-")
+
+
+def publish_scene_artifact(scene_id: str, kind: str, folder: Path, row: dict) -> None:
+    """The scene's pictures (original, edited, estimate, validated…) as a Markdown artifact of its run."""
+    try:
+        markdown = scene_markdown(scene_id, kind, folder, status=row.get("status", ""),
+                                  failed_stage=row.get("failed_stage", ""), reason=row.get("reason", ""))
+        create_markdown_artifact(key=artifact_key(scene_id), markdown=markdown,
+                                 description=f"{scene_id}: {row.get('status', '')}")
+    except Exception as e:  # noqa: BLE001 — a picture for people must never fail the scene it shows
+        get_run_logger().warning("scene %s: no artifact of its pictures (%s: %s)", scene_id, type(e).__name__, e)
 
 
 def _pending_rows(scenes: list[Scene], out: str) -> list[dict]:
@@ -254,7 +275,8 @@ def build_dataset(
 
 
 def run_build(manifest: str, out: str, runner: Runner = "thread", workers: int = 2, **kwargs) -> dict:
-    """Runs ``build_dataset`` on the chosen task runner (the CLI's entry point)."""
-    with settings.shared_cores(workers):
-        return build_dataset.with_options(task_runner=make_task_runner(runner, workers))(manifest=manifest, out=out,
-                                                                                          **kwargs)
+    """Runs ``build_dataset`` on the chosen task runner (the CLI's entry point), reporting to the
+    server ``imengine ui`` started while it is up."""
+    with settings.shared_cores(workers), report_to_ui_server() as api_url:
+        flow_ = build_dataset.with_options(task_runner=make_task_runner(runner, workers))
+        return {**flow_(manifest=manifest, out=out, **kwargs), "api_url": api_url}

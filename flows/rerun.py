@@ -21,6 +21,7 @@ from imengine_core.dataset.scene_manifest import Scene, load_manifest
 from imengine_core.errors import ImEngineError, ManifestError
 
 from .build import BUILD_FILE, Runner, make_task_runner, process_scenes
+from .ui_server import report_to_ui_server
 
 
 def failed_scenes(out: str) -> tuple[list[Scene], dict]:
@@ -53,5 +54,5 @@ def rerun_failed(out: str) -> dict:
 
 def run_rerun(out: str, runner: Runner = "thread", workers: int = 2) -> dict:
     """Runs ``rerun_failed`` on the chosen task runner (the CLI's entry point)."""
-    with settings.shared_cores(workers):
-        return rerun_failed.with_options(task_runner=make_task_runner(runner, workers))(out=out)
+    with settings.shared_cores(workers), report_to_ui_server() as api_url:
+        return {**rerun_failed.with_options(task_runner=make_task_runner(runner, workers))(out=out), "api_url": api_url}

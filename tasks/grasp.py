@@ -26,6 +26,7 @@ from imengine_core.perception.depth import DepthConfig, make_depth_estimator
 from imengine_core.perception.grasp import perceive_grasp
 from imengine_core.perception.hand import SimulatedHandEstimator
 from imengine_core.physics.grasp_pipeline import contact_counts, functional_check, validate_grasp
+from imengine_core.physics.grasp_preview import grasp_views
 from imengine_core.physics.grasp_search import GraspSearchConfig
 from imengine_core.trajectory.shadow_hand import load_shadow_hand
 
@@ -34,6 +35,8 @@ from .scene_state import edited_of, layout_of, s0_of, save_edit
 
 HAND_JOINTS = "hand_joints.npy"
 GRASP = "grasp.json"
+GRASP_IMAGE = "grasp.png"  # the validated robot hand on the object, from the scene's camera
+GRASP_CLOSE_IMAGE = "grasp_close.png"  # the same from a close view
 GRASP_EVAL = "grasp_evaluation.json"
 ARM_HAND = "arm_hand.json"
 DATASET = "dataset.zarr"
@@ -87,11 +90,13 @@ def grasp_perceive(scene: dict, scene_dir: str, upstream: dict, depth_config: di
 
 @stage_task("grasp_validate")
 def grasp_validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
-    """Retarget + physics grasp search; writes ``grasp.json`` (fails the scene when nothing is banked)."""
+    """Retarget + physics grasp search; writes ``grasp.json`` and pictures of the banked grasp
+    (``grasp.png``, ``grasp_close.png``); fails the scene when nothing is banked."""
     folder = Path(scene_dir)
     with Timer() as t:
         obj = layout_of(scene).objects[0]
-        v = validate_grasp(load_shadow_hand(), obj.asset, obj.T_wo, np.load(folder / HAND_JOINTS), "ours",
+        hand = load_shadow_hand()
+        v = validate_grasp(hand, obj.asset, obj.T_wo, np.load(folder / HAND_JOINTS), "ours",
                            GraspSearchConfig(), np.random.default_rng([int(scene["seed"]), 3]),
                            category=scene["grasp_category"])
         s, b = v.search, v.best
@@ -108,9 +113,14 @@ def grasp_validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
             raise GraspRejected(f"no banked grasp among {s.n_candidates} candidates "
                                 f"({s.n_collision} collided, {s.n_lift} lifted, "
                                 f"{s.n_lift_without_contacts} lifted without thumb/index/middle contact)")
+        scene_view, close_view = grasp_views(hand, obj.asset, obj.T_wo, b.T_wr, b.q_post, s0_of(folder).camera)
+        save_image(folder, GRASP_IMAGE, scene_view)
+        save_image(folder, GRASP_CLOSE_IMAGE, close_view)
     metrics = {"lift_height_m": b.z_lift, "candidates": float(s.n_candidates), "banked": float(len(s.banked)),
                "candidates_per_s": s.candidates_per_s, "reward": b.reward}
-    return StageResult("grasp_validate", artifacts={"grasp": GRASP}, metrics=metrics, seconds=t.seconds)
+    return StageResult("grasp_validate", artifacts={"grasp": GRASP, "validated": GRASP_IMAGE,
+                                                    "validated_close": GRASP_CLOSE_IMAGE},
+                       metrics=metrics, seconds=t.seconds)
 
 
 def _rollout_view(record: dict):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -23,6 +22,17 @@ from imengine_core.dataset.scene_manifest import load_manifest
 from .common import die, user_errors
 
 console = Console(stderr=True)
+
+
+# Prefect's INFO lines (each task run's start and end) go to the UI and the run's logs, not
+# around the progress bar; its warnings and errors still print. A value the user exported wins.
+QUIET_CONSOLE = {"PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "WARNING"}
+
+
+def _quiet_console() -> None:
+    """Applies ``QUIET_CONSOLE`` before Prefect configures its logging (on its import)."""
+    for k, v in QUIET_CONSOLE.items():
+        os.environ.setdefault(k, v)
 
 
 def _with_progress(total: int, ids: list[str] | None, out: str, fn, *args, **kwargs) -> dict:
@@ -66,6 +76,9 @@ def _summary(result: dict, out: str) -> None:
     n_cache = sum(len(v) for v in result.get("cached", {}).values())
     console.print(f"{len(result.get('succeeded', []))} succeeded, {len(result.get('failed', []))} failed; "
                   f"{n_comp} stages computed, {n_cache} from cache -> {manifest_path(out)}")
+    api_url = result.get("api_url")
+    console.print(f"runs in the Prefect UI at {api_url.removesuffix('/api')}" if api_url else
+                  "runs went to a temporary Prefect server; start 'imengine ui' first to see them in the UI")
     if len(failed):
         t = Table("id", "stage", "reason", title="failed scenes")
         for r in failed.itertuples():
@@ -85,6 +98,7 @@ def build(
     pipeline: str = typer.Option("default", hidden=True),
 ) -> None:
     """Build OUT from every scene of a manifest; failed scenes are recorded, the build goes on."""
+    _quiet_console()
     from flows.build import run_build
 
     with user_errors():
@@ -112,6 +126,7 @@ def rerun_failed(
     workers: int = typer.Option(2, min=1),
 ) -> None:
     """Rerun exactly the failed scenes of OUT (their completed stages come from the cache)."""
+    _quiet_console()
     from flows.rerun import run_rerun
     from imengine_core.dataset.run_manifest import failed_ids
 
@@ -157,47 +172,40 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
-def start_server(host: str, port: int, timeout: float = 90.0) -> subprocess.Popen:
-    """Starts ``prefect server start`` (API + UI) and waits until its health check answers."""
-    import httpx
-
-    env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": os.environ.get("PREFECT_SERVER_ANALYTICS_ENABLED", "false")}
-    env.pop("PREFECT_API_URL", None)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "prefect", "server", "start", "--host", host, "--port", str(port)],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-    )
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"prefect server exited with code {proc.returncode}: {proc.stderr.read().decode()[-500:]}")
-        try:
-            if httpx.get(f"http://{host}:{port}/api/health", timeout=2).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.3)
-    proc.terminate()
-    raise RuntimeError(f"prefect server did not answer on {host}:{port} within {timeout:.0f} s")
-
-
 def ui(
     port: int = typer.Option(0, help="port (0: a free one)"),
     host: str = typer.Option("127.0.0.1", help="bind address (loopback by default)"),
+    stop: bool = typer.Option(False, "--stop", help="stop the server an earlier 'imengine ui' started"),
+    foreground: bool = typer.Option(False, "--foreground", help="serve in this terminal until Ctrl-C"),
 ) -> None:
-    """Start the Prefect server and UI, print the URL, serve until Ctrl-C."""
+    """Start the Prefect server and UI in the background and print its URL; builds report to it while it is up."""
+    from flows import ui_server
+
+    if stop:
+        rec = ui_server.stop_server()
+        print(f"stopped the Prefect UI at {rec.url}" if rec else "no Prefect UI was recorded as running", flush=True)
+        return
+    rec = ui_server.running_server()
+    if rec is not None:
+        print(f"Prefect UI: {rec.url}", flush=True)
+        print("(already running; stop it with: imengine ui --stop)", flush=True)
+        return
     port = port or free_port(host)
     try:
-        proc = start_server(host, port)
+        proc, rec = ui_server.start_server(host, port, detach=not foreground)
     except RuntimeError as e:
         die(str(e))
-    print(f"Prefect UI: http://{host}:{port}", flush=True)
-    print(f"point runs at it with: export PREFECT_API_URL=http://{host}:{port}/api", flush=True)
+    print(f"Prefect UI: {rec.url}", flush=True)
+    print(f"build, rerun-failed and serve report to it while it is up (API {rec.api_url})", flush=True)
+    if not foreground:
+        print("stop it with: imengine ui --stop", flush=True)
+        return
     try:
         proc.wait()
     except KeyboardInterrupt:
-        proc.terminate()
-        proc.wait(timeout=20)
+        pass
+    finally:
+        ui_server.stop_server()
 
 
 def serve(
@@ -208,12 +216,14 @@ def serve(
     editor: str = typer.Option("simulated"),
     name: str = typer.Option("nightly-build", help="deployment name"),
 ) -> None:
-    """Serve a scheduled dataset-build deployment (needs a Prefect server: PREFECT_API_URL)."""
+    """Serve a scheduled dataset-build deployment (needs a Prefect server: 'imengine ui' or PREFECT_API_URL)."""
     from prefect.client.schemas.schedules import CronSchedule
 
+    from flows.ui_server import running_server
+
     with user_errors():
-        if not os.environ.get("PREFECT_API_URL"):
-            die("serve needs a running Prefect server: start one with 'imengine ui' and export PREFECT_API_URL")
+        if not os.environ.get("PREFECT_API_URL") and running_server() is None:
+            die("serve needs a running Prefect server: start one with 'imengine ui' (or export PREFECT_API_URL)")
         try:
             CronSchedule(cron=cron)
         except ValueError:
@@ -221,9 +231,10 @@ def serve(
         load_manifest(manifest)
     from flows.build import build_dataset, make_task_runner
     from flows.settings import shared_cores
+    from flows.ui_server import report_to_ui_server
 
     flow_ = build_dataset.with_options(task_runner=make_task_runner("thread", workers))
-    with shared_cores(workers):
+    with shared_cores(workers), report_to_ui_server():
         flow_.serve(
             name=name, cron=cron,
             parameters={"manifest": str(manifest.resolve()), "out": str(out.resolve()), "editor": editor},

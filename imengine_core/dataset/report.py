@@ -18,15 +18,21 @@ import pandas as pd
 from .atomic import atomic_save_png, atomic_write_text
 from .run_manifest import read_run_manifest
 
-# The pictures a scene folder may hold, in the order of the figure's columns: the first
-# file present of each tuple (goal scenes, then grasp scenes).
-FIGURE_COLUMNS = (
-    ("original", ("s0.png",)),
-    ("edited", ("edited.png",)),
-    ("estimate", ("estimate.png", "hand_mask.png")),
-    ("validated", ("validated.png", "grasp.png")),
+# A scene's figure, by task: (caption, file in the scene folder), in the order of its columns.
+GOAL_FIGURE = (
+    ("original", "s0.png"),
+    ("edited", "edited.png"),
+    ("estimate", "estimate.png"),
+    ("validated", "validated.png"),
+    ("cloud on anchor", "cloud_on_anchor.png"),
 )
-CLOUD_VIEW = ("cloud_on_anchor.png",)
+GRASP_FIGURE = (
+    ("original", "s0.png"),
+    ("edited (human hand)", "edited.png"),
+    ("hand mask", "hand_mask.png"),
+    ("validated robot hand", "grasp.png"),
+    ("robot hand, close", "grasp_close.png"),
+)
 REPORT_NAME = "report.html"
 FILES_DIR = "report_files"
 THUMB_WIDTH = 280
@@ -43,6 +49,42 @@ figcaption{font-size:12px;color:#555;text-align:center} .missing{width:%dpx;heig
 display:flex;align-items:center;justify-content:center;color:#999;font-size:12px;border-radius:4px}
 .plots img{max-width:520px;margin-right:12px}
 """ % (THUMB_WIDTH, THUMB_WIDTH)
+
+
+def figure_columns(task: str) -> tuple[tuple[str, str], ...]:
+    """The ``(caption, file)`` columns of a scene's figure for its task (``goal`` | ``grasp``)."""
+    return GRASP_FIGURE if task == "grasp" else GOAL_FIGURE
+
+
+def scene_markdown(scene_id: str, task: str, folder: str | Path, status: str = "", failed_stage: str = "",
+                   reason: str = "", width: int = 320) -> str:
+    """A scene's figure as Markdown with the pictures inline (JPEG data URIs ``width`` px wide), for
+    a viewer that cannot read the scene folder (the Prefect UI's artifacts)."""
+    import base64
+
+    import cv2
+
+    folder = Path(folder)
+    lines = [f"## {scene_id}: {status or 'pending'}"]
+    if failed_stage:
+        lines.append(f"failed at **{failed_stage}**: {reason}")
+    heads, cells = [], []
+    for label, name in figure_columns(task):
+        img = cv2.imread(str(folder / name), cv2.IMREAD_COLOR) if (folder / name).is_file() else None
+        if img is None:
+            continue
+        h, w = img.shape[:2]
+        small = cv2.resize(img, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
+        ok, buf = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        if ok:
+            heads.append(label)
+            cells.append(f"![{label}](data:image/jpeg;base64,{base64.b64encode(buf.tobytes()).decode()})")
+    if cells:
+        lines += ["", "| " + " | ".join(heads) + " |", "|" + " --- |" * len(heads), "| " + " | ".join(cells) + " |"]
+    else:
+        lines += ["", "no pictures yet"]
+    lines += ["", f"scene folder: `{folder}`"]
+    return "\n".join(lines)
 
 
 def _thumb(src: Path, dst: Path) -> bool:
@@ -160,8 +202,8 @@ def write_report(out: str | Path) -> Path:
             parts.append(f"<p>failed at <b>{html.escape(str(rec['failed_stage']))}</b>: "
                          f"{html.escape(str(rec.get('reason', '')))}</p>")
         figs = []
-        for label, names in (*FIGURE_COLUMNS, ("cloud on anchor", CLOUD_VIEW)):
-            src = next((folder / n for n in names if (folder / n).exists()), folder / names[0])
+        for label, name in figure_columns(str(rec.get("task", "goal"))):
+            src = folder / name
             dst = files / f"{sid}__{src.name}"
             if src.exists() and _thumb(src, dst):
                 figs.append(f"<figure><a href='{html.escape(str(src.resolve()))}'><img src='{FILES_DIR}/{dst.name}' "

@@ -45,6 +45,10 @@ from .protocol import EditedImage, EditError
 MAX_PENETRATION = 0.002  # [m]
 CONTACT_TOL = 0.003  # a pad within this of a region touches it [m]
 BEARING_TOL = np.radians(5.0)  # a pad this far outside its bearing window still counts as on its side [rad]
+# Starts of a fit, and accepted fits after which it stops (``fit_grasp``). A start is accepted
+# about 2 times in 3 on the benchmark objects, so 8 starts all failing is a 1-in-7000 event.
+FIT_STARTS = 8
+FIT_KEEP = 2
 _CLEARANCE = 0.0008  # capsules are kept this far outside the object [m]
 # Balls of the capsule radius at this many points per capsule cover the capsule to within
 # r - sqrt(r^2 - (L / 2(n-1))^2) < 0.5 mm for the hand's bones.
@@ -56,6 +60,10 @@ SKIN_TONES = np.array([[0.92, 0.74, 0.63], [0.87, 0.66, 0.54], [0.76, 0.55, 0.42
 @dataclass(frozen=True)
 class FingerTarget:
     """Where one finger's pad goes: an annotation point (``point``) or a region (``region``).
+
+    ``required`` targets make the grasp functional (the paper's grasp description: the index on
+    the trigger, the thumb opposite the fingers on a cup) and decide whether a fit is accepted;
+    the others support the grasp and are pulled towards their regions all the same.
 
     ``bearing_deg``, when given, also fixes the side of the object the pad is on: its azimuth
     about the grip axis through the grip point, measured in the spec's hand frame from the
@@ -69,6 +77,7 @@ class FingerTarget:
     point: str | None = None
     bearing_deg: float | None = None
     bearing_tol_deg: float = 25.0
+    required: bool = True
 
 
 @dataclass(frozen=True)
@@ -120,7 +129,8 @@ GRASP_SPECS: dict[str, GraspSpec] = {
     "power_drill": GraspSpec(
         "grip_center", "grip_axis", (0.0, -1.0, 0.0), 0.0,
         (FingerTarget("index", "trigger", "trigger_center"), FingerTarget("middle", "handle"),
-         FingerTarget("ring", "handle"), FingerTarget("pinky", "handle"), FingerTarget("thumb", "handle")),
+         FingerTarget("ring", "handle", required=False), FingerTarget("pinky", "handle", required=False),
+         FingerTarget("thumb", "handle", required=False)),
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(35.0, 45.0, 20.0)),
     ),
     # The same pistol grip on the sprayer's neck: palm on its right side, the index hooked on the
@@ -128,7 +138,7 @@ GRASP_SPECS: dict[str, GraspSpec] = {
     "trigger_sprayer": GraspSpec(
         "grip_center", "grip_axis", (0.0, -1.0, 0.0), 0.0,
         (FingerTarget("index", "trigger", "trigger_center"), FingerTarget("middle", "neck_grip"),
-         FingerTarget("thumb", "neck_grip")),
+         FingerTarget("thumb", "neck_grip", required=False)),
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(35.0, 45.0, 20.0)),
         palm_shift=(-0.02, -0.022), standoffs=(0.004, 0.010, 0.018),
     ),
@@ -141,7 +151,7 @@ GRASP_SPECS: dict[str, GraspSpec] = {
     "spray_bottle": GraspSpec(
         "body_center", "up", None, 50.0,
         (FingerTarget("index", "pump_button", "button_center"), FingerTarget("middle", "body"),
-         FingerTarget("ring", "body"), FingerTarget("thumb", "body")),
+         FingerTarget("ring", "body", required=False), FingerTarget("thumb", "body")),
         _preshape(_WRAP, (35.0, 25.0, 20.0, 20.0), index=(20.0, 30.0, 20.0)),
         approach_jitter_deg=20.0, palm_shift=(0.0, 0.025), standoffs=(0.010, 0.004),
     ),
@@ -149,7 +159,7 @@ GRASP_SPECS: dict[str, GraspSpec] = {
     # other, the ring finger lower on the stem; the fingers horizontal, the glass upright.
     "wine_glass": GraspSpec(
         "stem_top", "up", None, 0.0,
-        (FingerTarget("index", "stem"), FingerTarget("middle", "stem"), FingerTarget("ring", "stem"),
+        (FingerTarget("index", "stem"), FingerTarget("middle", "stem"), FingerTarget("ring", "stem", required=False),
          FingerTarget("thumb", "stem")),
         _preshape((50.0, 70.0, 40.0), (40.0, 20.0, 20.0, 20.0)),
         approach_jitter_deg=20.0, palm_shift=(-0.02, -0.03), standoffs=(0.025, 0.035, 0.045),
@@ -196,12 +206,16 @@ class GraspFit:
     starts: int = 1
     bearing_errors: dict = dataclasses.field(default_factory=dict)
     surface_gaps: dict = dataclasses.field(default_factory=dict)
+    accepted: int = 0
+    required: tuple = ()
 
     @property
     def ok(self) -> bool:
-        """Non-penetrating, every targeted pad on its region and on its side (``bearing_deg``)."""
-        return (self.penetration <= MAX_PENETRATION and max(self.target_errors.values()) <= CONTACT_TOL
-                and max(self.bearing_errors.values(), default=0.0) <= BEARING_TOL)
+        """The acceptance criterion: at most ``MAX_PENETRATION`` deep in the object, and every
+        required pad within ``CONTACT_TOL`` of its region and on its side (``bearing_deg``)."""
+        req = self.required or tuple(self.target_errors)
+        return (self.penetration <= MAX_PENETRATION and max(self.target_errors[f] for f in req) <= CONTACT_TOL
+                and max((self.bearing_errors.get(f, 0.0) for f in req), default=0.0) <= BEARING_TOL)
 
 
 def _hand_frame(spec: GraspSpec, ann: Annotations, approach_o, rng) -> np.ndarray:
@@ -223,39 +237,70 @@ def _hand_frame(spec: GraspSpec, ann: Annotations, approach_o, rng) -> np.ndarra
 
 
 def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o: np.ndarray | None = None,
-              sdf: ObjectSDF | None = None, max_starts: int | None = None) -> GraspFit:
-    """Fits the category's functional grasp to ``asset`` (object frame).
+              sdf: ObjectSDF | None = None, starts: int = FIT_STARTS, keep: int = FIT_KEEP) -> GraspFit:
+    """Fits the category's functional grasp to ``asset`` (object frame) from several seeded starts.
 
-    The palm is placed against the object at the spec's grip point (shifted by
-    ``palm_shift`` in the hand frame) at each of the spec's ``standoffs``; from each
-    start two least-squares stages run over the wrist pose and the 20 joint angles:
-    (A) fingertip pads onto their targets with a soft non-penetration term, (B) the
-    same with the penetration term 10x stiffer and pad errors below 1 mm forgiven.
-    The first start that is non-penetrating with every pad on its region wins,
-    otherwise the one of least (penetration, cost).
+    Each start draws, from its own child of ``rng``, the hand's approach (within the spec's
+    jitter, for symmetric objects) and a small wrist perturbation, and places the palm
+    against the object at the spec's grip point (shifted by ``palm_shift`` in the hand frame)
+    at one of the spec's ``standoffs`` (in turn). Two least-squares stages then run over the
+    wrist pose and the 20 joint angles: (A) fingertip pads onto their targets with a soft
+    non-penetration term, (B) the same with the penetration term 10x stiffer and pad errors
+    below 1 mm forgiven.
+
+    Acceptance criterion (``GraspFit.ok``): the hand penetrates the object by at most
+    ``MAX_PENETRATION``, every required pad (``FingerTarget.required``) is within ``CONTACT_TOL``
+    of its region and within its bearing window. A least-squares landing depends on the floating-point path (BLAS
+    kernel, SIMD level) and on the convex decomposition, so no single start is trusted: the
+    starts run until ``keep`` fits are accepted (or all ``starts`` ran), and the accepted fit
+    of least cost is returned; when none is accepted, the one of least (penetration, cost).
 
     Args:
         asset: the grasp object.
         category: key of ``GRASP_SPECS``.
-        rng: random source (approach jitter, initial perturbation).
+        rng: random source; start ``k`` uses the ``k``-th spawned child, so a start's draws
+            do not depend on how the earlier ones landed.
         approach_o: for symmetric objects, the horizontal direction (object frame) the back of
             the hand faces (e.g. towards the camera); ignored where the spec fixes it.
         sdf: the object's SDF in its own frame (built when not given).
-        max_starts: limit on the starts tried (default: all of the spec's standoffs).
+        starts: most starts run.
+        keep: accepted fits after which the search stops.
 
     Returns:
-        The fit; ``penetration`` is the max depth [m] of hand surface vertices inside the object;
+        The fit; ``starts`` says how many starts ran and ``accepted`` how many were accepted;
+        ``penetration`` is the max depth [m] of hand surface vertices inside the object;
         ``surface_gaps`` the targeted pads' signed distances [m] to the object's surface (a
         region is a box, so a pad on a round body's region may still be off its surface).
     """
     if category not in GRASP_SPECS:
         raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
+    if starts < 1 or keep < 1:
+        raise ValueError(f"fit_grasp: starts and keep must be >= 1, got {starts}, {keep}")
     spec = GRASP_SPECS[category]
     ann: Annotations = asset.annotations
     for t in spec.targets:
         if t.region not in ann.regions or (t.point and t.point not in ann.points):
             raise EditError(f"asset '{asset.kind}' lacks annotation '{t.point or t.region}' for grasp '{category}'")
     sdf = sdf or ObjectSDF(asset, np.eye(4))
+    accepted: list[GraspFit] = []
+    rejected: list[GraspFit] = []
+    for k, start_rng in enumerate(rng.spawn(starts)):
+        gap = spec.standoffs[k % len(spec.standoffs)]
+        fit = _fit_from_start(spec, ann, sdf, approach_o, gap, start_rng)
+        (accepted if fit.ok else rejected).append(fit)
+        if len(accepted) >= keep:
+            break
+    if accepted:
+        best = min(accepted, key=lambda f: f.cost)
+    else:
+        best = min(rejected, key=lambda f: (f.penetration, f.cost))
+    best.starts, best.accepted = len(accepted) + len(rejected), len(accepted)
+    return best
+
+
+def _fit_from_start(spec: GraspSpec, ann: Annotations, sdf: ObjectSDF, approach_o: np.ndarray | None,
+                    gap: float, rng: np.random.Generator) -> GraspFit:
+    """One start of ``fit_grasp``: the palm ``gap`` [m] off the object, stages (A) and (B)."""
     R_oh = _hand_frame(spec, ann, approach_o, rng)
     n = R_oh[:, 2]
     c = ann.points[spec.grip_point] + R_oh[:, :2] @ np.asarray(spec.palm_shift, dtype=float)
@@ -312,30 +357,22 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
     lo = np.concatenate([np.full(6, -np.inf), H.LIMITS[:, 0]])
     hi = np.concatenate([np.full(6, np.inf), H.LIMITS[:, 1]])
     stage_a, stage_b = make_residuals(0.001, 0.0), make_residuals(0.0001, 0.001)
-    best: GraspFit | None = None
-    standoffs = spec.standoffs[:max_starts] if max_starts else spec.standoffs
-    for k, gap in enumerate(standoffs):
-        wrist = c + n * (reach + gap) - R_oh @ palm_local
-        x0 = np.concatenate([Rotation.from_matrix(R_oh).as_rotvec(), wrist, spec.preshape])
-        x0[:6] += np.concatenate([rng.normal(0, np.radians(2.0), 3), rng.normal(0, 0.002, 3)])
-        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
-        sol = least_squares(stage_a, x0, bounds=(lo, hi), method="trf", max_nfev=120, x_scale="jac")
-        sol = least_squares(stage_b, sol.x, bounds=(lo, hi), method="trf", max_nfev=80, x_scale="jac")
-        T, th = unpack(sol.x)
-        th = H.clamp_to_limits(th)
-        model = H.HandModel(th, T)
-        penetration = float(max(0.0, -sdf.query(model.surface.mesh.vertices).min()))
-        pads = H.fingertip_pads(model.pose)
-        errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
-        gaps = {t.finger: float(g) for (t, _), g in zip(targets, sdf.query(pads[fidx]))}
-        bear = {t.finger: bearing_error(t, pads[f]) for t, f in targets if t.bearing_deg is not None}
-        fit = GraspFit(th, T, penetration, errs, float(sol.cost), k + 1, bear, gaps)
-        if best is None or (fit.ok, -fit.penetration, -fit.cost) > (best.ok, -best.penetration, -best.cost):
-            best = fit
-        if fit.ok:
-            break
-    best.starts = k + 1
-    return best
+    wrist = c + n * (reach + gap) - R_oh @ palm_local
+    x0 = np.concatenate([Rotation.from_matrix(R_oh).as_rotvec(), wrist, spec.preshape])
+    x0[:6] += np.concatenate([rng.normal(0, np.radians(2.0), 3), rng.normal(0, 0.002, 3)])
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    sol = least_squares(stage_a, x0, bounds=(lo, hi), method="trf", max_nfev=120, x_scale="jac")
+    sol = least_squares(stage_b, sol.x, bounds=(lo, hi), method="trf", max_nfev=80, x_scale="jac")
+    T, th = unpack(sol.x)
+    th = H.clamp_to_limits(th)
+    model = H.HandModel(th, T)
+    penetration = float(max(0.0, -sdf.query(model.surface.mesh.vertices).min()))
+    pads = H.fingertip_pads(model.pose)
+    errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
+    gaps = {t.finger: float(g) for (t, _), g in zip(targets, sdf.query(pads[fidx]))}
+    bear = {t.finger: bearing_error(t, pads[f]) for t, f in targets if t.bearing_deg is not None}
+    required = tuple(t.finger for t in spec.targets if t.required)
+    return GraspFit(th, T, penetration, errs, float(sol.cost), 1, bear, gaps, required=required)
 
 
 def hand_asset(model: H.HandModel, rgba: tuple) -> Asset:
@@ -362,13 +399,13 @@ class SimulatedGraspEditor:
         record_dir: folder that receives the sealed grasp record.
         config: editor settings (the photometric difficulty is the goal editor's).
         target: the object's name in ``layout``.
-        attempts: grasp fits tried before giving up.
+        starts: most starts of the grasp fit (``fit_grasp``).
     """
 
     name = "simulated"
 
     def __init__(self, layout: SceneLayout, category: str, record_dir: str | Path,
-                 config: EditorConfig | None = None, target: str = "object", attempts: int = 4):
+                 config: EditorConfig | None = None, target: str = "object", starts: int = FIT_STARTS):
         names = {o.name: o for o in layout.objects}
         if target not in names:
             raise EditError(f"target: no object '{target}' in the layout; objects: {sorted(names)}")
@@ -376,7 +413,7 @@ class SimulatedGraspEditor:
             raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
         self.layout, self.category, self.record_dir = layout, category, Path(record_dir)
         self.config = config or EditorConfig()
-        self.target_name, self._obj, self.attempts = target, names[target], attempts
+        self.target_name, self._obj, self.starts = target, names[target], starts
 
     def edit(self, rendered: RenderedScene, prompt: str, rng: np.random.Generator) -> EditedImage:
         """Draws the functional grasp into ``s0``; writes the grasp record to ``record_dir``."""
@@ -388,13 +425,7 @@ class SimulatedGraspEditor:
         sdf = ObjectSDF(asset, np.eye(4))
         cam_o = transform_points(inv_T(T_wo), cam.T_wc[:3, 3][None])[0]
         approach = cam_o - asset.bounds.mean(axis=0)
-        best = None
-        for _ in range(self.attempts):
-            fit = fit_grasp(asset, self.category, rng, approach_o=approach, sdf=sdf)
-            if best is None or (fit.ok, -fit.penetration, -fit.cost) > (best.ok, -best.penetration, -best.cost):
-                best = fit
-            if fit.ok:
-                break
+        best = fit_grasp(asset, self.category, rng, approach_o=approach, sdf=sdf, starts=self.starts)
         if best.penetration > MAX_PENETRATION:
             raise EditError(f"grasp '{self.category}': no fit within {MAX_PENETRATION * 1e3:.0f} mm penetration "
                             f"(best {best.penetration * 1e3:.1f} mm)")

@@ -53,7 +53,6 @@ the highest reward. Candidates that lift but fail ``K`` are counted.
 from __future__ import annotations
 
 import threading
-import warnings
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -245,11 +244,8 @@ class GraspSimulator:
         layout = SceneLayout(objects=[SceneObject(OBJECT_NAME, asset, self.T_wo0)], table=Table(), timestep=timestep)
         spec = build_spec(layout, offscreen=(64, 48))
         frame = spec.worldbody.add_frame()
-        with warnings.catch_warnings():
-            # The gym MJCF sets solver sizes (njmax, nuser_*…) the scene keeps at its own values.
-            warnings.simplefilter("ignore", UserWarning)
-            spec.attach(weld_driven_hand_spec(hand), prefix=HAND_PREFIX, frame=frame)
-            self.model = spec.compile()
+        spec.attach(weld_driven_hand_spec(hand), prefix=HAND_PREFIX, frame=frame)
+        self.model = spec.compile()
         m = self.model
         p = HAND_PREFIX + hand.prefix
         self.mocap_id = int(m.body_mocapid[m.body(HAND_PREFIX + hand.prefix + WRIST_TARGET).id])

@@ -41,7 +41,6 @@ placement, not to cuRobo, when the IK fails or the object is disturbed (cuRobo n
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import mink
@@ -331,14 +330,11 @@ def build_arm_hand_scene(
                                         group=5)
     flange = spec.body(ROBOT_PREFIX + FLANGE_BODY)
     mount = flange.add_frame(pos=T_FLANGE_ROOT[:3, 3].tolist(), quat=quat_wxyz_from_R(T_FLANGE_ROOT[:3, :3]).tolist())
-    with warnings.catch_warnings():
-        # The gym MJCF sets solver sizes (njmax, nuser_*…) the scene keeps at its own values.
-        warnings.simplefilter("ignore", UserWarning)
-        spec.attach(hspec, prefix=HAND_PREFIX, frame=mount)
-        for hb in _MOUNT_BODIES:
-            for ab in _MOUNT_ARM_LINKS:
-                spec.add_exclude(bodyname1=ROBOT_PREFIX + ab, bodyname2=HAND_PREFIX + hand.prefix + hb)
-        sc = compile_scene(layout, spec)
+    spec.attach(hspec, prefix=HAND_PREFIX, frame=mount)
+    for hb in _MOUNT_BODIES:
+        for ab in _MOUNT_ARM_LINKS:
+            spec.add_exclude(bodyname1=ROBOT_PREFIX + ab, bodyname2=HAND_PREFIX + hand.prefix + hb)
+    sc = compile_scene(layout, spec)
     m = sc.model
 
     def jid(n):

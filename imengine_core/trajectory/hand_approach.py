@@ -32,7 +32,6 @@ generation (CUDA only); this is the deliberate CPU substitute for the last 12 cm
 from __future__ import annotations
 
 import copy
-import warnings
 from dataclasses import dataclass
 
 import mujoco
@@ -136,10 +135,8 @@ class HandClearance:
         self.hand = hand
         layout = SceneLayout(objects=[SceneObject(_OBJECT, asset, np.asarray(T_wo, float))], table=Table())
         spec = build_spec(layout, offscreen=(64, 48))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # the gym MJCF's solver sizes
-            spec.attach(hand.spec.copy(), prefix=_PREFIX, frame=spec.worldbody.add_frame())
-            m = spec.compile()
+        spec.attach(hand.spec.copy(), prefix=_PREFIX, frame=spec.worldbody.add_frame())
+        m = spec.compile()
         names = [m.body(m.geom_bodyid[g]).name for g in range(m.ngeom)]
         collides = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
         hp = _PREFIX + hand.prefix

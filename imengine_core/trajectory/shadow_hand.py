@@ -238,6 +238,21 @@ def _closing_directions(hand: ShadowHand, q_mid: np.ndarray) -> np.ndarray:
 FINGER_SERVO_KP = 10.0
 
 
+# Solver option and sizes the gym env's MJCF sets for its own task. A scene the hand is attached to
+# keeps its own values of these; left on the hand, every ``MjSpec.attach`` would report each one as
+# an attach conflict on stdout.
+_ENV_SIZES = ("njmax", "nconmax", "nuser_actuator", "nuser_body", "nuser_cam", "nuser_geom", "nuser_jnt",
+              "nuser_sensor", "nuser_site", "nuser_tendon")
+
+
+def _drop_env_sizes(spec: mujoco.MjSpec) -> None:
+    """Resets the gym env's solver iterations and sizes to MuJoCo's defaults (what scenes keep)."""
+    fresh = mujoco.MjSpec()
+    spec.option.iterations = fresh.option.iterations
+    for name in _ENV_SIZES:
+        setattr(spec, name, getattr(fresh, name))
+
+
 def load_shadow_hand(finger_kp: float | None = FINGER_SERVO_KP) -> ShadowHand:
     """Loads the right ShadowHand as a floating (mocap) hand.
 
@@ -260,6 +275,7 @@ def load_shadow_hand(finger_kp: float | None = FINGER_SERVO_KP) -> ShadowHand:
     spec = mujoco.MjSpec.from_file(str(path))
     _strip_to_hand(spec, p)
     spec.modelname = "shadow_hand"
+    _drop_env_sizes(spec)
     root = spec.body(p + "hand mount")
     root.mocap = True
     # Lock the wrist hinges at 0: the floating mocap root provides the wrist's 6 DoF.

@@ -1,7 +1,7 @@
 """A two-stage pipeline for orchestration tests: fast, deterministic, and able to fail on demand.
 
-``toy_render`` writes ``s0.txt`` from the scene seed; ``toy_edit`` writes ``edited.txt``
-from it. A scene fails in ``toy_edit`` while the file ``<scene_dir>/../../poison-<id>``
+``toy_render`` writes ``s0.txt`` and a picture ``s0.png`` from the scene seed; ``toy_edit``
+writes ``edited.txt`` and ``edited.png`` from them. A scene fails in ``toy_edit`` while the file ``<scene_dir>/../../poison-<id>``
 exists (the "cause" a test removes); ``toy_render`` raises a transient
 ``ConnectionError`` once while ``flaky-<id>`` exists; and each stage sleeps ``TOY_SLEEP`` seconds
 when that environment variable is set (so a test can kill a build mid-run).
@@ -13,9 +13,23 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
+
 from imengine_core.dataset.atomic import atomic_write_text
+from imengine_core.dataset.scene_files import save_image
 from imengine_core.errors import ImEngineError
 from tasks.common import Stage, StageResult, register_pipeline, stage_task
+
+
+def _picture(seed: int, edited: bool) -> np.ndarray:
+    """A 160x120 picture: a colour ramp from the seed, with a white square when edited."""
+    img = np.zeros((120, 160, 3), np.uint8)
+    img[..., 0] = np.linspace(0, 255, 160, dtype=np.uint8)[None]
+    img[..., 1] = (40 * seed) % 256
+    img[..., 2] = np.linspace(255, 0, 120, dtype=np.uint8)[:, None]
+    if edited:
+        img[40:80, 60:100] = 255
+    return img
 
 
 def _nap() -> None:
@@ -30,7 +44,8 @@ def toy_render(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
         flaky.unlink()
         raise ConnectionError("connection reset (the first attempt fails)")
     atomic_write_text(Path(scene_dir) / "s0.txt", f"{scene['id']} seed={scene['seed']}\n")
-    return StageResult("toy_render", {"rgb": "s0.txt"}, {"seed": float(scene["seed"])}, 0.001)
+    save_image(scene_dir, "s0.png", _picture(int(scene["seed"]), edited=False))
+    return StageResult("toy_render", {"rgb": "s0.txt", "s0": "s0.png"}, {"seed": float(scene["seed"])}, 0.001)
 
 
 @stage_task("toy_edit", remote=True, retries=1)
@@ -41,7 +56,8 @@ def toy_edit(scene: dict, scene_dir: str, upstream: dict, editor: str) -> StageR
         raise ImEngineError(f"the editor refused scene {scene['id']}")
     src = Path(scene_dir) / upstream["toy_render"].artifacts["rgb"]
     atomic_write_text(Path(scene_dir) / "edited.txt", src.read_text() + f"edited by {editor}\n")
-    return StageResult("toy_edit", {"edited": "edited.txt"}, {"score": 0.5}, 0.002)
+    save_image(scene_dir, "edited.png", _picture(int(scene["seed"]), edited=True))
+    return StageResult("toy_edit", {"edited": "edited.txt", "edited_image": "edited.png"}, {"score": 0.5}, 0.002)
 
 
 STAGES = [Stage("toy_render", toy_render), Stage("toy_edit", toy_edit, config_keys=("editor",))]
