@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Debian packages that headless rendering (MuJoCo EGL / OSMesa) and Open3D need.
+# Debian packages that headless rendering (MuJoCo EGL / OSMesa) and Open3D need, and the
+# Chromium that the browser tests drive (through Playwright, which downloads no browser).
 # Installs the missing ones when run as root; otherwise prints the one command to run.
 set -euo pipefail
-pkgs=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2 libosmesa6 libusb-1.0-0 libgomp1)
+pkgs=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libgles2 libosmesa6 libusb-1.0-0 libgomp1 chromium)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -28,26 +28,79 @@ FUNCTIONAL_PADS = {
 }
 
 
+def test_required_pads_are_the_paper_descriptions():
+    from imengine_core.edit.grasp_editor import GRASP_SPECS
+
+    for category, pads in FUNCTIONAL_PADS.items():
+        required = {(t.finger, t.region) for t in GRASP_SPECS[category].targets if t.required}
+        assert required == set(pads), category
+
+
 @pytest.mark.parametrize("category", [
     pytest.param("power_drill", marks=pytest.mark.slow), pytest.param("trigger_sprayer", marks=pytest.mark.slow),
     pytest.param("spray_bottle", marks=pytest.mark.slow), "wine_glass", pytest.param("paper_cup", marks=pytest.mark.slow),
 ])
-def test_fit_grasp_functional_and_non_penetrating(cache_dir, category):
-    import time
-
+def test_fit_grasp_meets_its_acceptance_criterion(cache_dir, category):
+    """The fit is accepted: at most MAX_PENETRATION deep, each required pad on its region (the
+    paper's description), from the first seed as from another."""
     from imengine_core.assets import hand as H
     from imengine_core.edit.grasp_editor import contacts, fit_grasp
 
     asset = build_asset(category, None, cache_dir=cache_dir)
     sdf = ObjectSDF(asset, np.eye(4))
-    t0 = time.perf_counter()
-    fit = fit_grasp(asset, category, np.random.default_rng(0), approach_o=np.array([1.0, 0.0, 0.0]), sdf=sdf)
-    dt = time.perf_counter() - t0
-    touched = contacts(asset, H.HandModel(fit.theta, fit.T_oh).pose)
-    print(category, f"fit {dt:.1f} s, starts {fit.starts}, penetration {fit.penetration * 1e3:.2f} mm", touched)
-    assert fit.penetration <= MAX_PENETRATION
-    for finger, region in FUNCTIONAL_PADS[category]:
-        assert region in touched[finger], (finger, region, touched)
+    for seed in (0, 1):
+        fit = fit_grasp(asset, category, np.random.default_rng(seed), approach_o=np.array([1.0, 0.0, 0.0]), sdf=sdf)
+        touched = contacts(asset, H.HandModel(fit.theta, fit.T_oh).pose)
+        print(category, seed, f"starts {fit.starts}, accepted {fit.accepted}, "
+              f"penetration {fit.penetration * 1e3:.2f} mm", touched)
+        assert fit.ok and fit.accepted >= 1
+        assert fit.penetration <= MAX_PENETRATION
+        for finger, region in FUNCTIONAL_PADS[category]:
+            assert region in touched[finger], (finger, region, touched)
+
+
+def _fake_fit(ok: bool, cost: float, penetration: float = 0.0):
+    from imengine_core.edit.grasp_editor import GraspFit
+
+    err = 0.0 if ok else 0.01
+    return GraspFit(np.zeros(20), np.eye(4), penetration, {"index": err}, cost, required=("index",))
+
+
+def test_fit_grasp_keeps_the_best_accepted_start(cache_dir, monkeypatch):
+    """Starts run until ``keep`` are accepted; the accepted one of least cost wins over any
+    rejected start, however cheap; with none accepted, the least penetrating."""
+    from imengine_core.edit import grasp_editor as G
+
+    asset = build_asset("wine_glass", None, cache_dir=cache_dir)
+    landings = iter([_fake_fit(False, 0.1), _fake_fit(True, 5.0), _fake_fit(False, 0.2), _fake_fit(True, 3.0),
+                     _fake_fit(True, 1.0)])
+    monkeypatch.setattr(G, "_fit_from_start", lambda *a, **k: next(landings))
+    fit = G.fit_grasp(asset, "wine_glass", np.random.default_rng(0), sdf=object(), starts=8, keep=2)
+    assert (fit.ok, fit.cost, fit.starts, fit.accepted) == (True, 3.0, 4, 2)
+
+    landings = iter([_fake_fit(False, 0.1, 0.004), _fake_fit(False, 9.0, 0.001), _fake_fit(False, 0.5, 0.003)])
+    monkeypatch.setattr(G, "_fit_from_start", lambda *a, **k: next(landings))
+    fit = G.fit_grasp(asset, "wine_glass", np.random.default_rng(0), sdf=object(), starts=3, keep=2)
+    assert (fit.ok, fit.penetration, fit.starts, fit.accepted) == (False, 0.001, 3, 0)
+
+
+def test_fit_grasp_starts_do_not_depend_on_earlier_landings(cache_dir, monkeypatch):
+    """Start k draws from the k-th spawned child of the caller's generator, whatever ran before."""
+    from imengine_core.edit import grasp_editor as G
+
+    asset = build_asset("wine_glass", None, cache_dir=cache_dir)
+    draws = []
+
+    def record(spec, ann, sdf, approach_o, gap, rng):
+        draws.append((gap, rng.random()))
+        return _fake_fit(False, 1.0)
+
+    monkeypatch.setattr(G, "_fit_from_start", record)
+    G.fit_grasp(asset, "wine_glass", np.random.default_rng(7), sdf=object(), starts=4)
+    expected = [r.random() for r in np.random.default_rng(7).spawn(4)]
+    assert [d for _, d in draws] == expected
+    gaps = G.GRASP_SPECS["wine_glass"].standoffs
+    assert [g for g, _ in draws] == [gaps[k % len(gaps)] for k in range(4)]
 
 
 @pytest.fixture(scope="module")
@@ -110,11 +163,8 @@ def test_cup_fit_thumb_opposes_fingers(cache_dir, seed):
     from imengine_core.evaluation.functional import GraspContacts, functional_score
 
     asset = build_asset("paper_cup", {"bottom_radius": 0.03, "top_radius": 0.04, "height": 0.1}, cache_dir=cache_dir)
-    rng = np.random.default_rng(seed)
-    for _ in range(4):  # the editor's attempts (``SimulatedGraspEditor.attempts``)
-        fit = fit_grasp(asset, "paper_cup", rng, approach_o=np.array([1.0, 0.0, 0.0]))
-        if fit.ok:
-            break
+    fit = fit_grasp(asset, "paper_cup", np.random.default_rng(seed), approach_o=np.array([1.0, 0.0, 0.0]))
+    assert fit.ok
     pads = H.fingertip_pads(H.HandModel(fit.theta, fit.T_oh).pose)
     c = GraspContacts(points_o=pads, finger=np.arange(5), is_tip=np.ones(5, bool), lifted=True)
     res = functional_score("paper_cup", c, asset.annotations)
@@ -134,11 +184,8 @@ def test_spray_bottle_fit_wraps_the_upper_body(cache_dir):
 
     asset = build_asset("spray_bottle", None, cache_dir=cache_dir)
     sdf = ObjectSDF(asset, np.eye(4))
-    rng = np.random.default_rng(0)
-    for _ in range(4):  # the editor's attempts (``SimulatedGraspEditor.attempts``)
-        fit = fit_grasp(asset, "spray_bottle", rng, approach_o=np.array([1.0, 0.0, 0.0]), sdf=sdf)
-        if fit.ok:
-            break
+    fit = fit_grasp(asset, "spray_bottle", np.random.default_rng(0), approach_o=np.array([1.0, 0.0, 0.0]), sdf=sdf)
+    assert fit.ok
     pads = H.fingertip_pads(H.HandModel(fit.theta, fit.T_oh).pose)
     ann = asset.annotations
     collar_bottom = asset.visual[PARTS.index("collar")].mesh.bounds[0, 2]

@@ -68,8 +68,32 @@ def test_bad_manifest_is_one_line_and_nonzero(tmp_path):
 
 def test_serve_without_server_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.delenv("PREFECT_API_URL", raising=False)
+    monkeypatch.setenv("PREFECT_HOME", str(tmp_path / "home"))
     r = runner.invoke(app, ["serve", "--cron", "0 2 * * *", "-m", str(tmp_path / "m.yaml"), "-o", str(tmp_path)])
-    assert r.exit_code == 2 and "PREFECT_API_URL" in _one_error_line(r)
+    assert r.exit_code == 2 and "imengine ui" in _one_error_line(r)
+
+
+def test_runs_use_the_embedded_server_without_a_live_ui_record(tmp_path, monkeypatch):
+    """No record, or a record of a server that no longer answers (removed): the embedded server."""
+    from flows.commands.build import free_port
+    from flows.ui_server import UIServer, _write_record, record_path, report_to_ui_server
+
+    env = {"PREFECT_HOME": str(tmp_path / "home")}
+    with report_to_ui_server(env) as api:
+        assert api is None and "PREFECT_API_URL" not in env
+    port = free_port()
+    _write_record(UIServer(url=f"http://127.0.0.1:{port}", api_url=f"http://127.0.0.1:{port}/api", pid=1), env)
+    with report_to_ui_server(env) as api:
+        assert api is None
+    assert not record_path(env).exists()
+    with report_to_ui_server({**env, "PREFECT_API_URL": "http://example.invalid/api"}) as api:
+        assert api == "http://example.invalid/api"  # the user's own server wins
+
+
+def test_ui_stop_without_a_server_says_so(tmp_path, monkeypatch):
+    monkeypatch.setenv("PREFECT_HOME", str(tmp_path / "home"))
+    r = runner.invoke(app, ["ui", "--stop"])
+    assert r.exit_code == 0 and "no Prefect UI" in r.output
 
 
 _FLOW_SCRIPT = """
@@ -82,20 +106,34 @@ assert check(41) == 42
 """
 
 
+def start_ui(env: dict, *args: str) -> tuple[str, str]:
+    """Runs ``imengine ui`` (it returns once the server answers); the UI's URL and the API URL it serves."""
+    done = subprocess.run([sys.executable, "-m", "flows.cli", "ui", *args], cwd=REPO, env=env, timeout=180,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr[-2000:]
+    line = done.stdout.splitlines()[0]
+    assert line.startswith("Prefect UI: http://127.0.0.1:"), done.stdout
+    url = line.split(": ", 1)[1].strip()
+    return url, httpx.get(url + "/ui-settings", timeout=30).json()["api_url"]
+
+
+def stop_ui(env: dict) -> None:
+    subprocess.run([sys.executable, "-m", "flows.cli", "ui", "--stop"], cwd=REPO, env=env, timeout=60, check=True)
+
+
 @pytest.mark.slow
-def test_ui_serves_the_page_and_flows_run_against_the_server(tmp_path):
+def test_ui_serves_its_own_address_and_flows_run_against_it(tmp_path):
     env = {**os.environ, "PREFECT_HOME": str(tmp_path / "prefect-home")}
     env.pop("PREFECT_API_URL", None)
-    ui = subprocess.Popen([sys.executable, "-m", "flows.cli", "ui"], cwd=REPO, env=env,
-                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    url, api = start_ui(env)
     try:
-        line = ui.stdout.readline()  # blocks until the server is healthy and the URL is printed
-        assert line.startswith("Prefect UI: http://127.0.0.1:"), line
-        url = line.split(": ", 1)[1].strip()
+        assert api == url + "/api"  # the UI's pages call the server they came from
         page = httpx.get(url + "/", timeout=30, follow_redirects=True)
         assert page.status_code == 200 and "<html" in page.text.lower()
+        again = subprocess.run([sys.executable, "-m", "flows.cli", "ui"], cwd=REPO, env=env, timeout=60,
+                               capture_output=True, text=True)
+        assert again.returncode == 0 and url in again.stdout and "already running" in again.stdout
 
-        api = url + "/api"
         done = subprocess.run([sys.executable, "-c", _FLOW_SCRIPT], cwd=REPO, timeout=120,
                               env={**env, "PREFECT_API_URL": api}, capture_output=True, text=True)
         assert done.returncode == 0, done.stderr[-2000:]
@@ -103,5 +141,7 @@ def test_ui_serves_the_page_and_flows_run_against_the_server(tmp_path):
                           timeout=30).json()
         assert len(runs) == 1 and runs[0]["state"]["type"] == "COMPLETED"
     finally:
-        os.killpg(ui.pid, 15)
-        ui.wait(timeout=30)
+        stop_ui(env)
+    with pytest.raises(httpx.HTTPError):
+        httpx.get(api + "/health", timeout=5)
+    assert not (tmp_path / "prefect-home" / "imengine-ui.json").exists()
