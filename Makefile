@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml scripts/system_deps.sh
 demo: $(STAMP)
 	-$(VENV)/bin/imengine build --manifest assets/manifests/demo.yaml --out data/demo
 	$(VENV)/bin/imengine report data/demo
-	@echo "Prefect UI: $(VENV)/bin/imengine ui   (then open the URL it prints; runs made with PREFECT_API_URL set show up there)"
+	@echo "Prefect UI: $(VENV)/bin/imengine ui   (open the URL it prints; builds made while it is up show there)"
 
 test: $(STAMP)
 	$(VENV)/bin/pytest -q $(PYTEST_ARGS)

@@ -1,10 +1,12 @@
 """The build report ``OUT/report.html``: pictures first, then tables and plots.
 
-Per scene, the paper's four-column figure — original render, edited image,
-estimated pose drawn over the edit, validated goal — and the goal cloud on the
-anchor; then the run manifest as a table, success per task, error histograms and
-stage timings. Pictures are thumbnails written next to the report
-(``OUT/report_files/``) so the page opens quickly and works offline.
+Per goal scene, the paper's four-column figure (original render, edited image, estimated
+pose drawn over the edit, validated goal) and the goal cloud on the anchor; per grasp
+scene, the original render, the edited hand, the hand mask and the validated ShadowHand
+grasp from the scene's camera and from a close view. Then the run manifest as a table,
+success per task, error histograms and stage timings. Pictures are thumbnails written
+next to the report (``OUT/report_files/``) so the page opens quickly and works offline;
+``scene_markdown`` gives the same figure with the pictures inline, for the Prefect UI.
 """
 
 from __future__ import annotations

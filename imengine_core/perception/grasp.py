@@ -23,7 +23,7 @@ from ..geometry.camera import backproject_world
 from ..geometry.se3 import make_T, transform_points
 from .alignment import AlignmentResult, align_depth, visible_anchor_mask
 from .hand import HandEstimate, HandEstimator
-from .hand_mask import HandMaskConfig, hand_mask
+from .hand_mask import HandMaskConfig, hand_mask, in_front_mask
 from .hand_refine import ObjectSDF, RefineConfig, RefineResult, initial_translation, refine_hand
 
 
@@ -179,9 +179,13 @@ def perceive_grasp(
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     cam = s0.camera
-    hm = hand_mask(edited_image, s0.rgb, mask_config)
-    obj_mask = visible_anchor_mask(s0.mask(object_name), hm)
     d_mono = depth_estimator.estimate(edited_image, sidecar, rng)
+    # Two passes: the first mask gives the object pixels to align on; the aligned depth then tells
+    # dark skin in front of the table from a shadow on it, and the final mask is aligned on again.
+    hm = hand_mask(edited_image, s0.rgb, mask_config)
+    al = align_depth(d_mono, s0.depth, visible_anchor_mask(s0.mask(object_name), hm))
+    hm = hand_mask(edited_image, s0.rgb, mask_config, in_front=in_front_mask(al.apply(d_mono), s0.depth, mask_config))
+    obj_mask = visible_anchor_mask(s0.mask(object_name), hm)
     al = align_depth(d_mono, s0.depth, obj_mask)
     d = al.apply(d_mono)
     cloud = backproject_world(d, cam, hm & np.isfinite(d) & (d > 0))

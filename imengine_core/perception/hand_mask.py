@@ -2,7 +2,9 @@
 
 1. ``change_mask`` (gain-corrected difference to ``s0``) finds what the edit changed;
 2. shadows are dropped: changed pixels whose chromaticity matches ``s0``'s and that
-   only got darker;
+   only got darker, unless the aligned depth puts them well in front of the rendered
+   scene (``in_front``): a shadow lies on the surface it darkens, while a dark skin tone
+   over a wooden table is also "darker, same chromaticity", but centimetres above it;
 3. a skin-colour model (the YCrCb skin locus of Chai & Ngan, Cr ∈ [133, 173],
    Cb ∈ [77, 127]) keeps the skin-coloured changes as the seed;
 4. GrabCut in the seed's box (seed = probable foreground, its erosion = sure
@@ -30,6 +32,10 @@ class HandMaskConfig:
         grabcut_iters: GrabCut iterations.
         margin_px: box margin around the seed [px].
         min_pixels: smallest accepted seed [px].
+        front_tol: a pixel whose aligned depth is this much nearer than the rendered scene's
+            is in front of it, never its shadow [m] (in the drill test scene 99 % of the unchanged
+            table pixels read within 4 cm of the render after alignment on the object; the hand's
+            pixels over the table 11-17 cm in front).
     """
 
     cr_range: tuple[int, int] = (133, 173)
@@ -38,6 +44,7 @@ class HandMaskConfig:
     grabcut_iters: int = 4
     margin_px: int = 15
     min_pixels: int = 50
+    front_tol: float = 0.05
 
 
 def skin_likelihood_mask(image: np.ndarray, config: HandMaskConfig = HandMaskConfig()) -> np.ndarray:
@@ -58,10 +65,30 @@ def shadow_mask(edited: np.ndarray, s0: np.ndarray, config: HandMaskConfig = Han
     return same_chroma & (e.sum(axis=2) < ref.sum(axis=2))
 
 
-def hand_mask(edited: np.ndarray, s0: np.ndarray, config: HandMaskConfig = HandMaskConfig()) -> np.ndarray:
-    """``(H, W)`` bool mask of the inserted hand (empty when no skin-coloured change is found)."""
+def in_front_mask(depth: np.ndarray, rendered_depth: np.ndarray, config: HandMaskConfig = HandMaskConfig()
+                  ) -> np.ndarray:
+    """``(H, W)`` bool: pixels whose (aligned) ``depth`` [m] is nearer than the rendered depth by
+    more than ``front_tol`` (background pixels, depth 0 in the render, never are)."""
+    d, r = np.asarray(depth, float), np.asarray(rendered_depth, float)
+    return (r > 0) & np.isfinite(d) & (d > 0) & (r - d > config.front_tol)
+
+
+def hand_mask(edited: np.ndarray, s0: np.ndarray, config: HandMaskConfig = HandMaskConfig(),
+              in_front: np.ndarray | None = None) -> np.ndarray:
+    """``(H, W)`` bool mask of the inserted hand (empty when no skin-coloured change is found).
+
+    Args:
+        edited: ``(H, W, 3) uint8`` edited image.
+        s0: ``(H, W, 3) uint8`` original render.
+        config: settings.
+        in_front: ``(H, W)`` bool pixels known to lie in front of the rendered scene
+            (``in_front_mask``), which are never taken for shadows.
+    """
     changed = change_mask(edited, s0)
-    seed = changed & ~shadow_mask(edited, s0, config) & skin_likelihood_mask(edited, config)
+    shadow = shadow_mask(edited, s0, config)
+    if in_front is not None:
+        shadow &= ~np.asarray(in_front, bool)
+    seed = changed & ~shadow & skin_likelihood_mask(edited, config)
     seed = cv2.morphologyEx(seed.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
     n, lab, stats, _ = cv2.connectedComponentsWithStats(seed.astype(np.uint8), 8)
     if n <= 1 or stats[1:, cv2.CC_STAT_AREA].max() < config.min_pixels:
