@@ -86,16 +86,18 @@ def server_env(host: str, port: int, environ: dict | None = None) -> dict[str, s
     return env
 
 
-def start_server(host: str, port: int, timeout: float = 90.0, detach: bool = True,
+def start_server(host: str, port: int, timeout: float = 90.0,
                  environ: dict | None = None) -> tuple[subprocess.Popen, UIServer]:
     """Starts ``prefect server start`` (API + UI) on ``host:port``, waits for its health check
     and records it.
 
+    The server runs in a session of its own, with its output in ``$PREFECT_HOME/imengine-ui.log``,
+    so that it outlives the command that started it and ``stop_server`` can end it with the
+    processes it started.
+
     Args:
         host, port: the address to listen on.
         timeout: seconds to wait for the health check.
-        detach: run the server in a session of its own with its output in
-            ``$PREFECT_HOME/imengine-ui.log``, so that it outlives this command.
         environ: the environment to start it in (default ``os.environ``).
     """
     env = server_env(host, port, environ)
@@ -105,7 +107,7 @@ def start_server(host: str, port: int, timeout: float = 90.0, detach: bool = Tru
     try:
         proc = subprocess.Popen(
             [sys.executable, "-m", "prefect", "server", "start", "--host", host, "--port", str(port)],
-            env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=detach,
+            env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
         )
     finally:
         log.close()
@@ -135,7 +137,11 @@ def _terminate(pid: int, timeout: float = 20.0) -> None:
     """SIGTERM to the server's process group (its uvicorn and services), SIGKILL after ``timeout``."""
     for sig, wait in ((signal.SIGTERM, timeout), (signal.SIGKILL, 5.0)):
         try:
-            os.killpg(os.getpgid(pid), sig)
+            group = os.getpgid(pid)
+            if group == os.getpgid(0):  # never our own group: only the server itself
+                os.kill(pid, sig)
+            else:
+                os.killpg(group, sig)
         except ProcessLookupError:
             return
         except PermissionError:

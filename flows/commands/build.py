@@ -192,7 +192,7 @@ def ui(
         return
     port = port or free_port(host)
     try:
-        proc, rec = ui_server.start_server(host, port, detach=not foreground)
+        proc, rec = ui_server.start_server(host, port)
     except RuntimeError as e:
         die(str(e))
     print(f"Prefect UI: {rec.url}", flush=True)

@@ -24,7 +24,7 @@ _OBJECT = "object"
 
 def grasp_views(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, T_wr: np.ndarray, q: np.ndarray,
                 camera: Camera, close: ViewSettings = ViewSettings(yaw_deg=150.0, pitch_deg=30.0, width=480,
-                                                                    height=360, fill=0.7)
+                                                                    height=360, fill=0.55)
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Renders the hand at wrist pose ``T_wr`` with joints ``q`` on the object at ``T_wo``.
 

@@ -105,10 +105,12 @@ def test_fit_grasp_starts_do_not_depend_on_earlier_landings(cache_dir, monkeypat
 
 @pytest.fixture(scope="module")
 def drill_edit(cache_dir, tmp_path_factory):
+    """A drill grasp edit at the pipeline's default view (1200x896), where the hand covers ~8000 px:
+    at 480x360 its 1-px boundary band alone is a fifth of its ~1300 px."""
     asset = build_asset("power_drill", {}, cache_dir=cache_dir)
     layout = SceneLayout([SceneObject("object", asset, resting_pose(asset, np.radians(200.0), np.zeros(2)))],
                          table=Table())
-    cam = select_view(objects_aabb(layout), ViewSettings(width=480, height=360))
+    cam = select_view(objects_aabb(layout), ViewSettings())
     sim = compile_scene(layout, build_spec(layout))
     with SceneRenderer(sim) as r:
         s0 = r.render(cam)
