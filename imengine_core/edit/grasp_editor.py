@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -45,10 +46,10 @@ from .protocol import EditedImage, EditError
 MAX_PENETRATION = 0.002  # [m]
 CONTACT_TOL = 0.003  # a pad within this of a region touches it [m]
 BEARING_TOL = np.radians(5.0)  # a pad this far outside its bearing window still counts as on its side [rad]
-# Starts of a fit, and accepted fits after which it stops (``fit_grasp``). A start is accepted
-# about 2 times in 3 on the benchmark objects, so 8 starts all failing is a 1-in-7000 event.
-FIT_STARTS = 8
+# Accepted fits after which a fit stops (``fit_grasp``; its starts are the spec's ``starts``).
 FIT_KEEP = 2
+# A pad outside its bearing window costs as much per degree as 3 mm off its target.
+_BEARING_SCALE = np.radians(1.0)
 _CLEARANCE = 0.0008  # capsules are kept this far outside the object [m]
 # Balls of the capsule radius at this many points per capsule cover the capsule to within
 # r - sqrt(r^2 - (L / 2(n-1))^2) < 0.5 mm for the hand's bones.
@@ -96,7 +97,12 @@ class GraspSpec:
         palm_shift: ``(2,)`` shift [m] of the palm centre from the grip point along the
             hand's distal (+x) and radial (+y) axes: where the palm sits so that the
             fingers, stacked along the grip axis, reach their targets.
-        standoffs: palm-to-surface gaps [m] the fit starts from, in order (multi-start).
+        standoffs: palm-to-surface gaps [m] the fit starts from, in turn (multi-start).
+        solid: fit against the convex hull of the collision pieces: a hand holding a hollow,
+            thin-walled object (a paper cup) stays outside its outer surface, whereas against the
+            wall pieces a start could end with a finger through the wall, the skin's vertices on
+            both sides of it and little penetration measured.
+        starts: most starts of a fit (``fit_grasp``).
     """
 
     grip_point: str
@@ -108,6 +114,8 @@ class GraspSpec:
     approach_jitter_deg: float = 30.0
     palm_shift: tuple = (0.0, 0.0)
     standoffs: tuple = (0.004, 0.012)
+    solid: bool = False
+    starts: int = 8
 
 
 def _preshape(finger_flex: tuple, thumb: tuple, index: tuple | None = None) -> np.ndarray:
@@ -166,17 +174,18 @@ GRASP_SPECS: dict[str, GraspSpec] = {
     ),
     # Side wrap: four fingers round the body, the thumb on the opposite side (the paper's cup
     # description): the index and middle curl round the distal side of the cup (bearing
-    # 75-145 deg from the palm), the thumb curls in on the proximal side (-70 to -20 deg; the
+    # 75-145 deg from the palm), the thumb curls in on the proximal side (-85 to -15 deg; the
     # hand's thumb cannot reach further round a 7 cm cup), so that thumb and fingers face each
-    # other across the cup; the thumb's pre-shape starts it on that side.
+    # other across the cup; the thumb's pre-shape starts it on that side. Fitted against the
+    # cup's convex hull (``solid``); a start is accepted about one time in three, hence 16 starts.
     "paper_cup": GraspSpec(
         "body_center", "up", None, 0.0,
         (FingerTarget("index", "body", bearing_deg=110.0, bearing_tol_deg=35.0),
          FingerTarget("middle", "body", bearing_deg=110.0, bearing_tol_deg=35.0),
          FingerTarget("ring", "body"), FingerTarget("pinky", "body"),
-         FingerTarget("thumb", "body", bearing_deg=-45.0, bearing_tol_deg=25.0)),
+         FingerTarget("thumb", "body", bearing_deg=-50.0, bearing_tol_deg=35.0)),
         _preshape((45.0, 50.0, 25.0), (55.0, -15.0, 50.0, 60.0)),
-        approach_jitter_deg=20.0, palm_shift=(-0.015, 0.02), standoffs=(0.002, 0.008),
+        approach_jitter_deg=20.0, palm_shift=(-0.015, 0.02), standoffs=(0.002, 0.008), solid=True, starts=16,
     ),
 }
 _FINGER_INDEX = {f: i for i, f in enumerate(H.FINGERS)}
@@ -236,8 +245,18 @@ def _hand_frame(spec: GraspSpec, ann: Annotations, approach_o, rng) -> np.ndarra
     return np.stack([x_h, y_h, z_h], axis=1)
 
 
+def fit_sdf(asset: Asset, category: str) -> ObjectSDF:
+    """The SDF (object frame) a fit of ``category`` keeps the hand outside of: the collision
+    pieces, or their convex hull for a ``solid`` spec."""
+    spec = GRASP_SPECS.get(category)
+    if spec is not None and spec.solid:
+        hull = trimesh.util.concatenate(list(asset.collision)).convex_hull
+        return ObjectSDF(dataclasses.replace(asset, collision=[hull]), np.eye(4))
+    return ObjectSDF(asset, np.eye(4))
+
+
 def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o: np.ndarray | None = None,
-              sdf: ObjectSDF | None = None, starts: int = FIT_STARTS, keep: int = FIT_KEEP) -> GraspFit:
+              sdf: ObjectSDF | None = None, starts: int | None = None, keep: int = FIT_KEEP) -> GraspFit:
     """Fits the category's functional grasp to ``asset`` (object frame) from several seeded starts.
 
     Each start draws, from its own child of ``rng``, the hand's approach (within the spec's
@@ -262,8 +281,8 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
             do not depend on how the earlier ones landed.
         approach_o: for symmetric objects, the horizontal direction (object frame) the back of
             the hand faces (e.g. towards the camera); ignored where the spec fixes it.
-        sdf: the object's SDF in its own frame (built when not given).
-        starts: most starts run.
+        sdf: the SDF (object frame) the hand is kept outside of (default ``fit_sdf``).
+        starts: most starts run (default: the spec's ``starts``).
         keep: accepted fits after which the search stops.
 
     Returns:
@@ -274,6 +293,7 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
     """
     if category not in GRASP_SPECS:
         raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
+    starts = GRASP_SPECS[category].starts if starts is None else starts
     if starts < 1 or keep < 1:
         raise ValueError(f"fit_grasp: starts and keep must be >= 1, got {starts}, {keep}")
     spec = GRASP_SPECS[category]
@@ -281,7 +301,7 @@ def fit_grasp(asset: Asset, category: str, rng: np.random.Generator, approach_o:
     for t in spec.targets:
         if t.region not in ann.regions or (t.point and t.point not in ann.points):
             raise EditError(f"asset '{asset.kind}' lacks annotation '{t.point or t.region}' for grasp '{category}'")
-    sdf = sdf or ObjectSDF(asset, np.eye(4))
+    sdf = sdf or fit_sdf(asset, category)
     accepted: list[GraspFit] = []
     rejected: list[GraspFit] = []
     for k, start_rng in enumerate(rng.spawn(starts)):
@@ -348,7 +368,7 @@ def _fit_from_start(spec: GraspSpec, ann: Annotations, sdf: ObjectSDF, approach_
                     res.append(np.maximum(regions[t.finger].distance(pads[f]) - slack, 0.0) / 0.004)
                 res.append(np.atleast_1d(np.sign(psd) * max(abs(psd) - slack, 0.0) / 0.002))
                 if t.bearing_deg is not None:
-                    res.append(np.atleast_1d(bearing_error(t, pads[f]) / np.radians(5.0)))
+                    res.append(np.atleast_1d(bearing_error(t, pads[f]) / _BEARING_SCALE))
             res.append(np.maximum(0.0, r + _CLEARANCE - sd_q) / pen_scale)
             res.append((th - spec.preshape) / np.radians(60.0))
             return np.concatenate(res)
@@ -399,13 +419,13 @@ class SimulatedGraspEditor:
         record_dir: folder that receives the sealed grasp record.
         config: editor settings (the photometric difficulty is the goal editor's).
         target: the object's name in ``layout``.
-        starts: most starts of the grasp fit (``fit_grasp``).
+        starts: most starts of the grasp fit (default: the category's, ``GraspSpec.starts``).
     """
 
     name = "simulated"
 
     def __init__(self, layout: SceneLayout, category: str, record_dir: str | Path,
-                 config: EditorConfig | None = None, target: str = "object", starts: int = FIT_STARTS):
+                 config: EditorConfig | None = None, target: str = "object", starts: int | None = None):
         names = {o.name: o for o in layout.objects}
         if target not in names:
             raise EditError(f"target: no object '{target}' in the layout; objects: {sorted(names)}")
@@ -422,7 +442,7 @@ class SimulatedGraspEditor:
         if np.asarray(rendered.rgb).shape[:2] != (Hh, W):
             raise EditError(f"rendered.rgb has shape {np.asarray(rendered.rgb).shape}, its camera says {W}x{Hh}")
         asset, T_wo = self._obj.asset, np.asarray(self._obj.T_wo, dtype=float)
-        sdf = ObjectSDF(asset, np.eye(4))
+        sdf = fit_sdf(asset, self.category)
         cam_o = transform_points(inv_T(T_wo), cam.T_wc[:3, 3][None])[0]
         approach = cam_o - asset.bounds.mean(axis=0)
         best = fit_grasp(asset, self.category, rng, approach_o=approach, sdf=sdf, starts=self.starts)

@@ -44,10 +44,10 @@ def test_fit_grasp_meets_its_acceptance_criterion(cache_dir, category):
     """The fit is accepted: at most MAX_PENETRATION deep, each required pad on its region (the
     paper's description), from the first seed as from another."""
     from imengine_core.assets import hand as H
-    from imengine_core.edit.grasp_editor import contacts, fit_grasp
+    from imengine_core.edit.grasp_editor import contacts, fit_grasp, fit_sdf
 
     asset = build_asset(category, None, cache_dir=cache_dir)
-    sdf = ObjectSDF(asset, np.eye(4))
+    sdf = fit_sdf(asset, category)
     for seed in (0, 1):
         fit = fit_grasp(asset, category, np.random.default_rng(seed), approach_o=np.array([1.0, 0.0, 0.0]), sdf=sdf)
         touched = contacts(asset, H.HandModel(fit.theta, fit.T_oh).pose)
