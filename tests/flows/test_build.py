@@ -117,8 +117,9 @@ def test_killed_build_restarts_to_a_complete_dataset(tmp_path):
         folder = out / "scenes" / sc["id"]
         assert (folder / "edited.txt").read_text() == f"{sc['id']} seed=0\nedited by simulated\n"
         assert not list(folder.glob(".*.tmp"))
-        assert json.loads(rows[sc["id"]]["artifacts"]) == {"toy_edit": {"edited": "edited.txt"},
-                                                           "toy_render": {"rgb": "s0.txt"}}
+        assert json.loads(rows[sc["id"]]["artifacts"]) == {
+            "toy_edit": {"edited": "edited.txt", "edited_image": "edited.png"},
+            "toy_render": {"rgb": "s0.txt", "s0": "s0.png"}}
 
 
 @pytest.mark.slow
