@@ -59,7 +59,7 @@ def figure_columns(task: str) -> tuple[tuple[str, str], ...]:
 
 
 def scene_markdown(scene_id: str, task: str, folder: str | Path, status: str = "", failed_stage: str = "",
-                   reason: str = "", width: int = 320) -> str:
+                   reason: str = "", width: int = 240) -> str:
     """A scene's figure as Markdown with the pictures inline (JPEG data URIs ``width`` px wide), for
     a viewer that cannot read the scene folder (the Prefect UI's artifacts)."""
     import base64

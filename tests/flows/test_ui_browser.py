@@ -95,7 +95,7 @@ def test_build_runs_and_scene_pictures_show_in_the_ui(tmp_path):
             _dismiss_promotion(page)
             page.locator("img[alt='edited']").wait_for(timeout=30_000)
             sizes = page.eval_on_selector_all("img[src^='data:image']", "els => els.map(e => e.naturalWidth)")
-            assert len(sizes) == 2 and min(sizes) == 320  # original and edited, decoded
+            assert len(sizes) == 2 and min(sizes) == 240  # original and edited, decoded
             assert "mug-0: succeeded" in page.inner_text("body")
             page.screenshot(path=str(tmp_path / "artifact.png"), full_page=True)
             browser.close()
