@@ -17,7 +17,7 @@ import numpy as np
 
 from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_json
 from imengine_core.dataset.grasps import GraspRow, write_grasp
-from imengine_core.dataset.scene_files import save_image
+from imengine_core.dataset.scene_files import load_camera, save_image
 from imengine_core.edit.config import parse_editor_config
 from imengine_core.edit.grasp_editor import SimulatedGraspEditor
 from imengine_core.edit.prompts import grasp_prompt
@@ -113,7 +113,7 @@ def grasp_validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
             raise GraspRejected(f"no banked grasp among {s.n_candidates} candidates "
                                 f"({s.n_collision} collided, {s.n_lift} lifted, "
                                 f"{s.n_lift_without_contacts} lifted without thumb/index/middle contact)")
-        scene_view, close_view = grasp_views(hand, obj.asset, obj.T_wo, b.T_wr, b.q_post, s0_of(folder).camera)
+        scene_view, close_view = grasp_views(hand, obj.asset, obj.T_wo, b.T_wr, b.q_post, load_camera(folder))
         save_image(folder, GRASP_IMAGE, scene_view)
         save_image(folder, GRASP_CLOSE_IMAGE, close_view)
     metrics = {"lift_height_m": b.z_lift, "candidates": float(s.n_candidates), "banked": float(len(s.banked)),

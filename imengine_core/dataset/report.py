@@ -72,11 +72,9 @@ def scene_markdown(scene_id: str, task: str, folder: str | Path, status: str = "
         lines.append(f"failed at **{failed_stage}**: {reason}")
     heads, cells = [], []
     for label, name in figure_columns(task):
-        img = cv2.imread(str(folder / name), cv2.IMREAD_COLOR) if (folder / name).is_file() else None
-        if img is None:
+        small = _resized_bgr(folder / name, width)
+        if small is None:
             continue
-        h, w = img.shape[:2]
-        small = cv2.resize(img, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
         ok, buf = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 85])
         if ok:
             heads.append(label)
@@ -89,14 +87,23 @@ def scene_markdown(scene_id: str, task: str, folder: str | Path, status: str = "
     return "\n".join(lines)
 
 
+def _resized_bgr(src: Path, width: int) -> np.ndarray | None:
+    """The picture at ``src`` (BGR) resized to ``width`` px wide, or ``None`` when it is not readable."""
+    import cv2
+
+    img = cv2.imread(str(src), cv2.IMREAD_COLOR) if src.is_file() else None
+    if img is None:
+        return None
+    h, w = img.shape[:2]
+    return cv2.resize(img, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
+
+
 def _thumb(src: Path, dst: Path) -> bool:
     import cv2
 
-    img = cv2.imread(str(src), cv2.IMREAD_COLOR)
-    if img is None:
+    small = _resized_bgr(src, THUMB_WIDTH)
+    if small is None:
         return False
-    h, w = img.shape[:2]
-    small = cv2.resize(img, (THUMB_WIDTH, max(1, round(h * THUMB_WIDTH / w))), interpolation=cv2.INTER_AREA)
     atomic_save_png(dst, cv2.cvtColor(small, cv2.COLOR_BGR2RGB))
     return True
 

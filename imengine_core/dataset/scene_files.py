@@ -70,18 +70,26 @@ def load_image(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img.ndim == 3 else img
 
 
-def load_rendered_scene(folder: str | Path, names: SceneFileNames = SceneFileNames()) -> RenderedScene:
-    """Reads a view written by ``save_rendered_scene``."""
-    folder = Path(folder)
+def _load_camera_file(folder: Path, names: SceneFileNames) -> tuple[Camera, dict[str, int]]:
     cam_path = folder / names.camera
     if not cam_path.exists():
         raise FileNotFoundError(f"no camera file {cam_path}")
     d = json.loads(cam_path.read_text())
     try:
-        camera = Camera.from_dict(d)
-        object_ids = {k: int(v) for k, v in d.get("object_ids", {}).items()}
+        return Camera.from_dict(d), {k: int(v) for k, v in d.get("object_ids", {}).items()}
     except (KeyError, TypeError, ValueError) as e:
         raise ImEngineError(f"{cam_path}: bad camera file: {e}") from None
+
+
+def load_camera(folder: str | Path, names: SceneFileNames = SceneFileNames()) -> Camera:
+    """The camera of a view written by ``save_rendered_scene`` (without reading its images)."""
+    return _load_camera_file(Path(folder), names)[0]
+
+
+def load_rendered_scene(folder: str | Path, names: SceneFileNames = SceneFileNames()) -> RenderedScene:
+    """Reads a view written by ``save_rendered_scene``."""
+    folder = Path(folder)
+    camera, object_ids = _load_camera_file(folder, names)
     rgb = load_image(folder / names.rgb)
     depth = np.load(folder / names.depth)
     seg = load_image(folder / names.seg).astype(np.int32)
