@@ -2,8 +2,9 @@
 
 The defaults of ``DepictionConfig`` and ``PhotometricConfig`` are the benchmark's
 definition of how hard the simulated editor is (a test guards them); a YAML file
-given with ``--editor-config`` may change them for experiments. Fault modes are
-off by default and switched on by the fault benchmark.
+given with ``--editor-config`` may change them for experiments. Fault rates are
+0 by default; a named difficulty (``DIFFICULTIES``: ``clean``, ``paper``) sets them,
+and a file's ``faults`` keys override the difficulty's values one by one.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, model_validator
 
 from ..errors import ImEngineError
@@ -62,38 +64,74 @@ class PhotometricConfig(_Strict):
 
 
 class FaultConfig(_Strict):
-    """Fault modes of the simulated goal editor, all off by default.
+    """Fault modes of the simulated goal editor: per-edit probabilities and their ranges.
+
+    Each edit draws every fault independently with its probability (from a stream of
+    its own, so an edit no fault hits is the same edit at every difficulty). All
+    probabilities are 0 at the ``clean`` difficulty; ``DIFFICULTIES`` names the presets.
 
     Attributes:
-        anchor_altered: move and turn the anchor in the edited image.
+        anchor_altered: probability of moving and turning the anchor in the edited image.
         anchor_shift_m: range of the anchor's horizontal displacement [m].
         anchor_rotation_deg: range of the anchor's rotation about its centre [deg] (random sign; about
             world z, or world x for wall-mounted anchors).
-        image_shift: translate the whole edited image.
+        image_shift: probability of translating the whole edited image.
         image_shift_px: range of the shift length [px] (random direction).
-        infeasible_goal: depict a goal that penetrates the anchor or floats.
-        infeasible_kind: ``penetrate``, ``float`` or ``either`` (drawn per edit).
+        infeasible_goal: probability of depicting a goal that penetrates the anchor, floats or
+            cannot stay where it is drawn.
+        infeasible_kind: ``penetrate``, ``float``, ``unstable`` or ``any`` (drawn per edit).
         penetration_m: range of the depth [m] the depicted target sinks into the anchor.
         float_m: range of the height [m] the depicted target floats above its goal.
+        unstable_tilt_deg: range of the tilt [deg] of an ``unstable`` goal about a horizontal
+            axis through the target's centre (then raised clear of the anchor).
+        wrong_relation: probability of drawing the target plausibly but not in the relation:
+            resting upright on the table beside the anchor.
+        wrong_relation_gap_m: range of the gap [m] between the target's and the anchor's
+            footprints on the table.
     """
 
-    anchor_altered: bool = False
+    anchor_altered: float = Field(0.0, ge=0.0, le=1.0)
     anchor_shift_m: tuple[float, float] = (0.03, 0.05)
     anchor_rotation_deg: tuple[float, float] = (0.0, 10.0)
-    image_shift: bool = False
+    image_shift: float = Field(0.0, ge=0.0, le=1.0)
     image_shift_px: tuple[float, float] = (8.0, 24.0)
-    infeasible_goal: bool = False
-    infeasible_kind: Literal["penetrate", "float", "either"] = "either"
+    infeasible_goal: float = Field(0.0, ge=0.0, le=1.0)
+    infeasible_kind: Literal["penetrate", "float", "unstable", "any"] = "any"
     penetration_m: tuple[float, float] = (0.01, 0.03)
     float_m: tuple[float, float] = (0.03, 0.06)
+    unstable_tilt_deg: tuple[float, float] = (25.0, 50.0)
+    wrong_relation: float = Field(0.0, ge=0.0, le=1.0)
+    wrong_relation_gap_m: tuple[float, float] = (0.03, 0.10)
 
     @model_validator(mode="after")
     def _ranges(self) -> "FaultConfig":
-        for name in ("anchor_shift_m", "anchor_rotation_deg", "image_shift_px", "penetration_m", "float_m"):
+        for name in ("anchor_shift_m", "anchor_rotation_deg", "image_shift_px", "penetration_m", "float_m",
+                     "unstable_tilt_deg", "wrong_relation_gap_m"):
             lo, hi = getattr(self, name)
             if not 0.0 <= lo <= hi:
                 raise ValueError(f"{name}: expected 0 <= low <= high, got [{lo}, {hi}]")
         return self
+
+    def rates(self) -> dict[str, float]:
+        """``{fault: probability per edit}`` in the order the editor draws them."""
+        return {k: getattr(self, k) for k in FAULTS}
+
+    def faulty_fraction(self) -> float:
+        """Probability that an edit has at least one fault."""
+        return float(1.0 - np.prod([1.0 - p for p in self.rates().values()]))
+
+
+# The fault modes, in the order an edit draws them.
+FAULTS = ("anchor_altered", "wrong_relation", "infeasible_goal", "image_shift")
+
+# Named difficulties of the simulated editor. ``paper``: about one edit in ten is faulty
+# (PAPER.tex, goal generation: 35/40 successes, most of the five failures from the edit:
+# infeasible goal states and altered anchors); ``clean``: no faults, for ablations.
+DIFFICULTIES: dict[str, dict[str, float]] = {
+    "clean": {},
+    "paper": {"anchor_altered": 0.03, "wrong_relation": 0.03, "infeasible_goal": 0.03, "image_shift": 0.01},
+}
+Difficulty = Literal["clean", "paper"]
 
 
 class GeminiConfig(_Strict):
@@ -191,3 +229,26 @@ def dump_editor_config(config: EditorConfig, path: str | Path) -> Path:
     from ..dataset.atomic import atomic_write_text
 
     return atomic_write_text(path, yaml.safe_dump(config.to_yaml_dict(), sort_keys=False))
+
+
+def with_difficulty(raw: dict | None, difficulty: str | None) -> dict:
+    """Editor settings as plain data with the fault rates of ``difficulty``.
+
+    The file's own ``faults`` keys (``raw``) win over the difficulty's, key by key; ``None``
+    keeps the file's (or the default, clean) rates. The result is what stages receive,
+    so that it enters their cache keys.
+
+    Raises:
+        EditorConfigError: unknown difficulty, or invalid settings (naming the key).
+    """
+    raw = dict(raw or {})
+    if difficulty is not None:
+        if difficulty not in DIFFICULTIES:
+            raise EditorConfigError(f"unknown difficulty '{difficulty}'; known: {', '.join(DIFFICULTIES)}",
+                                    key="difficulty")
+        faults = raw.get("faults") or {}
+        if not isinstance(faults, dict):
+            raise EditorConfigError("expected a mapping", key="faults")
+        raw["faults"] = {**DIFFICULTIES[difficulty], **faults}
+    parse_editor_config(raw)  # raises naming the bad key
+    return raw

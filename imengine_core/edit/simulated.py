@@ -9,8 +9,10 @@ edit it
 2. depicts it imperfectly: a rotation of angle ~ N(0, σ_R) about a uniformly
    random axis through the target's centre, a translation ~ N(0, σ_t) per axis,
    and a uniform scale of the target's meshes about its object-frame origin,
-3. applies the fault modes that are switched on (anchor altered, infeasible goal,
-   image shift),
+3. draws the fault modes, each with its probability per edit (anchor altered,
+   wrong relation, infeasible goal: penetrating, floating or unstable, image shift;
+   ``config.faults``, set by a named difficulty), from a stream of their own
+   (``rng.spawn``), so an edit no fault hits is the same at every difficulty,
 4. rebuilds the scene with the (scaled) target at the depicted pose only, so it
    is removed from its start pose, the anchor and camera unchanged, and renders it,
 5. corrupts the image photometrically (exposure, colour cast, blur, noise, JPEG).
@@ -39,13 +41,17 @@ from ..sim.contacts import max_penetration, touching
 from ..sim.render import RenderedScene, SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 from . import photometric
-from .config import EditorConfig
+from .config import FAULTS, EditorConfig, FaultConfig
 from .protocol import EditedImage, EditError
 
 # How far the "penetrate" fault pushes the target towards the anchor at most [m],
-# and the step of that search [m].
+# and the step of that search [m] (also the step of raising an "unstable" goal clear).
 _PENETRATE_MAX_TRAVEL = 0.25
 _PENETRATE_STEP = 0.002
+# Placements tried for the "wrong relation" fault before it falls back to the start pose,
+# and the margin [px] the placement keeps from the image border.
+_WRONG_TRIES = 30
+_WRONG_MARGIN_PX = 10
 
 
 def scaled_asset(asset: Asset, scale: float) -> Asset:
@@ -80,6 +86,12 @@ def scaled_asset(asset: Asset, scale: float) -> Asset:
         asset, key=f"{asset.key}-x{scale:.6f}", visual=visual, collision=collision,
         mass=asset.mass * scale**3, annotations=ann,
     )
+
+
+def draw_faults(faults: FaultConfig, rng: np.random.Generator) -> list[str]:
+    """The fault modes one edit gets: each drawn independently with its probability (``FAULTS`` order)."""
+    draws = rng.random(len(FAULTS))
+    return [k for k, u in zip(FAULTS, draws) if u < getattr(faults, k)]
 
 
 def _random_axis(rng: np.random.Generator) -> np.ndarray:
@@ -189,8 +201,22 @@ class SimulatedGoalEditor:
     def _make_infeasible(self, sim, T_wo: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, str, float]:
         """Moves the depicted target so that it penetrates the anchor or floats; returns (T, kind, penetration)."""
         f = self.config.faults
-        kind = f.infeasible_kind if f.infeasible_kind != "either" else str(rng.choice(["penetrate", "float"]))
+        kind = f.infeasible_kind if f.infeasible_kind != "any" else str(rng.choice(["penetrate", "float", "unstable"]))
         name = self.target_name
+        if kind == "unstable":
+            # Tilted about a horizontal axis through its centre and raised until clear of the
+            # scene: drawn as if it could stay there, it falls when simulated.
+            tilt = np.radians(rng.uniform(*f.unstable_tilt_deg))
+            phi = rng.uniform(0.0, 2 * np.pi)
+            center_w = transform_points(T_wo, _center_o(self._target.asset)[None])[0]
+            T0 = rotate_about(T_wo, rot_axis_angle(np.array([np.cos(phi), np.sin(phi), 0.0]), float(tilt)), center_w)
+            T = T0.copy()
+            for step in np.arange(0.0, _PENETRATE_MAX_TRAVEL, _PENETRATE_STEP):
+                T[:3, 3] = T0[:3, 3] + np.array([0.0, 0.0, step])
+                self._place(sim, T)
+                if max_penetration(sim, name) <= 1e-3:
+                    return T, kind, 0.0
+            raise EditError("infeasible_goal (unstable): could not raise the tilted target clear of the scene")
         if kind == "float":
             lift = float(rng.uniform(*f.float_m))
             T = T_wo.copy()
@@ -216,6 +242,52 @@ class SimulatedGoalEditor:
             if pen >= depth and self.anchor_name in touching(sim, name, tol=0.0):
                 return T, kind, pen
         raise EditError("infeasible_goal (penetrate): the target never penetrated the anchor by the drawn depth")
+
+    def _wrong_placement(self, sim, cam, rng: np.random.Generator) -> np.ndarray:
+        """A plausible pose that is not the goal: upright on the table beside the anchor.
+
+        Tries random directions around the anchor at a gap from its footprint; a placement
+        must touch nothing but the table and lie inside the image. Falls back to the
+        target's start position at a random yaw (the editor barely moved it).
+        """
+        f = self.config.faults
+        target, name = self._target.asset, self.target_name
+        verts = np.concatenate([h.vertices for h in target.collision]) if target.collision else target.mesh.vertices
+        a_w = transform_points(self._anchor.T_wo, np.concatenate([h.vertices for h in self._anchor.asset.collision])
+                               if self._anchor.asset.collision else self._anchor.asset.mesh.vertices)
+        a_c = 0.5 * (a_w.min(axis=0) + a_w.max(axis=0))
+        r_a = 0.5 * float(np.linalg.norm(a_w.max(axis=0)[:2] - a_w.min(axis=0)[:2]))
+
+        def upright(yaw: float, xy: np.ndarray) -> np.ndarray:
+            R = rot_axis_angle(np.array([0.0, 0.0, 1.0]), yaw) @ target.rest_rotation
+            p = verts @ R.T
+            c = 0.5 * (p.min(axis=0) + p.max(axis=0))
+            return make_T(R, [xy[0] - c[0], xy[1] - c[1], 1e-4 - p[:, 2].min()])
+
+        def fits(T: np.ndarray) -> bool:
+            self._place(sim, T)
+            if max_penetration(sim, name) > 1e-3 or touching(sim, name, tol=0.0) - {"table"}:
+                return False
+            uv, z = cam.project(transform_points(T, verts))
+            m = _WRONG_MARGIN_PX
+            return bool(np.all(z > 0) and np.all((uv[:, 0] >= m) & (uv[:, 0] < cam.width - m)
+                                                 & (uv[:, 1] >= m) & (uv[:, 1] < cam.height - m)))
+
+        r_t = 0.5 * float(np.linalg.norm(np.ptp(verts @ target.rest_rotation.T, axis=0)[:2]))
+        for _ in range(_WRONG_TRIES):
+            phi = rng.uniform(0.0, 2 * np.pi)
+            if self.relation.needs_wall and np.cos(phi) < 0.3:  # the wall is behind the anchor (x < 0)
+                continue
+            dist = r_a + r_t + rng.uniform(*f.wrong_relation_gap_m)
+            T = upright(rng.uniform(0.0, 2 * np.pi), a_c[:2] + dist * np.array([np.cos(phi), np.sin(phi)]))
+            if fits(T):
+                return T
+        start = transform_points(self._target.T_wo, _center_o(target)[None])[0]
+        for _ in range(_WRONG_TRIES):
+            T = upright(rng.uniform(0.0, 2 * np.pi), start[:2])
+            if fits(T):
+                return T
+        return np.array(self._target.T_wo, dtype=float)
 
     def _place(self, sim, T_wo: np.ndarray) -> None:
         if self._target.fixed:
@@ -243,24 +315,28 @@ class SimulatedGoalEditor:
         faults_cfg = self.config.faults
         T_wa = np.array(self._anchor.T_wo, dtype=float)
 
+        # The faults come from a stream of their own: drawing them does not move ``rng``.
+        frng = rng.spawn(1)[0]
+        faults = draw_faults(faults_cfg, frng)
+        fired = set(faults)
+
         T_goal = np.asarray(self.relation.sample_goal(self._target.asset, self._anchor.asset, T_wa, rng), dtype=float)
         if T_goal.shape != (4, 4):
             raise EditError(f"relation '{self.relation.name}' returned a goal of shape {T_goal.shape}, expected (4, 4)")
         T_dep, scale = self._depict(T_goal, rng)
-        faults: list[str] = []
         T_wa_dep = T_wa
-        if faults_cfg.anchor_altered:
-            T_alter = self._alter_anchor(rng)
+        if "anchor_altered" in fired:
+            T_alter = self._alter_anchor(frng)
             T_wa_dep = T_alter @ T_wa
             T_dep = T_alter @ T_dep  # the editor draws the target in relation to the anchor it drew
-            faults.append("anchor_altered")
 
         target_asset = scaled_asset(self._target.asset, scale)
         sim = self._compile(self._layout(target_asset, T_dep, T_wa_dep), W, H)
+        if "wrong_relation" in fired:
+            T_dep = self._wrong_placement(sim, cam, frng)
         infeasible = ""
-        if faults_cfg.infeasible_goal:
-            T_dep, infeasible, _ = self._make_infeasible(sim, T_dep, rng)
-            faults.append("infeasible_goal")
+        if "infeasible_goal" in fired:
+            T_dep, infeasible, _ = self._make_infeasible(sim, T_dep, frng)
         self._place(sim, T_dep)
         penetration = max_penetration(sim, self.target_name)
         touches = sorted(touching(sim, self.target_name))
@@ -271,14 +347,13 @@ class SimulatedGoalEditor:
         target_mask = seg == view.object_ids[self.target_name]
 
         shift = np.zeros(2)
-        if faults_cfg.image_shift:
-            length = rng.uniform(*faults_cfg.image_shift_px)
-            phi = rng.uniform(0.0, 2 * np.pi)
+        if "image_shift" in fired:
+            length = frng.uniform(*faults_cfg.image_shift_px)
+            phi = frng.uniform(0.0, 2 * np.pi)
             shift = np.rint(length * np.array([np.cos(phi), np.sin(phi)]))
             image = shift_image(image, shift[0], shift[1], cv2.BORDER_REPLICATE)
             depth = shift_image(depth, shift[0], shift[1], cv2.BORDER_REPLICATE)
             target_mask = shift_image(target_mask.astype(np.uint8), shift[0], shift[1], cv2.BORDER_CONSTANT) > 0
-            faults.append("image_shift")
 
         photo: dict = {}
         if self.config.photometric.enabled:

@@ -42,8 +42,9 @@ class EvaluationRecord:
         T_wa_depicted: ``(4, 4)`` the anchor pose drawn in the edited image.
         target_mask: ``(H, W) bool`` visible target pixels in the edited image (after any image shift).
         image_shift_px: ``(2,)`` [dx, dy] translation of the whole image [px].
-        faults: names of the fault modes applied (``anchor_altered``, ``image_shift``, ``infeasible_goal``).
-        infeasible: ``""``, ``"penetrate"`` or ``"float"``.
+        faults: names of the fault modes applied (``anchor_altered``, ``wrong_relation``, ``infeasible_goal``,
+            ``image_shift``).
+        infeasible: ``""``, ``"penetrate"``, ``"float"`` or ``"unstable"``.
         goal_penetration_m: penetration [m] of the depicted target (scaled) with the anchor/scene.
         photometric: the drawn photometric parameters.
         extra: other JSON-serialisable facts.

@@ -86,11 +86,26 @@ def test_default_config_is_the_benchmark_definition():
     assert f.anchor_shift_m == (0.03, 0.05)
 
 
+def test_difficulty_sets_the_fault_rates_and_a_file_overrides_them_key_by_key():
+    from imengine_core.edit.config import EditorConfigError, with_difficulty
+
+    paper = parse_editor_config(with_difficulty(None, "paper")).faults
+    assert 0.08 <= paper.faulty_fraction() <= 0.12
+    assert parse_editor_config(with_difficulty(None, "clean")).faults.faulty_fraction() == 0.0
+    mixed = parse_editor_config(with_difficulty({"faults": {"image_shift": 0.5}}, "paper")).faults
+    assert mixed.image_shift == 0.5 and mixed.anchor_altered == paper.anchor_altered
+    assert with_difficulty({"faults": {"image_shift": 0.5}}, None) == {"faults": {"image_shift": 0.5}}
+    with pytest.raises(EditorConfigError, match="difficulty"):
+        with_difficulty(None, "hard")
+    with pytest.raises(EditorConfigError, match="faults.wrong_relation"):
+        with_difficulty({"faults": {"wrong_relation": 2.0}}, "paper")
+
+
 def test_yaml_round_trip(tmp_path):
     c = parse_editor_config({
         "depiction": {"rotation_sigma_deg": 5.0},
         "photometric": {"jpeg_quality": 70},
-        "faults": {"image_shift": True, "image_shift_px": [4, 6]},
+        "faults": {"image_shift": 0.5, "image_shift_px": [4, 6]},
         "gemini": {"model": "m-1", "attempts": 2},
     })
     path = dump_editor_config(c, tmp_path / "editor.yaml")

@@ -184,7 +184,7 @@ def test_fault_image_shift(scene, tmp_path):
     assert np.array_equal(rec.target_mask[inner], np.roll(rc.target_mask, (dy, dx), axis=(0, 1))[inner])
 
 
-@pytest.mark.parametrize("kind", ["penetrate", "float"])
+@pytest.mark.parametrize("kind", ["penetrate", "float", "unstable"])
 def test_fault_infeasible_goal(scene, tmp_path, kind):
     layout, _ = scene
     _, rec = _edit(scene, tmp_path, seed=8, faults=FaultConfig(infeasible_goal=True, infeasible_kind=kind),
@@ -196,9 +196,56 @@ def test_fault_infeasible_goal(scene, tmp_path, kind):
     if kind == "penetrate":
         assert max_penetration(sim, "target") >= 0.01 and "anchor" in touching(sim, "target", tol=0.0)
         assert rec.goal_penetration_m >= 0.01
-    else:
+    elif kind == "float":
         assert not touching(sim, "target", tol=0.0)
         assert rec.T_wo_depicted[2, 3] > rec.T_wo_goal[2, 3] + 0.02
+    else:  # tilted by 25-50 deg and clear of the block: it cannot stay where it is drawn
+        tilt = np.degrees(np.arccos(np.clip(rec.T_wo_depicted[2, 2], -1, 1)))
+        assert min(abs(tilt - a) for a in (0, 90, 180)) > 10  # no face of the box rests flat
+        assert max_penetration(sim, "target") <= 1e-3
+
+
+def test_fault_wrong_relation_rests_on_the_table_beside_the_anchor(scene, tmp_path):
+    layout, s0 = scene
+    _, rec = _edit(scene, tmp_path, seed=9, faults=FaultConfig(wrong_relation=1.0), **NO_PHOTO)
+    assert rec.faults == ("wrong_relation",)
+    lay = SceneLayout(objects=[layout.objects[0], SceneObject(
+        "target", scaled_asset(layout.objects[1].asset, rec.scale), rec.T_wo_depicted)])
+    sim = compile_scene(lay)
+    # Physically plausible (resting on the table, upright), not on the block.
+    assert not touching(sim, "target", tol=0.0) - {"table"} and max_penetration(sim, "target") <= 1e-3
+    verts = layout.objects[1].asset.collision[0].vertices * rec.scale
+    low = (verts @ rec.T_wo_depicted[:3, :3].T + rec.T_wo_depicted[:3, 3])[:, 2].min()
+    assert low == pytest.approx(0.0, abs=1e-3)
+    assert rec.target_mask.sum() > 200  # in view
+
+
+def test_fault_rates_are_drawn_at_their_probabilities():
+    from imengine_core.edit.config import DIFFICULTIES, FAULTS
+    from imengine_core.edit.simulated import draw_faults
+
+    paper = FaultConfig(**DIFFICULTIES["paper"])
+    assert 0.08 <= paper.faulty_fraction() <= 0.12  # about one edit in ten
+    rng = np.random.default_rng(0)
+    n = 20000
+    draws = [draw_faults(paper, rng) for _ in range(n)]
+    for k in FAULTS:
+        rate = sum(k in d for d in draws) / n
+        assert abs(rate - getattr(paper, k)) < 4 * np.sqrt(getattr(paper, k) / n) + 1e-9, k
+    assert abs(sum(bool(d) for d in draws) / n - paper.faulty_fraction()) < 0.01
+    assert not any(draw_faults(FaultConfig(), rng) for _ in range(100))
+
+
+def test_an_edit_no_fault_hits_is_the_same_at_every_difficulty(scene, tmp_path):
+    from imengine_core.edit.config import DIFFICULTIES
+
+    a, ra = _edit(scene, tmp_path / "a", seed=7)
+    # seed 7 draws no fault at the paper rates (checked here), so the edit must not change
+    from imengine_core.edit.simulated import draw_faults
+    paper = FaultConfig(**DIFFICULTIES["paper"])
+    assert draw_faults(paper, np.random.default_rng(7).spawn(1)[0]) == []
+    b, rb = _edit(scene, tmp_path / "b", seed=7, faults=paper)
+    assert np.array_equal(a.image, b.image) and np.allclose(ra.T_wo_depicted, rb.T_wo_depicted)
 
 
 def test_make_editor_and_record_errors(scene, tmp_path):
