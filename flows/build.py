@@ -27,6 +27,7 @@ from prefect.transactions import CommitMode, transaction
 
 from imengine_core.dataset.atomic import atomic_write_json
 from imengine_core.dataset.report import scene_markdown
+from imengine_core.edit.config import with_difficulty
 from imengine_core.dataset.run_manifest import read_run_manifest, upsert_rows
 from imengine_core.dataset.scene_manifest import Manifest, Scene, load_manifest
 from imengine_core.errors import ImEngineError
@@ -37,14 +38,13 @@ from tasks.common import (
     remove_stale_temp_files,
     save_result_storage,
     scene_dir,
-    stage_config,
 )
+from tasks.sequence import run_stages
 
 from .ui_server import report_to_ui_server
 
 Runner = Literal["thread", "dask"]
 BUILD_FILE = "build.json"
-REASON_MAX_CHARS = 500
 
 
 def load_config_file(path: str | None, kind: str) -> dict | None:
@@ -91,16 +91,16 @@ def make_task_runner(runner: Runner = "thread", workers: int = 2):
     raise ImEngineError(f"unknown runner '{runner}'; choose thread or dask")
 
 
-def _reason(exc: BaseException | None, message: str | None) -> str:
-    text = f"{type(exc).__name__}: {exc}" if exc is not None else (message or "failed")
-    return text.strip().replace("\n", " ")[:REASON_MAX_CHARS]
+class StageFailed(Exception):
+    """A stage's state is not completed and carries no exception (its message is the reason)."""
 
 
 @task(name="process-scene", cache_policy=NO_CACHE, persist_result=False)
 def process_scene(
     scene: dict, out: str, pipeline: str, config: dict, version: str, storage: str, refresh: bool = False
 ) -> dict:
-    """Runs the stages of one scene in order; a failure is returned as data, not raised.
+    """Runs the stages of one scene in order (``tasks/sequence.run_stages``: with re-editing);
+    a failure is returned as data, not raised.
 
     Returns:
         The scene's run-manifest row, plus ``computed`` and ``cached`` (stage names).
@@ -109,37 +109,38 @@ def process_scene(
     folder = scene_dir(out, sid)
     folder.mkdir(parents=True, exist_ok=True)
     remove_stale_temp_files(folder)
-    row: dict[str, Any] = {"id": sid, "task": kind, "scene_dir": str(folder), "code_version": version}
-    upstream: dict[str, StageResult] = {}
     computed, cached = [], []
-    for stage in get_pipeline(pipeline)[kind]:
-        call = stage.task.with_options(result_storage=storage, refresh_cache=refresh or None)
-        kwargs = dict(scene=scene, scene_dir=str(folder), upstream=upstream, **stage_config(stage, config))
+
+    def call(stage, kwargs: dict) -> StageResult:
+        task_ = stage.task.with_options(result_storage=storage, refresh_cache=refresh or None)
         # Stages run nested in this task, whose transaction would hold their cache records
         # until the whole scene ends; committing each stage at once keeps finished
         # stages cached even when a later one fails or the run is killed.
         with transaction(commit_mode=CommitMode.EAGER):
-            state = call(**kwargs, return_state=True)
+            state = task_(**kwargs, return_state=True)
         if state.is_completed() and state.name == "Cached" and state.result().missing(folder):
             # The cache remembers files that are gone: compute them again.
             with transaction(commit_mode=CommitMode.EAGER):
-                state = call.with_options(refresh_cache=True)(**kwargs, return_state=True)
+                state = task_.with_options(refresh_cache=True)(**kwargs, return_state=True)
         if not state.is_completed():
-            exc = None
             try:
                 state.result()
-            except BaseException as e:  # noqa: BLE001 — any stage error becomes the scene's reason
-                exc = e
-            row.update(status="failed", failed_stage=stage.name, reason=_reason(exc, state.message))
-            break
-        res: StageResult = state.result()
+            except BaseException as e:  # noqa: BLE001 — the stage's own error becomes the scene's reason
+                raise e from None
+            raise StageFailed(state.message or "failed")
         (cached if state.name == "Cached" else computed).append(stage.name)
-        upstream = {**upstream, stage.name: res}
-        row[f"{stage.name}_seconds"] = res.seconds
-        row.update({f"{stage.name}_{k}": v for k, v in res.metrics.items()})
-    else:
-        row.update(status="succeeded", failed_stage="", reason="")
-    row["artifacts"] = {name: r.artifacts for name, r in upstream.items()}
+        return state.result()
+
+    run = run_stages(scene, folder, get_pipeline(pipeline)[kind], config, call, fresh=refresh)
+    row: dict[str, Any] = {"id": sid, "task": kind, "scene_dir": str(folder), "code_version": version,
+                           "status": "succeeded" if run.ok else "failed",
+                           "failed_stage": run.failed_stage, "reason": run.reason}
+    for name, res in run.results.items():
+        row[f"{name}_seconds"] = res.seconds
+        row.update({f"{name}_{k}": v for k, v in res.metrics.items()})
+    if run.edits:
+        row.update(edit_calls=run.edit_calls, edits_rejected=run.edits_rejected, edits=run.edits)
+    row["artifacts"] = {name: r.artifacts for name, r in run.results.items()}
     publish_scene_artifact(sid, kind, folder, row)
     return {**row, "computed": computed, "cached": cached}
 
@@ -243,6 +244,8 @@ def build_dataset(
     depth_config: str | None = None,
     ids: list[str] | None = None,
     refresh: bool = False,
+    difficulty: str | None = None,
+    max_edits: int = 3,
 ) -> dict:
     """Builds ``out`` from every scene of ``manifest`` (or the scenes ``ids``).
 
@@ -255,6 +258,10 @@ def build_dataset(
         depth_config: depth backend config file (YAML), if any.
         ids: restrict the build to these scene ids.
         refresh: recompute every stage instead of reading the cache.
+        difficulty: the simulated editor's named fault rates (``clean`` | ``paper``); ``None``
+            keeps the editor config's own (clean unless the file sets them).
+        max_edits: editor calls per goal scene: an edit the pipeline rejects (anchor changed,
+            no physically valid goal, relation not satisfied) is asked for again up to this many times.
 
     Returns:
         Summary: ``succeeded`` and ``failed`` ids, per-scene ``computed`` and ``cached``
@@ -265,8 +272,10 @@ def build_dataset(
         for i in ids:
             m.scene(i)  # raises ManifestError naming the unknown id
         m = m.subset(ids)
-    config = {"editor": editor, "editor_config": load_config_file(editor_config, "editor"),
-              "depth_config": load_config_file(depth_config, "depth")}
+    if max_edits < 1:
+        raise ImEngineError(f"max_edits must be >= 1, got {max_edits}")
+    config = {"editor": editor, "editor_config": with_difficulty(load_config_file(editor_config, "editor"), difficulty),
+              "depth_config": load_config_file(depth_config, "depth"), "max_edits": int(max_edits)}
     out = str(Path(out).resolve())
     atomic_write_json(Path(out) / BUILD_FILE, {
         "manifest": str(Path(manifest).resolve()), "pipeline": pipeline, "config": config,

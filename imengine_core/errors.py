@@ -33,3 +33,8 @@ class AssetError(ImEngineError, ValueError):
 
 class SimulationError(ImEngineError, RuntimeError):
     """MuJoCo scene assembly or rendering failed."""
+
+
+class EditRejected(ImEngineError):
+    """The pipeline refuses what an edit depicts (anchor changed, no physically valid goal, the
+    relation does not hold): asking the editor again, with a new seed, may succeed."""

@@ -193,11 +193,15 @@ class Stage:
         task: the Prefect task.
         config_keys: the build options the stage receives (``editor``, ``editor_config``…);
             only these enter its cache key.
+        reedit: a re-edit starts here: the stage takes ``attempt`` (0, 1, …), and when it or a
+            later stage raises ``EditRejected``, the scene runs again from it with the next
+            attempt, up to the build's ``max_edits`` editor calls.
     """
 
     name: str
     task: Task
     config_keys: tuple[str, ...] = ()
+    reedit: bool = False
 
 
 _PIPELINES: dict[str, dict[str, tuple[Stage, ...]]] = {}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from imengine_core.edit.config import parse_editor_config
@@ -19,12 +18,19 @@ def editor_settings(editor: str | None, editor_config: dict | None):
     return cfg.model_copy(update={"backend": editor}) if editor else cfg
 
 
+def edit_seed(scene: dict, attempt: int = 0) -> list[int]:
+    """Seed of the ``attempt``-th editor call of a scene (the first keeps ``[seed, 1]``)."""
+    return [int(scene["seed"]), 1] + ([int(attempt)] if attempt else [])
+
+
 @stage_task("edit", remote=True)
 def edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None = None,
-         editor_config: dict | None = None) -> StageResult:
+         editor_config: dict | None = None, attempt: int = 0) -> StageResult:
     """Edits ``s0.png`` with the scene's prompt; writes ``edited.png`` (and the backend's sidecar).
 
-    The simulated editor's ground truth goes to ``OUT/evaluation/<id>/`` only.
+    ``attempt`` counts the editor calls of the scene: a re-edit after a rejection asks again
+    with the same prompt and a new seed. The simulated editor's ground truth goes to
+    ``OUT/evaluation/<id>/`` only.
     """
     with Timer() as t:
         cfg = editor_settings(editor, editor_config)
@@ -32,6 +38,6 @@ def edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None = None,
         prompt = goal_prompt(scene["description"])
         ed = make_editor(cfg, layout=layout_of(scene), relation=scene.get("relation"),
                          record_dir=evaluation_dir(scene_dir))
-        out = ed.edit(s0, prompt, np.random.default_rng([int(scene["seed"]), 1]))
+        out = ed.edit(s0, prompt, np.random.default_rng(edit_seed(scene, attempt)))
         arts = save_edit(scene_dir, out, prompt)
-    return StageResult("edit", artifacts=arts, seconds=t.seconds)
+    return StageResult("edit", artifacts=arts, metrics={"attempt": float(attempt)}, seconds=t.seconds)

@@ -14,7 +14,7 @@ from .write import write
 
 GOAL_STAGES = [
     Stage("render", render),
-    Stage("edit", edit, config_keys=("editor", "editor_config")),
+    Stage("edit", edit, config_keys=("editor", "editor_config"), reedit=True),
     Stage("perceive", perceive, config_keys=("depth_config",)),
     Stage("validate", validate),
     Stage("evaluate", evaluate),

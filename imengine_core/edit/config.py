@@ -231,24 +231,25 @@ def dump_editor_config(config: EditorConfig, path: str | Path) -> Path:
     return atomic_write_text(path, yaml.safe_dump(config.to_yaml_dict(), sort_keys=False))
 
 
-def with_difficulty(raw: dict | None, difficulty: str | None) -> dict:
+def with_difficulty(raw: dict | None, difficulty: str | None) -> dict | None:
     """Editor settings as plain data with the fault rates of ``difficulty``.
 
     The file's own ``faults`` keys (``raw``) win over the difficulty's, key by key; ``None``
     keeps the file's (or the default, clean) rates. The result is what stages receive,
-    so that it enters their cache keys.
+    so that it enters their cache keys (``None`` stays ``None`` at the clean difficulty).
 
     Raises:
         EditorConfigError: unknown difficulty, or invalid settings (naming the key).
     """
-    raw = dict(raw or {})
-    if difficulty is not None:
-        if difficulty not in DIFFICULTIES:
-            raise EditorConfigError(f"unknown difficulty '{difficulty}'; known: {', '.join(DIFFICULTIES)}",
-                                    key="difficulty")
-        faults = raw.get("faults") or {}
-        if not isinstance(faults, dict):
-            raise EditorConfigError("expected a mapping", key="faults")
-        raw["faults"] = {**DIFFICULTIES[difficulty], **faults}
-    parse_editor_config(raw)  # raises naming the bad key
-    return raw
+    if difficulty is not None and difficulty not in DIFFICULTIES:
+        raise EditorConfigError(f"unknown difficulty '{difficulty}'; known: {', '.join(DIFFICULTIES)}",
+                                key="difficulty")
+    out = dict(raw or {})
+    faults = out.get("faults") or {}
+    if not isinstance(faults, dict):
+        raise EditorConfigError("expected a mapping", key="faults")
+    merged = {**DIFFICULTIES.get(difficulty or "", {}), **faults}
+    if merged:
+        out["faults"] = merged
+    parse_editor_config(out)  # raises naming the bad key
+    return out if out or raw is not None else None

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from ..assets.asset import Asset
-from ..errors import ImEngineError
+from ..errors import EditRejected, ImEngineError
 from ..geometry.hopf import hopf_grid
 from ..sim.render import RenderedScene
 from .alignment import AlignmentResult, FieldAlignmentResult, align_depth, align_depth_field, visible_anchor_mask
@@ -33,8 +33,8 @@ from .search_pool import start_helpers
 from .segmentation import AppearanceModel, SegmentationConfig, change_mask, segment_target_classic
 
 
-class PerceptionRejected(ImEngineError):
-    """Perception refuses the scene (``reason``: ``anchor_changed``, ``anchor_not_visible``, ``no_target``…)."""
+class PerceptionRejected(EditRejected):
+    """Perception refuses the edit (``reason``: ``anchor_changed``, ``anchor_not_visible``, ``no_target``…)."""
 
     def __init__(self, reason: str, message: str):
         self.reason = reason

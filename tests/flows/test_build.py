@@ -130,3 +130,52 @@ def test_dask_runner_builds_the_same_dataset(small_manifest, tmp_path, monkeypat
     assert len(s["succeeded"]) == 4 and s["failed"] == []
     again = run_build(str(small_manifest), str(out), runner="thread", workers=2, pipeline=PIPELINE)
     assert all(v == [] for v in again["computed"].values())
+
+
+def test_a_rejected_edit_is_asked_again_recorded_and_a_rerun_resumes_after_it(tmp_path):
+    from tests.flows.toy_pipeline import REEDIT_PIPELINE
+
+    m = write_manifest(tmp_path / "m.yaml", [goal_scene(0), goal_scene(1)])
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "accept-at-mug-0").write_text("2")  # the third editor call is the first that holds
+    (out / "accept-at-mug-1").write_text("5")  # never within max_edits=3
+    s = run_build(str(m), str(out), pipeline=REEDIT_PIPELINE, max_edits=3)
+    assert s["succeeded"] == ["mug-0"] and s["failed"] == ["mug-1"]
+    rows = _rows(out)
+    ok, bad = rows["mug-0"], rows["mug-1"]
+    assert ok["edit_calls"] == 3 and ok["edits_rejected"] == 2 and ok["toy_judge_accepted_attempt"] == 2.0
+    edits = json.loads(ok["edits"])
+    assert [e["attempt"] for e in edits] == [0, 1, 2]
+    assert [e["stage"] for e in edits] == ["toy_judge", "toy_judge", ""]
+    assert "attempt 0 does not hold" in edits[0]["reason"] and edits[2]["reason"] == "accepted"
+    folder = out / "scenes" / "mug-0"
+    # Nothing is lost: each rejected edit's files are kept under attempts/<k>/.
+    assert (folder / "attempts" / "0" / "edited.txt").read_text() == "attempt 0\n"
+    assert (folder / "attempts" / "1" / "judged.txt").read_text() == "rejected 1\n"
+    assert (folder / "edited.txt").read_text() == "attempt 2\n" and (folder / "s0.txt").exists()
+    assert bad["status"] == "failed" and bad["failed_stage"] == "toy_judge"
+    assert bad["edit_calls"] == 3 and bad["edits_rejected"] == 3
+    assert "3 of 3 edits rejected" in bad["reason"] or "attempt 2 does not hold" in bad["reason"]
+
+    # A rerun does not ask for the rejected edits again: with more calls allowed it goes on at the fourth.
+    (out / "accept-at-mug-1").write_text("3")
+    again = run_build(str(m), str(out), pipeline=REEDIT_PIPELINE, max_edits=4)
+    assert again["succeeded"] == ["mug-0", "mug-1"]
+    assert again["computed"]["mug-1"] == ["toy_reedit", "toy_judge"]
+    rows = _rows(out)
+    assert rows["mug-1"]["edit_calls"] == 4 and rows["mug-1"]["toy_judge_accepted_attempt"] == 3.0
+    assert again["computed"]["mug-0"] == []  # succeeded scenes are not rebuilt
+
+
+def test_local_runs_re_edit_like_the_flow(tmp_path):
+    from tasks.local import run_local
+    from tests.flows.toy_pipeline import REEDIT_PIPELINE
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "accept-at-mug-0").write_text("1")
+    one = run_local(goal_scene(0), out, {"max_edits": 1}, pipeline=REEDIT_PIPELINE)
+    assert not one.ok and one.failed_stage == "toy_judge" and one.edit_calls == 1
+    two = run_local(goal_scene(0), out, {"max_edits": 2}, pipeline=REEDIT_PIPELINE)
+    assert two.ok and two.edit_calls == 2 and two.results["toy_judge"].metrics["accepted_attempt"] == 1.0

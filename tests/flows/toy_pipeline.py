@@ -63,3 +63,31 @@ def toy_edit(scene: dict, scene_dir: str, upstream: dict, editor: str) -> StageR
 STAGES = [Stage("toy_render", toy_render), Stage("toy_edit", toy_edit, config_keys=("editor",))]
 PIPELINE = __name__
 register_pipeline(PIPELINE, goal=STAGES, grasp=STAGES)
+
+
+# A pipeline with re-editing: ``toy_reedit`` is the re-edit stage (it writes ``edited.txt`` with
+# its attempt), ``toy_judge`` rejects the edit (``EditRejected``) while the attempt is below the
+# number in ``<out>/accept-at-<id>`` (no file: the first edit stands).
+@stage_task("toy_reedit")
+def toy_reedit(scene: dict, scene_dir: str, upstream: dict, attempt: int = 0) -> StageResult:
+    atomic_write_text(Path(scene_dir) / "edited.txt", f"attempt {attempt}\n")
+    return StageResult("toy_reedit", {"edited": "edited.txt"}, {"attempt": float(attempt)}, 0.001)
+
+
+@stage_task("toy_judge")
+def toy_judge(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
+    from imengine_core.errors import EditRejected
+
+    attempt = int((Path(scene_dir) / "edited.txt").read_text().split()[1])
+    gate = Path(scene_dir).parents[1] / f"accept-at-{scene['id']}"
+    if attempt < (int(gate.read_text()) if gate.exists() else 0):
+        atomic_write_text(Path(scene_dir) / "judged.txt", f"rejected {attempt}\n")
+        raise EditRejected(f"attempt {attempt} does not hold")
+    atomic_write_text(Path(scene_dir) / "judged.txt", f"accepted {attempt}\n")
+    return StageResult("toy_judge", {"judged": "judged.txt"}, {"accepted_attempt": float(attempt)}, 0.001)
+
+
+REEDIT_STAGES = [Stage("toy_render", toy_render), Stage("toy_reedit", toy_reedit, reedit=True),
+                 Stage("toy_judge", toy_judge)]
+REEDIT_PIPELINE = __name__ + ".reedit"
+register_pipeline(REEDIT_PIPELINE, goal=REEDIT_STAGES, grasp=STAGES)
