@@ -31,4 +31,9 @@ GRASP_STAGES = [
     Stage("grasp_trajectory", grasp_trajectory),
 ]
 
+# What ``imengine bench goal`` measures: the build's goal stages up to the validated, relation-checked
+# goal and its evaluation (the same tasks and settings; no trajectory, nothing written to the dataset).
+GOAL_GENERATION_STAGES = GOAL_STAGES[: [s.name for s in GOAL_STAGES].index("evaluate") + 1]
+
 register_pipeline("default", goal=GOAL_STAGES, grasp=GRASP_STAGES)
+register_pipeline("goal-generation", goal=GOAL_GENERATION_STAGES, grasp=GRASP_STAGES)

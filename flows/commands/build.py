@@ -19,7 +19,7 @@ from rich.table import Table
 from imengine_core.dataset.run_manifest import RunManifestError, manifest_path, query_run_manifest, read_run_manifest
 from imengine_core.dataset.scene_manifest import load_manifest
 
-from .common import die, user_errors
+from .common import check_difficulty, die, user_errors
 
 console = Console(stderr=True)
 
@@ -94,6 +94,11 @@ def build(
     editor: str = typer.Option("simulated", help="editor backend: simulated | gemini"),
     editor_config: Optional[Path] = typer.Option(None, help="editor config (YAML)"),
     depth_config: Optional[Path] = typer.Option(None, help="depth backend config (YAML)"),
+    difficulty: Optional[str] = typer.Option(None, help="simulated editor's fault rates: clean (default) | paper "
+                                                        "(about 1 edit in 10 faulty); a config file's faults win"),
+    max_edits: int = typer.Option(3, "--max-edits", min=1, help="editor calls per goal scene: a rejected edit "
+                                                               "(anchor changed, no valid goal, relation fails) "
+                                                               "is asked for again"),
     refresh: bool = typer.Option(False, "--refresh", help="recompute every stage (ignore the cache)"),
     pipeline: str = typer.Option("default", hidden=True),
 ) -> None:
@@ -106,6 +111,7 @@ def build(
             die(f"unknown --runner '{runner}'; choose thread or dask")
         if editor not in ("simulated", "gemini"):
             die(f"unknown --editor '{editor}'; choose simulated or gemini")
+        check_difficulty(difficulty)
         for opt, p in (("--editor-config", editor_config), ("--depth-config", depth_config)):
             if p is not None and not p.exists():
                 die(f"{opt}: file not found: {p}")
@@ -113,6 +119,7 @@ def build(
         result = _with_progress(
             len(m.scenes), [s.id for s in m.scenes], str(out), run_build, str(manifest), str(out),
             runner=runner, workers=workers, editor=editor, pipeline=pipeline, refresh=refresh,
+            difficulty=difficulty, max_edits=max_edits,
             editor_config=str(editor_config) if editor_config else None,
             depth_config=str(depth_config) if depth_config else None,
         )

@@ -41,3 +41,12 @@ def command_group(app: typer.Typer, name: str, help: str) -> typer.Typer:
 def bench_group(app: typer.Typer) -> typer.Typer:
     """The ``bench`` group."""
     return command_group(app, "bench", "Benchmarks: commands that print figures.")
+
+
+def check_difficulty(value: str | None) -> str | None:
+    """``--difficulty``: a named difficulty of the simulated editor, or ``None``."""
+    from imengine_core.edit.config import DIFFICULTIES
+
+    if value is not None and value not in DIFFICULTIES:
+        die(f"--difficulty: unknown '{value}'; choose {' or '.join(DIFFICULTIES)}")
+    return value

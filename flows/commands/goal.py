@@ -11,17 +11,21 @@ from typing import Optional
 import numpy as np
 import typer
 
-from .common import bench_group, die, user_errors
+from .common import bench_group, check_difficulty, die, user_errors
 
 PERCEPTION_STAGES = ("render", "edit", "perceive", "evaluate")
 PERCEPTION_FIGURES = ("rotation_error_deg", "translation_error_mm", "mask_iou", "depth_alignment_mae_mm")
 
 
-def _config(editor_config: Optional[Path], depth_config: Optional[Path]) -> dict:
+def _config(editor_config: Optional[Path], depth_config: Optional[Path], difficulty: Optional[str] = None,
+            max_edits: int = 1) -> dict:
     from flows.build import load_config_file
+    from imengine_core.edit.config import with_difficulty
 
-    return {"editor": None, "editor_config": load_config_file(str(editor_config) if editor_config else None, "editor"),
-            "depth_config": load_config_file(str(depth_config) if depth_config else None, "depth")}
+    editor = load_config_file(str(editor_config) if editor_config else None, "editor")
+    return {"editor": None, "editor_config": with_difficulty(editor, check_difficulty(difficulty)),
+            "depth_config": load_config_file(str(depth_config) if depth_config else None, "depth"),
+            "max_edits": max_edits}
 
 
 def _scene(manifest: Path, scene_id: str) -> dict:
@@ -68,11 +72,13 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Output folder (files go to OUT/scenes/<id>/)."),
         editor_config: Optional[Path] = typer.Option(None, "--editor-config", help="Editor config (YAML)."),
         depth_config: Optional[Path] = typer.Option(None, "--depth-config", help="Depth backend config (YAML)."),
+        difficulty: Optional[str] = typer.Option(None, "--difficulty", help="Simulated editor's fault rates: "
+                                                 "clean (default) | paper."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     ):
         """Render, edit and perceive one goal scene; report pose, mask and depth errors against the depicted goal."""
         with user_errors():
-            row = perceive_one(_scene(manifest, scene), str(out), _config(editor_config, depth_config))
+            row = perceive_one(_scene(manifest, scene), str(out), _config(editor_config, depth_config, difficulty))
         if as_json:
             typer.echo(json.dumps(row))
         else:
@@ -88,6 +94,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Output folder (OUT/scenes/<id>/, OUT/dataset.zarr)."),
         editor_config: Optional[Path] = typer.Option(None, "--editor-config", help="Editor config (YAML)."),
         depth_config: Optional[Path] = typer.Option(None, "--depth-config", help="Depth backend config (YAML)."),
+        difficulty: Optional[str] = typer.Option(None, "--difficulty", help="Simulated editor's fault rates: "
+                                                 "clean (default) | paper."),
+        max_edits: int = typer.Option(3, "--max-edits", min=1, help="Editor calls (a rejected edit is asked again)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     ):
         """The whole goal pipeline for one scene: render → edit → perceive → validate → trajectory → episode."""
@@ -96,7 +105,7 @@ def register(app: typer.Typer) -> None:
 
         start_helpers()  # the pose search's helper processes import while the scene is rendered and edited
         with user_errors():
-            r = run_local(_scene(manifest, scene), str(out), _config(editor_config, depth_config))
+            r = run_local(_scene(manifest, scene), str(out), _config(editor_config, depth_config, difficulty, max_edits))
         res = r.results
         val = res["validate"].metrics if "validate" in res else {}
         ev = res["evaluate"].metrics if "evaluate" in res else {}
@@ -106,8 +115,8 @@ def register(app: typer.Typer) -> None:
             "validated": "validate" in res, "trajectory_ok": "trajectory" in res,
             "failed_stage": r.failed_stage, "reason": r.reason,
             "translation_drift_mm": val.get("translation_drift_mm"), "rotation_drift_deg": val.get("rotation_drift_deg"),
-            "candidates": val.get("candidates"), "seconds": r.seconds,
-            "stage_seconds": {k: v.seconds for k, v in res.items()},
+            "candidates": val.get("candidates"), "edit_calls": r.edit_calls, "edits": r.edits,
+            "seconds": r.seconds, "stage_seconds": {k: v.seconds for k, v in res.items()},
             **{k: ev.get(k) for k in PERCEPTION_FIGURES if k in ev},
         }
         typer.echo(json.dumps(row) if as_json else "\n".join(f"{k:>22}: {v}" for k, v in row.items()))
@@ -123,6 +132,7 @@ def register(app: typer.Typer) -> None:
         scenes: Optional[str] = typer.Option(None, "--scenes", help="Comma-separated scene ids (default: all goal scenes)."),
         editor_config: Optional[Path] = typer.Option(None, "--editor-config"),
         depth_config: Optional[Path] = typer.Option(None, "--depth-config"),
+        difficulty: str = typer.Option("paper", "--difficulty", help="Simulated editor's fault rates: paper | clean."),
         workers: int = typer.Option(1, "--workers", help="Scenes in parallel (processes); each perceives with its "
                                                          "share of the cores."),
         as_json: bool = typer.Option(False, "--json"),
@@ -142,7 +152,7 @@ def register(app: typer.Typer) -> None:
             m = load_manifest(manifest)
             ids = scenes.split(",") if scenes else [s.id for s in m.scenes if s.task == "goal"]
             todo = [m.scene(i).model_dump(mode="json") for i in ids]
-            config = _config(editor_config, depth_config)
+            config = _config(editor_config, depth_config, difficulty)
         from flows.settings import shared_cores
 
         rows = []
@@ -161,7 +171,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps({"summary": summary, "scenes": rows}))
             return
         t = Table("task", "n", "failed", "rot med / p90 [deg]", "trans med / p90 [mm]", "IoU med",
-                  "depth MAE med [mm]", "s / scene", title="Goal perception at the default difficulty")
+                  "depth MAE med [mm]", "s / scene", title=f"Goal perception at difficulty '{difficulty}'")
         f = lambda s: "-" if s["median"] is None else f"{s['median']:.2f} / {s['p90']:.2f}"  # noqa: E731
         for g, s in summary.items():
             t.add_row(g, str(s["scenes"]), str(s["failed"]), f(s["rotation_error_deg"]), f(s["translation_error_mm"]),

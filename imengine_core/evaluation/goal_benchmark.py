@@ -1,15 +1,16 @@
 """Goal benchmark (paper: Table 2): our pipeline against goal-proposal baselines.
 
-Every method proposes goal poses of the target; all share the same physics
-refinement (``validate_goal``). A trial succeeds when the refinement accepts a
-pose (physically valid in simulation) and the relation predicate holds on the
-settled pose. Methods:
+A trial succeeds when the physics refinement (``validate_goal``) accepts a pose and the
+relation predicate holds on the settled pose. Methods:
 
-- ``ours``: render, edit (simulated editor), perceive; the pose hypotheses are the proposals.
+- ``ours``: what ``imengine build`` runs: the goal stages of the pipeline (render, edit,
+  perceive, validate with the relation gate, evaluate; re-editing rejected edits), run by the
+  flow on the benchmark's scenes. ``ours_trial`` reads its outcome; nothing here re-implements it.
 - ``lift2d``: the Molmo-2D baseline without a VLM. The pointed pixel is the centroid of
-  the perceived target mask in the edited image, lifted with the aligned depth; the
+  the perceived target mask in the (first) edited image, lifted with the aligned depth; the
   target keeps its start rotation. (The paper's baseline clicks in the rendered scene
   with a VLM; no VLM is available offline, so the edit's target mask stands in for the click.)
+  It gets one edit, as published: no re-editing.
 - ``grid``: a PhyScensis-like occupancy-grid search. A height map of the scene around the
   anchor is ray cast; for each of the 24 axis-aligned rotations of the target's resting
   orientation, the target is dropped onto a grid of positions; five feasible placements per
@@ -17,17 +18,15 @@ settled pose. Methods:
   with the anchor, then lowest). The paper selects with a VLM agent; the heuristic stands in
   and never looks at the relation predicate.
 
-This module is on the evaluation side: it reads the sealed record only through
-``check_relation`` of the settled pose and gives perception nothing but the edit.
+This module is on the evaluation side: it judges settled poses with ``check_relation`` and
+gives the baselines nothing but the layout and the edit's perception.
 """
 
 from __future__ import annotations
 
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from itertools import permutations, product
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -35,13 +34,14 @@ import numpy as np
 from ..assets.asset import Asset
 from ..dataset.scene_manifest import Scene
 from ..errors import ImEngineError
-from ..geometry.camera import backproject_world
+from ..geometry.camera import Camera, backproject_world
 from ..geometry.se3 import make_T, transform_points
 from ..physics.goal_validation import GoalValidationResult, GoalValidationSettings, validate_goal
 from ..sim.scene import SceneLayout, SimScene, compile_scene
 from .relations import RelationState, check_relation
 
 METHODS = ("ours", "lift2d", "grid")
+BASELINES = ("lift2d", "grid")
 # Table 2 columns: scene-id prefix -> label.
 TASKS = {"mug": "Mug", "dish1": "Dish 1", "dish2": "Dish 2", "hanger": "Hanger", "tube": "Tube",
          "scissor": "Scissor", "wine1": "Wine 1", "wine2": "Wine 2"}
@@ -66,6 +66,8 @@ class GoalTrial:
         accepted: candidates the refinement accepted.
         T_goal: settled goal pose as nested lists (``None`` when none).
         seconds: wall time of the method (proposal + refinement) [s].
+        edit_calls: editor calls the trial used (``ours`` re-edits; the baselines use one edit or none).
+        edits: ``ours``: every editor call with the stage that rejected it and why.
     """
 
     scene: str
@@ -80,21 +82,37 @@ class GoalTrial:
     T_goal: list | None = None
     seconds: float = 0.0
     timings: dict = field(default_factory=dict)
+    edit_calls: int = 0
+    edits: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class PerceivedEdit:
+    """What ``lift2d`` reads of an edit's perception.
+
+    Attributes:
+        mask: ``(H, W)`` bool perceived target mask in the edited image.
+        depth_aligned: ``(H, W)`` metric depth aligned on the anchor [m].
+        camera: the camera of the render.
+    """
+
+    mask: np.ndarray
+    depth_aligned: np.ndarray
+    camera: Camera
+
+
 @dataclass
 class SceneContext:
-    """What the methods share for one scene: layout, simulation, and (for ours / lift2d) the edit and perception."""
+    """What the baselines share for one scene: layout, simulation, and (for lift2d) the edit's perception."""
 
     scene: Scene
     layout: SceneLayout
     sim: SimScene
-    s0: object | None = None
-    perception: object | None = None
-    perception_error: str = ""
+    edit: PerceivedEdit | None = None
+    edit_error: str = ""
     timings: dict = field(default_factory=dict)
 
     @property
@@ -114,63 +132,58 @@ class SceneContext:
         return next(o.T_wo for o in self.layout.objects if o.name == "target")
 
 
-def prepare_scene(scene: Scene, workdir: str | Path | None = None, perceive: bool = True,
-                  cache_dir: str | None = None) -> SceneContext:
-    """Lays out the scene; with ``perceive``, renders, edits (simulated editor) and perceives the goal.
+def prepare_scene(scene: Scene, cache_dir: str | None = None) -> SceneContext:
+    """Lays out the scene and compiles its simulation.
 
     Args:
         scene: a goal scene of the manifest.
-        workdir: folder for the editor's sealed record (a temporary folder when ``None``).
-        perceive: whether to run image generation and perception (``ours``, ``lift2d``).
         cache_dir: convex-decomposition cache.
     """
-    from ..edit.prompts import goal_prompt
-    from ..edit.protocol import make_editor
-    from ..perception.depth import make_depth_estimator
-    from ..perception.goal import PerceptionRejected, perceive_goal
     from ..sim.layout import scene_layout
-    from ..sim.render import SceneRenderer
-    from ..sim.view import objects_aabb, select_view
 
     if scene.task != "goal":
         raise ImEngineError(f"scene '{scene.id}': the goal benchmark needs goal scenes, got task '{scene.task}'")
-    tim: dict[str, float] = {}
     t = time.perf_counter()
     layout = scene_layout(scene, cache_dir=cache_dir)
     sim = compile_scene(layout)
-    tim["layout"] = time.perf_counter() - t
-    ctx = SceneContext(scene, layout, sim, timings=tim)
-    if not perceive:
-        return ctx
-    t = time.perf_counter()
-    with SceneRenderer(sim) as r:
-        s0 = r.render(select_view(objects_aabb(layout)))
-    ctx.s0 = s0
-    tim["render"] = time.perf_counter() - t
-    t = time.perf_counter()
-    base = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="imengine-bench-"))
-    editor = make_editor(layout=layout, relation=scene.relation, record_dir=base / scene.id / "eval")
-    edited = editor.edit(s0, goal_prompt(scene.description), np.random.default_rng(scene.seed))
-    tim["edit"] = time.perf_counter() - t
-    t = time.perf_counter()
-    try:
-        ctx.perception = perceive_goal(edited.image, edited.sidecar, s0, ctx.target, make_depth_estimator(),
-                                       seed=scene.seed)
-    except PerceptionRejected as e:
-        ctx.perception_error = str(e)
-    tim["perceive"] = time.perf_counter() - t
-    mujoco.mj_resetData(sim.model, sim.data)
-    return ctx
+    return SceneContext(scene, layout, sim, timings={"layout": time.perf_counter() - t})
+
+
+def _number(v) -> float:
+    """A manifest cell as a float: 0 for missing, ``None`` or NaN."""
+    return float(v) if isinstance(v, (int, float)) and v == v else 0.0
+
+
+def ours_trial(scene_id: str, row: dict, validation: dict | None = None, evaluation: dict | None = None) -> GoalTrial:
+    """The ``ours`` trial of a scene from its build: run-manifest row, ``validation.json``, ``evaluation.json``.
+
+    Success: the scene passed every goal stage (the relation gate included) and the evaluation's
+    relation check holds. ``valid``: physics accepted a goal (the last edit was not refused
+    before or by physics).
+    """
+    edits = row.get("edits") or []
+    ok_run = row.get("status") == "succeeded"
+    relation_ok = None
+    if evaluation is not None and "relation_ok" in evaluation:
+        relation_ok = bool(evaluation["relation_ok"])
+    elif validation is not None and validation.get("relation_ok") is not None:
+        relation_ok = bool(validation["relation_ok"])
+    valid = ok_run or bool(validation is not None and validation.get("T_validated") is not None
+                           and validation.get("accepted", 0) > 0)
+    success = ok_run and relation_ok is True
+    reason = "" if success else (row.get("reason") or "relation does not hold")
+    secs = sum(_number(v) for k, v in row.items() if k.endswith("_seconds"))
+    T = validation.get("T_validated") if validation else None
+    return GoalTrial(
+        scene_id, task_of(scene_id), "ours", success, valid, relation_ok, reason,
+        n_proposals=int(_number(row.get("perceive_hypotheses"))),
+        accepted=int(validation.get("accepted", 0)) if validation else 0,
+        T_goal=None if T is None else np.round(np.asarray(T, float), 6).tolist(),
+        seconds=secs, edit_calls=int(_number(row.get("edit_calls"))), edits=list(edits),
+    )
 
 
 # --------------------------------------------------------------------------- proposals
-
-
-def propose_ours(ctx: SceneContext) -> list[np.ndarray]:
-    """The perceived pose hypotheses, best first."""
-    if ctx.perception is None:
-        raise ImEngineError(f"perception failed: {ctx.perception_error}")
-    return [h.T_wo for h in ctx.perception.pose.hypotheses]
 
 
 def propose_lift2d(ctx: SceneContext) -> list[np.ndarray]:
@@ -179,9 +192,9 @@ def propose_lift2d(ctx: SceneContext) -> list[np.ndarray]:
     The lifted point becomes the centre of the target's bounding box (the paper: "the
     object center is given by the lifted 3D coordinate while the rotation is fixed").
     """
-    if ctx.perception is None:
-        raise ImEngineError(f"perception failed: {ctx.perception_error}")
-    mask, depth = ctx.perception.mask, ctx.perception.depth_aligned
+    if ctx.edit is None:
+        raise ImEngineError(f"perception failed: {ctx.edit_error}")
+    mask, depth = ctx.edit.mask, ctx.edit.depth_aligned
     valid = mask & np.isfinite(depth) & (depth > 0)
     if not valid.any():
         raise ImEngineError("no target pixel with aligned depth to lift")
@@ -191,7 +204,7 @@ def propose_lift2d(ctx: SceneContext) -> list[np.ndarray]:
     k = int(np.argmin((rows - c[0]) ** 2 + (cols - c[1]) ** 2))
     point = np.zeros_like(mask)
     point[rows[k], cols[k]] = True
-    p_w = backproject_world(depth, ctx.s0.camera, point)[0]
+    p_w = backproject_world(depth, ctx.edit.camera, point)[0]
     R = ctx.T_start[:3, :3]
     lo, hi = ctx.target.mesh.bounds
     centre_o = 0.5 * (lo + hi)
@@ -352,20 +365,20 @@ def judge(ctx: SceneContext, result: GoalValidationResult) -> tuple[bool, bool |
 def evaluate_method(ctx: SceneContext, method: str,
                     validation: GoalValidationSettings = GoalValidationSettings(),
                     grid: GridSettings = GridSettings()) -> GoalTrial:
-    """Proposes with ``method``, refines with ``validate_goal`` and judges the settled pose.
+    """Proposes with the baseline ``method``, refines with ``validate_goal`` and judges the settled pose.
 
     Raises:
         ImEngineError: unknown method.
     """
-    if method not in METHODS:
+    if method == "ours":
+        raise ImEngineError("method 'ours' is what the build runs: run its goal stages and read them with ours_trial")
+    if method not in BASELINES:
         raise ImEngineError(f"unknown method '{method}'; known: {', '.join(METHODS)}")
     sid, task = ctx.scene.id, task_of(ctx.scene.id)
     t0 = time.perf_counter()
     tim: dict[str, float] = {}
     try:
-        if method == "ours":
-            proposals = propose_ours(ctx)
-        elif method == "lift2d":
+        if method == "lift2d":
             proposals = propose_lift2d(ctx)
         else:
             placements = propose_grid(ctx, grid)
@@ -387,22 +400,8 @@ def evaluate_method(ctx: SceneContext, method: str,
     return GoalTrial(
         sid, task, method, ok, res.ok, rel_ok, reason, len(proposals), res.accepted,
         None if res.T_validated is None else np.round(res.T_validated, 6).tolist(),
-        time.perf_counter() - t0, tim,
+        time.perf_counter() - t0, tim, edit_calls=int(method == "lift2d"),
     )
-
-
-def evaluate_scene(scene: Scene, methods: tuple[str, ...] = METHODS, workdir: str | Path | None = None,
-                   validation: GoalValidationSettings = GoalValidationSettings(),
-                   cache_dir: str | None = None) -> list[GoalTrial]:
-    """All ``methods`` on one scene (the edit and perception are shared by ``ours`` and ``lift2d``)."""
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise ImEngineError(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
-    ctx = prepare_scene(scene, workdir, perceive=any(m in ("ours", "lift2d") for m in methods), cache_dir=cache_dir)
-    trials = [evaluate_method(ctx, m, validation) for m in methods]
-    for tr in trials:
-        tr.timings.update({f"scene_{k}": v for k, v in ctx.timings.items()})
-    return trials
 
 
 def summarize(trials: list[GoalTrial]) -> dict[str, dict[str, tuple[int, int]]]:
@@ -417,4 +416,15 @@ def summarize(trials: list[GoalTrial]) -> dict[str, dict[str, tuple[int, int]]]:
         mine = [t for t in trials if t.method == m]
         row["overall"] = (sum(t.success for t in mine), len(mine))
         out[m] = row
+    return out
+
+
+def per_call(trials: list[GoalTrial]) -> dict[str, tuple[int, int]]:
+    """``{method: (successes, editor calls)}`` for the methods that call the editor."""
+    out = {}
+    for m in dict.fromkeys(t.method for t in trials):
+        mine = [t for t in trials if t.method == m]
+        calls = sum(t.edit_calls for t in mine)
+        if calls:
+            out[m] = (sum(t.success for t in mine), calls)
     return out

@@ -81,7 +81,7 @@ def bench_scene(scene: Scene, settings: GoalValidationSettings = GoalValidationS
     from ..sim.render import SceneRenderer
     from ..sim.view import objects_aabb, select_view
 
-    ctx = prepare_scene(scene, perceive=False, cache_dir=cache_dir)
+    ctx = prepare_scene(scene, cache_dir=cache_dir)
     with SceneRenderer(ctx.sim) as r:
         s0 = r.render(select_view(objects_aabb(ctx.layout)))
     with tempfile.TemporaryDirectory(prefix="imengine-valbench-") as d:

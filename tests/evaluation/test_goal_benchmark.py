@@ -77,9 +77,35 @@ def test_grid_method_succeeds_on_a_support_task(ctx):
     assert tr.method == "grid" and tr.task == "blk"
 
 
-def test_ours_without_perception_fails_with_the_reason(ctx):
-    ctx.perception, ctx.perception_error = None, "anchor_changed: test"
-    tr = gb.evaluate_method(ctx, "ours", SETTINGS)
+def test_ours_is_read_from_the_build_and_counts_its_editor_calls():
+    ok = gb.ours_trial("mug-0", {"status": "succeeded", "edit_calls": 2, "perceive_hypotheses": 3.0,
+                                 "validate_seconds": 1.5, "edit_seconds": 0.5,
+                                 "edits": [{"attempt": 0, "stage": "perceive", "reason": "anchor_changed"},
+                                           {"attempt": 1, "stage": "", "reason": "accepted"}]},
+                       {"T_validated": np.eye(4).tolist(), "accepted": 5, "relation_ok": True},
+                       {"relation_ok": 1.0})
+    assert ok.success and ok.valid and ok.relation_ok and ok.edit_calls == 2 and ok.n_proposals == 3
+    assert ok.seconds == pytest.approx(2.0) and ok.task == "mug"
+    refused = gb.ours_trial("mug-1", {"status": "failed", "edit_calls": 3, "perceive_hypotheses": float("nan"),
+                                      "reason": "3 of 3 edits rejected; last: PerceptionRejected: anchor_changed"})
+    assert not refused.success and not refused.valid and "anchor_changed" in refused.reason
+    relation = gb.ours_trial("mug-2", {"status": "failed", "edit_calls": 3, "reason": "RelationRejected: x"},
+                             {"T_validated": np.eye(4).tolist(), "accepted": 2, "relation_ok": False})
+    assert relation.valid and relation.relation_ok is False and not relation.success
+    calls = gb.per_call([ok, refused, relation])
+    assert calls == {"ours": (1, 8)}
+
+
+def test_ours_is_not_evaluated_here(ctx):
+    from imengine_core.errors import ImEngineError
+
+    with pytest.raises(ImEngineError, match="what the build runs"):
+        gb.evaluate_method(ctx, "ours", SETTINGS)
+
+
+def test_lift2d_without_perception_fails_with_the_reason(ctx):
+    ctx.edit, ctx.edit_error = None, "anchor_changed: test"
+    tr = gb.evaluate_method(ctx, "lift2d", SETTINGS)
     assert not tr.success and not tr.valid and "anchor_changed" in tr.reason
 
 
@@ -94,8 +120,7 @@ def test_lift2d_lifts_the_mask_centroid_and_keeps_the_start_rotation(ctx):
     mujoco.mj_forward(ctx.sim.model, ctx.sim.data)
     with SceneRenderer(ctx.sim) as r:
         s0 = r.render(select_view(objects_aabb(ctx.layout), ViewSettings(width=320, height=240)))
-    ctx.s0 = s0
-    ctx.perception = SimpleNamespace(mask=s0.mask("target"), depth_aligned=s0.depth)
+    ctx.edit = gb.PerceivedEdit(s0.mask("target"), s0.depth, s0.camera)
     (T,) = gb.propose_lift2d(ctx)
     np.testing.assert_allclose(T[:3, :3], ctx.T_start[:3, :3])
     true_centre = ctx.T_start[:3, 3] + ctx.T_start[:3, :3] @ np.array([0, 0, 0.02])
