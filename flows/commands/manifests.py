@@ -15,9 +15,15 @@ from .common import user_errors
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "assets" / "manifests"
 
 
-def shipped_manifests() -> dict[str, dict]:
+def shipped_manifests(first_seed: int = 0) -> dict[str, dict]:
+    """The shipped manifests; with ``first_seed`` > 0, the benchmarks re-seeded from there (held out)."""
     from imengine_core.dataset import benchmarks
 
+    if first_seed:
+        return {
+            f"goal_benchmark_seed{first_seed}.yaml": benchmarks.goal_benchmark(first_seed=first_seed),
+            f"grasp_benchmark_seed{first_seed}.yaml": benchmarks.grasp_benchmark(first_index=first_seed),
+        }
     return {
         "goal_benchmark.yaml": benchmarks.goal_benchmark(),
         "grasp_benchmark.yaml": benchmarks.grasp_benchmark(),
@@ -35,12 +41,16 @@ def register(app: typer.Typer) -> None:
     app.add_typer(manifests, name="manifests")
 
     @manifests.command("write")
-    def write(out_dir: Path = typer.Option(DEFAULT_DIR, "--out-dir", help="Folder to write the YAML files to.")):
-        """Regenerates goal_benchmark.yaml, grasp_benchmark.yaml and demo.yaml from their seeds."""
+    def write(out_dir: Path = typer.Option(DEFAULT_DIR, "--out-dir", help="Folder to write the YAML files to."),
+              first_seed: int = typer.Option(0, "--first-seed", min=0,
+                                             help="Re-seed the benchmarks from this seed (0: the shipped ones). "
+                                                  "Other seeds give held-out scenes that played no part in tuning.")):
+        """Regenerates goal_benchmark.yaml, grasp_benchmark.yaml and demo.yaml from their seeds
+        (or, with --first-seed, held-out benchmark manifests goal_benchmark_seed<N>.yaml, grasp_benchmark_seed<N>.yaml)."""
         from imengine_core.dataset.atomic import atomic_write_text
 
         with user_errors():
-            for name, m in shipped_manifests().items():
+            for name, m in shipped_manifests(first_seed).items():
                 path = atomic_write_text(out_dir / name, dump_manifest(m))
                 typer.echo(f"{path}  ({len(m['scenes'])} scenes)")
 

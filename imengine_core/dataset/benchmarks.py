@@ -81,19 +81,27 @@ def grasp_scene(category: str, index: int, split: str) -> dict:
     }
 
 
-def goal_benchmark(seeds: int = 5) -> dict:
+def goal_benchmark(seeds: int = 5, first_seed: int = 0) -> dict:
+    """The goal benchmark: every task at seeds ``first_seed … first_seed + seeds - 1``.
+
+    The shipped manifest uses seeds 0-4 (the ones figures were tuned on); any other
+    ``first_seed`` gives scenes that played no part in tuning (held-out seeds).
+    """
     return {
-        "name": "goal_benchmark",
-        "scenes": [goal_scene(t, s) for t in GOAL_TASKS for s in range(seeds)],
+        "name": "goal_benchmark" if first_seed == 0 else f"goal_benchmark_seed{first_seed}",
+        "scenes": [goal_scene(t, s) for t in GOAL_TASKS for s in range(first_seed, first_seed + seeds)],
     }
 
 
-def grasp_benchmark(n_train: int = 8, n_test: int = 4) -> dict:
+def grasp_benchmark(n_train: int = 8, n_test: int = 4, first_index: int = 0) -> dict:
+    """The grasp benchmark: per category ``n_train`` train then ``n_test`` test instances,
+    indices from ``first_index`` (0 for the shipped manifest; others are held out)."""
     scenes = []
     for c in GRASP_CATEGORIES:
-        for i in range(n_train + n_test):
-            scenes.append(grasp_scene(c, i, "train" if i < n_train else "test"))
-    return {"name": "grasp_benchmark", "scenes": scenes}
+        for k in range(n_train + n_test):
+            scenes.append(grasp_scene(c, first_index + k, "train" if k < n_train else "test"))
+    name = "grasp_benchmark" if first_index == 0 else f"grasp_benchmark_seed{first_index}"
+    return {"name": name, "scenes": scenes}
 
 
 def demo() -> dict:

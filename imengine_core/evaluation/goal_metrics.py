@@ -80,7 +80,7 @@ def goal_perception_metrics(
 
     Returns:
         ``rotation_error_deg`` (symmetry-aware), ``rotation_error_raw_deg``, ``translation_error_mm``, ``mask_iou`` and
-        ``depth_alignment_mae_mm`` (mean |aligned − true| on the depicted target pixels).
+        ``depth_alignment_mae_mm`` (mean |aligned − true| on the depicted target pixels that have an estimate).
     """
     dt, dr = pose_error(record.T_wo_depicted, T_wo)
     axis, order = symmetry_of(annotations)
@@ -92,6 +92,6 @@ def goal_perception_metrics(
         "mask_iou": mask_iou(mask, record.target_mask),
     }
     if depth_true is not None:
-        m = np.asarray(record.target_mask, bool) & (depth_true > 0)
+        m = np.asarray(record.target_mask, bool) & (depth_true > 0) & np.isfinite(depth_aligned)  # holes: no estimate
         out["depth_alignment_mae_mm"] = float(np.abs(depth_aligned[m] - depth_true[m]).mean() * 1000.0) if m.any() else float("nan")
     return out
