@@ -35,5 +35,9 @@ GRASP_STAGES = [
 # goal and its evaluation (the same tasks and settings; no trajectory, nothing written to the dataset).
 GOAL_GENERATION_STAGES = GOAL_STAGES[: [s.name for s in GOAL_STAGES].index("evaluate") + 1]
 
+# What ``imengine bench trajectory`` measures: the same, on through the build's trajectory stage.
+GOAL_TRAJECTORY_STAGES = GOAL_STAGES[: [s.name for s in GOAL_STAGES].index("trajectory") + 1]
+
 register_pipeline("default", goal=GOAL_STAGES, grasp=GRASP_STAGES)
 register_pipeline("goal-generation", goal=GOAL_GENERATION_STAGES, grasp=GRASP_STAGES)
+register_pipeline("goal-trajectory", goal=GOAL_TRAJECTORY_STAGES, grasp=GRASP_STAGES)

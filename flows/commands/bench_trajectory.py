@@ -1,10 +1,16 @@
-"""``imengine bench trajectory``: stage (d) on the goal benchmark, from physics-validated ground-truth goals.
+"""``imengine bench trajectory``: stage (d) on the goal benchmark.
 
-For each scene the relation's ground-truth sampler gives a goal, ``validate_goal``
-refines it, and stage (d) runs on it: the escape path, the forward insertion MPC
-with and without the warm start, and the xArm7 pick-and-carry replay. A replay
-succeeds when the object ends within 1 cm / 5 deg of the validated goal and the
-relation predicate holds on its final pose (evaluation side, like ``bench goal``).
+Default (``--goals perceived``): what the build does. The flow runs the pipeline's goal
+stages and its trajectory stage (``goal-trajectory``: the build's stages up to the trajectory,
+the same settings and re-edits, no acceptance by the evaluator) into ``WORKDIR/<difficulty>``;
+a ``bench goal`` workdir is reused from its cache. A scene succeeds when its goal was
+validated and the trajectory stage replayed the arm into it; every scene counts. The
+evaluation side then checks the relation on the replay's final object pose.
+
+``--goals ground-truth``: the insertion ablation. The relation's ground-truth sampler gives a
+goal, ``validate_goal`` refines it, and stage (d) runs on it: the escape path, the forward
+insertion MPC with and without the warm start, and the xArm7 replay. Here the evaluator's
+relation check accepts the insertion (``accept=``), which the build never has.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from pathlib import Path
 
 import typer
 
-from .common import bench_group, user_errors
+from .common import bench_group, check_difficulty, die, user_errors
 
 
 def evaluate_trajectory_scene(scene, warm: bool = True, cold: bool = True, arm: bool = True) -> dict:
@@ -139,6 +145,62 @@ def summarize_trajectory(rows: list[dict]) -> dict[str, dict[str, list[int]]]:
     return out
 
 
+def _num(v) -> float:
+    """A manifest cell as a float: 0 for missing, ``None`` or NaN."""
+    return float(v) if isinstance(v, (int, float)) and v == v else 0.0
+
+
+def perceived_row(scene, folder: Path, row: dict) -> dict:
+    """The trajectory figures of one scene of a ``goal-trajectory`` build (evaluation side)."""
+    import numpy as np
+
+    from imengine_core.evaluation.goal_benchmark import task_of
+    from imengine_core.evaluation.relations import RelationState, check_relation
+    from imengine_core.sim.contacts import touching
+    from imengine_core.sim.layout import scene_layout
+    from imengine_core.sim.scene import compile_scene
+
+    stage = row.get("failed_stage") or ""
+    goal_ok = row.get("status") == "succeeded" or stage == "trajectory"
+    out = {"scene": scene.id, "task": task_of(scene.id), "goal_ok": bool(goal_ok),
+           "arm_ok": row.get("status") == "succeeded", "failed_step": stage, "reason": row.get("reason") or "",
+           "edit_calls": int(_num(row.get("edit_calls"))), "seconds": _num(row.get("trajectory_seconds"))}
+    tj = folder / "trajectory.json"
+    if goal_ok and tj.exists():
+        t = json.loads(tj.read_text())
+        out.update(goal_roll_deg=float(t.get("goal_roll_deg") or 0.0), failed_step=t.get("failed_step") or stage,
+                   insertion_ok=bool(t.get("insertion_ok")))
+    npz = folder / "trajectory.npz"
+    if out["arm_ok"] and npz.exists():
+        T_final = np.load(npz)["object_pose"][-1]
+        layout = scene_layout(scene)
+        objs = {o.name: o for o in layout.objects}
+        sim = compile_scene(layout)
+        sim.set_object_pose("target", T_final)
+        rel = check_relation(scene.relation, objs["target"].asset, objs["anchor"].asset,
+                             RelationState(T_final, objs["anchor"].T_wo, touching(sim, "target")))
+        out.update(arm_relation_ok=bool(rel.ok), relation_reason=rel.reason,
+                   final_error_mm=_num(row.get("trajectory_final_error_mm")))
+    return out
+
+
+def summarize_perceived(rows: list[dict]) -> dict[str, dict[str, list[int]]]:
+    """``{task or 'overall': {column: [successes, scenes]}}``: goals, arm replays, replays whose final pose
+    holds the relation, and how many arm successes needed the symmetric goal roll (every scene counts)."""
+    out: dict[str, dict[str, list[int]]] = {}
+    for task in list(dict.fromkeys(r["task"] for r in rows)) + ["overall"]:
+        sel = [r for r in rows if task in ("overall", r["task"])]
+        n = len(sel)
+        out[task] = {
+            "goal": [sum(r["goal_ok"] for r in sel), n],
+            "arm": [sum(r["arm_ok"] for r in sel), n],
+            "arm_relation": [sum(bool(r.get("arm_relation_ok")) for r in sel), n],
+            "rolled": [sum(r["arm_ok"] and abs(r.get("goal_roll_deg", 0.0)) > 0 for r in sel),
+                       sum(r["arm_ok"] for r in sel)],
+        }
+    return out
+
+
 def register(app: typer.Typer) -> None:
     bench = bench_group(app)
 
@@ -152,16 +214,31 @@ def register(app: typer.Typer) -> None:
         no_cold: bool = typer.Option(False, "--no-cold", help="Skip the insertion MPC without the warm start."),
         no_arm: bool = typer.Option(False, "--no-arm", help="Skip the arm plan and replay."),
         as_json: bool = typer.Option(False, "--json", help="Print JSON with per-scene rows instead of the table."),
+        goals: str = typer.Option("perceived", "--goals",
+                                  help="perceived: the build's goals and trajectory stage; ground-truth: the "
+                                       "insertion ablation from validated ground-truth goals."),
+        difficulty: str = typer.Option("paper", "--difficulty", help="perceived goals: simulated editor's fault "
+                                                                       "rates (paper | clean)."),
+        max_edits: int = typer.Option(3, "--max-edits", min=1, help="perceived goals: editor calls per scene."),
+        workers: int = typer.Option(1, "--workers", min=1, help="perceived goals: scenes the build runs at once."),
+        workdir: Path | None = typer.Option(None, "--workdir", help="perceived goals: folder of the build "
+                                                                     "(WORKDIR/<difficulty>; a bench goal workdir "
+                                                                     "is reused)."),
     ) -> None:
-        """Stage (d) on physics-validated ground-truth goals: insertion MPC warm vs cold, arm replay, reasons."""
+        """Stage (d): the build's trajectories from perceived goals (default), or the insertion ablation."""
         from imengine_core.dataset.scene_manifest import load_manifest
 
+        if goals not in ("perceived", "ground-truth"):
+            die(f"--goals: unknown '{goals}'; choose perceived or ground-truth")
         t0 = time.perf_counter()
         rows = []
         with user_errors():
             man = load_manifest(manifest)
             ids = [s.strip() for s in scenes.split(",") if s.strip()]
             sel = [man.scene(i) for i in ids] if ids else [s for s in man.scenes if s.task == "goal"]
+            if goals == "perceived":
+                _perceived(manifest, sel, check_difficulty(difficulty), max_edits, workers, workdir, as_json, t0)
+                return
             for sc in sel:
                 r = evaluate_trajectory_scene(sc, warm=not no_warm_start, cold=not no_cold, arm=not no_arm)
                 rows.append(r)
@@ -188,3 +265,43 @@ def register(app: typer.Typer) -> None:
                           str(cols["seconds"][0]))
         Console(width=120).print(table)
         typer.echo(f"{len(rows)} scenes, wall time {wall:.1f} s")
+
+
+def _perceived(manifest: Path, sel: list, difficulty: str, max_edits: int, workers: int, workdir: Path | None,
+               as_json: bool, t0: float) -> None:
+    import tempfile
+
+    from .build import _quiet_console, _with_progress
+
+    _quiet_console()
+    from flows.build import run_build
+    from imengine_core.dataset.run_manifest import read_run_manifest
+
+    ids = [s.id for s in sel]
+    out = (Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="imengine-bench-trajectory-"))) / difficulty
+    build = dict(workers=workers, pipeline="goal-trajectory", ids=ids, difficulty=difficulty, max_edits=max_edits)
+    _with_progress(len(ids), list(ids), str(out), lambda: run_build(str(manifest), str(out), **build))
+    manifest_rows = {r["id"]: r for r in read_run_manifest(out).to_dict("records")}
+    rows = []
+    for sc in sel:
+        r = perceived_row(sc, out / "scenes" / sc.id, manifest_rows.get(sc.id, {}))
+        rows.append(r)
+        typer.echo(f"{sc.id}: goal={'ok' if r['goal_ok'] else 'fail'} arm={'ok' if r['arm_ok'] else 'fail'} "
+                   f"{r['failed_step']} {r['reason'][:160]}", err=True)
+    summary = summarize_perceived(rows)
+    wall = time.perf_counter() - t0
+    if as_json:
+        typer.echo(json.dumps({"summary": summary, "rows": rows, "difficulty": difficulty, "workdir": str(out),
+                               "wall_s": round(wall, 2)}, indent=2, default=float))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"Stage (d) from perceived goals, as the build runs it (difficulty '{difficulty}'; "
+                        "successes/scenes)")
+    for c in ("Task", "Goal validated", "Arm replay", "Relation after replay", "Arm successes with goal roll"):
+        table.add_column(c, justify="center")
+    for task, cols in summary.items():
+        table.add_row(task, *(f"{cols[k][0]}/{cols[k][1]}" for k in ("goal", "arm", "arm_relation", "rolled")))
+    Console(width=120).print(table)
+    typer.echo(f"{len(rows)} scenes, wall time {wall:.1f} s; build in {out}")

@@ -27,3 +27,17 @@ def test_summary_counts_per_task_and_overall():
     assert out["scissor"]["insertion_warm"] == [1, 2]
     assert out["overall"]["arm"] == [2, 3] and out["overall"]["arm_clean"] == [1, 3]
     assert out["mug"]["arm_clean"] == [0, 1]
+
+
+def test_perceived_trajectory_summary_counts_every_scene_and_the_rolled_goals():
+    from flows.commands.bench_trajectory import summarize_perceived
+
+    rows = [
+        {"task": "mug", "goal_ok": True, "arm_ok": True, "arm_relation_ok": True, "goal_roll_deg": 0.0},
+        {"task": "mug", "goal_ok": True, "arm_ok": True, "arm_relation_ok": False, "goal_roll_deg": 180.0},
+        {"task": "mug", "goal_ok": True, "arm_ok": False},
+        {"task": "tube", "goal_ok": False, "arm_ok": False},  # failed before the trajectory: still a trial
+    ]
+    s = summarize_perceived(rows)
+    assert s["mug"] == {"goal": [3, 3], "arm": [2, 3], "arm_relation": [1, 3], "rolled": [1, 2]}
+    assert s["overall"]["goal"] == [3, 4] and s["overall"]["arm"] == [2, 4] and s["tube"]["arm"] == [0, 1]
