@@ -145,3 +145,14 @@ def test_ui_serves_its_own_address_and_flows_run_against_it(tmp_path):
     with pytest.raises(httpx.HTTPError):
         httpx.get(api + "/health", timeout=5)
     assert not (tmp_path / "prefect-home" / "imengine-ui.json").exists()
+
+
+@pytest.mark.parametrize("args", [
+    ["build", "--manifest", "assets/manifests/demo.yaml", "--out", "OUT", "--difficulty", "hard"],
+    ["bench", "goal", "--scenes", "mug-0", "--difficulty", "clean,hard"],
+    ["bench", "perception", "--scenes", "mug-0", "--difficulty", "hard"],
+])
+def test_unknown_difficulty_is_one_line_exit_2(tmp_path, args):
+    r = runner.invoke(app, [a.replace("OUT", str(tmp_path / "o")) for a in args])
+    assert r.exit_code == 2 and "--difficulty: unknown 'hard'" in r.output
+    assert not (tmp_path / "o").exists()
