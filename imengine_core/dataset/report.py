@@ -12,6 +12,7 @@ next to the report (``OUT/report_files/``) so the page opens quickly and works o
 from __future__ import annotations
 
 import html
+import json
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +86,16 @@ def scene_markdown(scene_id: str, task: str, folder: str | Path, status: str = "
         lines += ["", "no pictures yet"]
     lines += ["", f"scene folder: `{folder}`"]
     return "\n".join(lines)
+
+
+def _edits(value) -> list[dict]:
+    """The ``edits`` cell of a run-manifest row (JSON text) as a list."""
+    if isinstance(value, str) and value:
+        try:
+            return list(json.loads(value))
+        except ValueError:
+            return []
+    return list(value) if isinstance(value, list) else []
 
 
 def _resized_bgr(src: Path, width: int) -> np.ndarray | None:
@@ -210,6 +221,19 @@ def write_report(out: str | Path) -> Path:
         if rec.get("failed_stage"):
             parts.append(f"<p>failed at <b>{html.escape(str(rec['failed_stage']))}</b>: "
                          f"{html.escape(str(rec.get('reason', '')))}</p>")
+        rejected = [e for e in _edits(rec.get("edits")) if e.get("reason") != "accepted" and e.get("stage")
+                    and (folder / "attempts" / str(e.get("attempt"))).is_dir()]
+        if rejected:
+            figs = []
+            for e in rejected:
+                src = folder / "attempts" / str(e["attempt"]) / "edited.png"
+                dst = files / f"{sid}__attempt{e['attempt']}__edited.png"
+                cap = f"edit {int(e['attempt']) + 1} rejected at {e['stage']}"
+                img = (f"<img src='{FILES_DIR}/{dst.name}' alt='{html.escape(cap)}'>" if src.exists() and _thumb(src, dst)
+                       else f"<div class='missing'>no picture</div>")
+                figs.append(f"<figure title='{html.escape(str(e['reason']))}'>{img}<figcaption>{html.escape(cap)}: "
+                            f"{html.escape(str(e['reason'])[:120])}</figcaption></figure>")
+            parts.append("<div class='fig'>" + "".join(figs) + "</div>")
         figs = []
         for label, name in figure_columns(str(rec.get("task", "goal"))):
             src = folder / name
