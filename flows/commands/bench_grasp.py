@@ -2,10 +2,16 @@
 
 Per scene: render, the simulated grasp edit and grasp perception run once; each method
 then validates a ShadowHand grasp on the same perceived hand (``ours``: retarget +
-physics search; ``direct``: the retarget alone; ``geometric``: semantics-free sampled
-wrist poses). ``Lift.``: a banked grasp (collision-free, lifted ≥ 0.15 m, thumb, index and
-middle fingertips in contact); ``Func.``: that grasp also satisfies the category's
-functional rule.
+physics search; ``ours-nodesc``: ``ours`` without snapping fingertip contact targets onto the
+regions the category's description names, the regions the functional rule checks;
+``direct``: the retarget alone; ``geometric``: semantics-free sampled wrist poses).
+``Lift.``: a banked grasp (collision-free, lifted ≥ 0.15 m, thumb, index and middle
+fingertips in contact); ``Func.``: that grasp also satisfies the category's functional rule.
+
+Denominators are full: every selected scene is a trial of every chosen method. A scene whose
+render, edit or perception failed, or a method that raised or found no banked grasp, is a
+failed trial (Lift. and Func. both fail); its ``failed_stage`` and ``reason`` are kept in the
+per-scene row (``--json``: ``rows[i].methods[m]``).
 """
 
 from __future__ import annotations
@@ -22,26 +28,67 @@ from .common import bench_group, die, user_errors
 CATEGORIES = ("power_drill", "trigger_sprayer", "spray_bottle", "wine_glass", "paper_cup")
 
 
+def method_result(r: dict, m: str) -> dict:
+    """Method ``m``'s result in the scene row ``r``; a method that did not run (the scene failed
+    before it: render, edit, perception) is a failed trial carrying the scene's stage and reason."""
+    res = (r.get("methods") or {}).get(m)
+    if res is not None:
+        return res
+    return {"lifted": False, "functional": False, "failed_stage": r.get("failed_stage") or "not run",
+            "reason": r.get("reason") or f"method '{m}' has no result for this scene", "ran": False,
+            "error": True}
+
+
+def fill_missing(r: dict, methods: tuple[str, ...]) -> dict:
+    """``r`` with a failed-trial entry (``method_result``) for every method in ``methods`` it lacks."""
+    r["methods"] = dict(r.get("methods") or {})
+    for m in methods:
+        r["methods"][m] = method_result(r, m)
+    return r
+
+
 def summarize(rows: list[dict], methods: tuple[str, ...]) -> dict:
-    """``{method: {category: {"lift": [k, n], "func": [k, n]}, "overall": ..., "candidates_per_s": x}}``."""
+    """``{method: {category: {"lift": [k, n], "func": [k, n]}, "overall": ..., "candidates_per_s": x,
+    "errors": e}}``.
+
+    Every row is a trial of every method (``n`` is the number of rows of the category, for all
+    methods alike): a missing or failed result counts as lift and func failed. ``errors``: trials
+    without an outcome of the method (a stage before it failed, or it raised), counted as failed;
+    a method that ran and banked no grasp is an ordinary failed trial, not an error.
+    ``candidates_per_s``: mean over the trials where the method ran without an error.
+    """
     out = {}
     for m in methods:
         row: dict = {}
         rates = []
+        errors = 0
         for r in rows:
-            res = r["methods"].get(m)
-            if res is None:
-                continue
+            res = method_result(r, m)
+            lifted = bool(res.get("lifted"))
+            func = lifted and bool(res.get("functional"))
             for key in (r["category"], "overall"):
                 cell = row.setdefault(key, {"lift": [0, 0], "func": [0, 0]})
-                cell["lift"][0] += int(res["lifted"])
-                cell["func"][0] += int(res["lifted"] and res["functional"])
+                cell["lift"][0] += int(lifted)
+                cell["func"][0] += int(func)
                 cell["lift"][1] += 1
                 cell["func"][1] += 1
-            rates.append(res.get("candidates_per_s", 0.0))
+            errors += int(bool(res.get("error")))
+            if not res.get("error") and "candidates_per_s" in res:
+                rates.append(res["candidates_per_s"])
         row["candidates_per_s"] = round(sum(rates) / len(rates), 2) if rates else 0.0
+        row["errors"] = errors
         out[m] = row
     return out
+
+
+def _marks(r: dict) -> str:
+    """One scene's outcome per method, for the progress lines."""
+    vs = r["methods"]
+    if vs and not any(v.get("ran", True) for v in vs.values()):
+        return f"{r.get('failed_stage')}: {r.get('reason')} (a failed trial of every method)"
+    return " ".join(f"{m}=error ({v.get('failed_stage')}: {v.get('reason')})" if v.get("error")
+                    else f"{m}={'lift' if v['lifted'] else 'fail'}{'+func' if v['lifted'] and v['functional'] else ''}"
+                    for m, v in vs.items())
 
 
 def _table(summary: dict, cats: list[str]):
@@ -53,13 +100,14 @@ def _table(summary: dict, cats: list[str]):
         table.add_column(f"{c}\nLift.", justify="center")
         table.add_column("Func.", justify="center")
     table.add_column("cand/s", justify="right")
+    table.add_column("errors", justify="right")
     for m, row in summary.items():
         cells = []
         for c in cats + ["overall"]:
             cell = row.get(c)
             cells += [f"{cell['lift'][0]}/{cell['lift'][1]}", f"{cell['func'][0]}/{cell['func'][1]}"] if cell \
                 else ["-", "-"]
-        table.add_row(m, *cells, f"{row['candidates_per_s']:.1f}")
+        table.add_row(m, *cells, f"{row['candidates_per_s']:.1f}", str(row.get("errors", 0)))
     return table
 
 
@@ -71,7 +119,8 @@ def register(app: typer.Typer) -> None:
         manifest: Path = typer.Option(Path("assets/manifests/grasp_benchmark.yaml"), "--manifest",
                                       help="Grasp benchmark manifest (YAML)."),
         methods: str = typer.Option("ours,direct,geometric", "--methods",
-                                    help="Comma-separated: ours, direct, geometric."),
+                                    help="Comma-separated: ours, ours-nodesc (ours without the described "
+                                         "contact regions), direct, geometric."),
         split: str = typer.Option("test", "--split", help="Manifest split: train, test or all."),
         scenes: str = typer.Option("", "--scenes", help="Comma-separated scene ids (overrides --split)."),
         n_envs: int = typer.Option(24, "--envs", min=2, help="Candidates per search iteration."),
@@ -106,13 +155,15 @@ def register(app: typer.Typer) -> None:
             if not sel:
                 die(f"no grasp scenes selected from {manifest} (split '{split}')")
             for sc in sel:
-                r = run_grasp_scene(manifest, sc.id, work / sc.id, width, height, n_envs, n_iters, threads,
-                                    methods=chosen)
-                rows.append(r)
+                try:
+                    r = run_grasp_scene(manifest, sc.id, work / sc.id, width, height, n_envs, n_iters, threads,
+                                        methods=chosen)
+                except Exception as e:  # a scene's failure is a failed trial of every method, not the end
+                    r = {"scene": sc.id, "category": sc.grasp_category, "failed_stage": "setup",
+                         "reason": f"{type(e).__name__}: {e}", "methods": {}, "timings_s": {}, "seconds": 0.0}
+                rows.append(fill_missing(r, chosen))
                 if not as_json:
-                    marks = " ".join(f"{m}={'lift' if v['lifted'] else 'fail'}{'+func' if v['functional'] else ''}"
-                                     for m, v in r["methods"].items())
-                    typer.echo(f"{sc.id}: {marks or r['failed_stage'] + ': ' + r['reason']}", err=True)
+                    typer.echo(f"{sc.id}: {_marks(r)}", err=True)
         summary = summarize(rows, chosen)
         wall = time.perf_counter() - t0
         if as_json:

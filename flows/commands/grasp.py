@@ -22,6 +22,11 @@ import typer
 from .common import command_group, user_errors
 
 STAGES = ("render", "edit", "perceive", "search", "functional")
+# Each method's random stream (``default_rng([scene seed + seed, stream])``), fixed per method so that
+# its result does not depend on which other methods run or in what order; a variant
+# (``grasp_pipeline.METHOD_VARIANTS``: ``ours-nodesc``) shares its base method's stream, so the
+# ablation and its base see the same random draws and differ only by the setting.
+METHOD_STREAMS = {"ours": 0, "direct": 1, "geometric": 2}
 
 
 def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200, height: int = 896,
@@ -30,8 +35,10 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
     """Runs the chain for one manifest grasp scene; returns the summary dict (see the module docstring).
 
     The top-level result fields are those of ``methods[0]``; ``summary["methods"][m]`` holds each
-    method's (``ours``, ``direct``, ``geometric``: ``physics.grasp_pipeline.METHODS``) on the same
-    edit and perception.
+    method's (``ours``, ``ours-nodesc``, ``direct``, ``geometric``: ``physics.grasp_pipeline.METHODS``)
+    on the same edit and perception. A method that raises gets its own row with ``failed_stage``
+    and ``reason`` and the others still run; a failure before the methods (render, edit,
+    perception) leaves ``summary["methods"]`` empty, with the scene's ``failed_stage``/``reason``.
     """
     import imengine_core  # noqa: F401  (headless GL before mujoco)
     import cv2
@@ -42,7 +49,8 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
     from imengine_core.perception.depth import SimulatedDepth
     from imengine_core.perception.grasp import perceive_grasp
     from imengine_core.perception.hand import SimulatedHandEstimator
-    from imengine_core.physics.grasp_pipeline import contact_counts, functional_check, validate_grasp
+    from imengine_core.physics.grasp_pipeline import (METHOD_VARIANTS, contact_counts, functional_check,
+                                                      validate_grasp)
     from imengine_core.physics.grasp_search import GraspSearchConfig
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.render import SceneRenderer
@@ -103,27 +111,34 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
         for k, method in enumerate(methods):
             stage = "search"
             tm = time.perf_counter()
-            v = validate_grasp(hand, obj.asset, obj.T_wo, gp.joints_w, method,
-                               GraspSearchConfig(n_envs=n_envs, n_iters=n_iters, n_threads=n_threads),
-                               np.random.default_rng([scene.seed + seed, k]), category=scene.grasp_category)
-            res = v.search
-            row = {"lifted": False, "functional": False, "lift_height_m": 0.0, "contacts": {},
-                   "candidates": res.n_candidates, "candidates_per_s": round(res.candidates_per_s, 2),
-                   "search_counts": {"collision": res.n_collision, "lift": res.n_lift,
-                                     "lift_without_contacts": res.n_lift_without_contacts,
-                                     "banked": len(res.banked)}, "failed_stage": None, "reason": ""}
-            stage = "functional"
-            if res.best is None:
-                row.update(failed_stage="search", reason=f"no banked grasp among {res.n_candidates} candidates "
-                           f"({res.n_collision} collided, {res.n_lift} lifted, {res.n_lift_without_contacts} "
-                           "without thumb/index/middle fingertip contact)")
-            else:
-                best = res.best
-                fs = functional_check(scene.grasp_category, obj.asset, best)
-                row.update(lifted=bool(best.L), functional=bool(fs.functional), lift_height_m=round(best.z_lift, 4),
-                           contacts={names[f]: int(c) for f, c in enumerate(contact_counts(best)) if c},
-                           reason=fs.reason, T_wr=best.T_wr.tolist(), q_pre=best.q_pre.tolist(), q_post=best.q_post.tolist(),
-                           reward=round(best.reward, 4))
+            row = {"lifted": False, "functional": False, "lift_height_m": 0.0, "contacts": {}, "candidates": 0,
+                   "candidates_per_s": 0.0, "failed_stage": None, "reason": ""}
+            try:
+                stream = METHOD_STREAMS[METHOD_VARIANTS.get(method, (method,))[0]]
+                v = validate_grasp(hand, obj.asset, obj.T_wo, gp.joints_w, method,
+                                   GraspSearchConfig(n_envs=n_envs, n_iters=n_iters, n_threads=n_threads),
+                                   np.random.default_rng([scene.seed + seed, stream]), category=scene.grasp_category)
+                res = v.search
+                row.update(candidates=res.n_candidates, candidates_per_s=round(res.candidates_per_s, 2),
+                           search_counts={"collision": res.n_collision, "lift": res.n_lift,
+                                          "lift_without_contacts": res.n_lift_without_contacts,
+                                          "banked": len(res.banked)})
+                stage = "functional"
+                if res.best is None:
+                    row.update(failed_stage="search", reason=f"no banked grasp among {res.n_candidates} candidates "
+                               f"({res.n_collision} collided, {res.n_lift} lifted, {res.n_lift_without_contacts} "
+                               "without thumb/index/middle fingertip contact)")
+                else:
+                    best = res.best
+                    fs = functional_check(scene.grasp_category, obj.asset, best)
+                    row.update(lifted=bool(best.L), functional=bool(fs.functional),
+                               lift_height_m=round(best.z_lift, 4),
+                               contacts={names[f]: int(c) for f, c in enumerate(contact_counts(best)) if c},
+                               reason=fs.reason, T_wr=best.T_wr.tolist(), q_pre=best.q_pre.tolist(),
+                               q_post=best.q_post.tolist(), reward=round(best.reward, 4))
+            except Exception as e:  # this method's failure: a failed trial of it; the other methods still run
+                row.update(lifted=False, functional=False, failed_stage=stage, reason=f"{type(e).__name__}: {e}",
+                           error=True)
             row["seconds"] = round(time.perf_counter() - tm, 3)
             summary["methods"][method] = row
             if k == 0:

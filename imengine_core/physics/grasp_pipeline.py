@@ -14,6 +14,11 @@ Methods (the grasp benchmark's rows, paper Table 1):
 - ``ours``: retarget (its wrist tilted about the palm where the robot's rigid forearm would
   pass through the table: ``forearm_clear_retarget``), then the stochastic physics search
   (``grasp_search``).
+- ``ours-nodesc``: ``ours`` with the described contacts switched off (``described_contacts=False``):
+  every fingertip's contact target is the surface point nearest the perceived human fingertip,
+  none is snapped onto the region that the category's description names (``DESCRIBED_CONTACTS``,
+  the regions that the functional score checks). The ablation of how much of ``ours``'s
+  functional rate the snapping builds in.
 - ``direct``: the retargeted hand without the search: the single candidate the search
   would start from (``initial_mean``: fingertips in front of their contact targets,
   collision-free, closing onto them), rolled out once with the same hard filters.
@@ -41,7 +46,9 @@ from ..trajectory.shadow_hand import ShadowHand
 from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, _tilt_up,
                            grasp_search, initial_mean, pregrasp_penetration)
 
-METHODS = ("ours", "direct", "geometric")
+METHODS = ("ours", "ours-nodesc", "direct", "geometric")
+# Methods that are another method with settings changed: name -> (base method, ``validate_grasp`` keywords).
+METHOD_VARIANTS: dict[str, tuple[str, dict]] = {"ours-nodesc": ("ours", {"described_contacts": False})}
 
 # Fingertip contact regions that the paper's grasp descriptions name (``edit.prompts.GRASP_DESCRIPTIONS``:
 # the proposer's "contact region"), finger 0 thumb .. 4 little -> region names of the asset's annotations.
@@ -115,8 +122,8 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
     return dataclasses.replace(ret, T_wr=T), tilt
 
 
-def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray,
-                       category: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray, category: str | None = None,
+                       described_contacts: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Fingertip contact points and outward normals on the object's surface (world frame).
 
     Each perceived human fingertip is projected onto the object's surface (nearest of
@@ -132,6 +139,9 @@ def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray,
         T_wo: ``(4, 4)`` object pose.
         tips_w: ``(5, 3)`` human fingertips [m], thumb..little.
         category: grasp category, or ``None`` for geometry only.
+        described_contacts: snap the fingers that ``DESCRIBED_CONTACTS`` names for ``category``
+            onto their regions; ``False``: nearest surface point for every finger, as for
+            ``category=None`` (the ``ours-nodesc`` ablation).
 
     Returns:
         ``(contacts_w (5, 3) [m], normals_w (5, 3))``.
@@ -142,7 +152,7 @@ def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray,
     tips_o = (np.asarray(tips_w, float) - T_wo[:3, 3]) @ T_wo[:3, :3]
     _, idx = cKDTree(pts).query(tips_o)
     c_o, n_o = pts[idx].copy(), nrm[idx].copy()
-    named = DESCRIBED_CONTACTS.get(category or "", {})
+    named = DESCRIBED_CONTACTS.get(category or "", {}) if described_contacts else {}
     for f, regions in named.items():
         regions = [r for r in regions if r in asset.annotations.regions]
         if not regions:
@@ -240,19 +250,22 @@ def geometric_candidates(sim: GraspSimulator, asset: Asset, T_wo: np.ndarray, n:
 def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: np.ndarray | None,
                    method: str = "ours", cfg: GraspSearchConfig = GraspSearchConfig(),
                    rng: np.random.Generator | None = None, sim: GraspSimulator | None = None,
-                   category: str | None = None) -> GraspValidation:
+                   category: str | None = None, described_contacts: bool = True) -> GraspValidation:
     """Validates a grasp of ``asset`` at ``T_wo`` with one of ``METHODS``.
 
     Args:
         hand: the loaded ShadowHand.
         asset: the object; ``T_wo`` ``(4, 4)`` its world pose.
         joints_w: ``(21, 3)`` refined human joints [m] (not used by ``geometric``).
-        method: ``ours``, ``direct`` or ``geometric``.
+        method: ``ours``, ``ours-nodesc``, ``direct`` or ``geometric``; a variant
+            (``METHOD_VARIANTS``: ``ours-nodesc``) runs its base method with its settings.
         cfg: search settings (``geometric`` uses ``n_envs * n_iters`` candidates).
         rng: random source.
         sim: a prebuilt simulator of this object (built when not given).
         category: grasp category; its described contact regions steer the fingertip
             contact targets (``predicted_contacts``) of ``ours`` and ``direct``.
+        described_contacts: ``False`` switches that steering off (nearest surface points only);
+            ``ours-nodesc`` sets it.
 
     Returns:
         ``GraspValidation``.
@@ -262,6 +275,10 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
     """
     if method not in METHODS:
         raise ValueError(f"method: unknown '{method}'; known: {', '.join(METHODS)}")
+    name = method
+    if method in METHOD_VARIANTS:
+        method, settings = METHOD_VARIANTS[method]
+        described_contacts = settings.get("described_contacts", described_contacts)
     rng = np.random.default_rng(0) if rng is None else rng
     sim = GraspSimulator(hand, asset, T_wo) if sim is None else sim
     t0 = time.perf_counter()
@@ -277,11 +294,11 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
             rolls.append(sim.rollout(x, tgt, cfg))
         res = _summarize(rolls, time.perf_counter() - t0,
                          select=lambda o: (o.tip_touch.sum(), o.z_lift))
-        return GraspValidation(method, None, res, time.perf_counter() - t0)
+        return GraspValidation(name, None, res, time.perf_counter() - t0)
     if joints_w is None or np.asarray(joints_w).shape != (21, 3):
         raise ValueError("joints_w: (21, 3) human joints are needed for methods 'ours' and 'direct'")
     J = np.asarray(joints_w, dtype=float)
-    contacts_w, normals_w = predicted_contacts(asset, T_wo, J[TIP_IDX], category)
+    contacts_w, normals_w = predicted_contacts(asset, T_wo, J[TIP_IDX], category, described_contacts)
     ret, _ = forearm_clear_retarget(sim, retarget(hand, HandKeypoints(J)), cfg.penetration_tol)
     target = GraspTarget(ret, J[TIP_IDX], contacts_w=contacts_w, contact_normals_w=normals_w)
     if method == "direct":
@@ -289,7 +306,7 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
         res = _summarize([o], time.perf_counter() - t0)
     else:
         res = grasp_search(sim, target, cfg, rng=rng)
-    return GraspValidation(method, ret, res, time.perf_counter() - t0)
+    return GraspValidation(name, ret, res, time.perf_counter() - t0)
 
 
 def functional_check(category: str, asset: Asset, rollout: Rollout | None) -> FunctionalResult | None:
