@@ -3,11 +3,13 @@
 ``ours`` is the build: the flow runs the pipeline's goal stages (``goal-generation``: render,
 edit, perceive, validate with the relation gate, evaluate, re-editing rejected edits) on the
 selected scenes into ``WORKDIR/<difficulty>``, and the trials are read from its run manifest.
-The baselines run on the same scenes; ``lift2d`` reads the perception of each scene's first edit.
+The baselines run on the same scenes; ``lift2d`` reads the perception of each scene's first edit,
+and ``grid``, which never sees the edit, runs once per scene for all difficulties.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tempfile
 import time
@@ -110,6 +112,7 @@ def register(app: typer.Typer) -> None:
         work = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="imengine-bench-goal-"))
         trials = []
         report: dict = {}
+        grid_trials: dict = {}
         with user_errors():
             man = load_manifest(manifest)
             if scenes:
@@ -142,7 +145,15 @@ def register(app: typer.Typer) -> None:
                         ctx = prepare_scene(sc)
                         if "lift2d" in base:
                             ctx.edit, ctx.edit_error = first_edit(folder, edits)
-                        mine.extend(evaluate_method(ctx, m) for m in base)
+                        for m in base:
+                            # grid never sees the edit: its trial is the same at every difficulty.
+                            if m == "grid" and sc.id in grid_trials:
+                                mine.append(dataclasses.replace(grid_trials[sc.id], timings=dict(
+                                    grid_trials[sc.id].timings)))
+                                continue
+                            mine.append(evaluate_method(ctx, m))
+                            if m == "grid":
+                                grid_trials[sc.id] = mine[-1]
                     marks = " ".join(f"{t.method}={'ok' if t.success else 'fail'}" for t in mine if t.scene == sc.id)
                     typer.echo(f"[{level}] {sc.id}: {marks}", err=True)  # progress on stderr, also with --json
                 for t in mine:
