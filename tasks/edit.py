@@ -7,6 +7,7 @@ import numpy as np
 from imengine_core.edit.config import parse_editor_config
 from imengine_core.edit.prompts import goal_prompt
 from imengine_core.edit.protocol import make_editor
+from imengine_core.edit.simulated import scene_key
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
 from .scene_state import layout_of, s0_of, save_edit
@@ -37,7 +38,7 @@ def edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None = None,
         s0 = s0_of(scene_dir)
         prompt = goal_prompt(scene["description"])
         ed = make_editor(cfg, layout=layout_of(scene), relation=scene.get("relation"),
-                         record_dir=evaluation_dir(scene_dir))
+                         record_dir=evaluation_dir(scene_dir), fault_key=scene_key(scene["id"]))
         out = ed.edit(s0, prompt, np.random.default_rng(edit_seed(scene, attempt)))
         arts = save_edit(scene_dir, out, prompt)
     return StageResult("edit", artifacts=arts, metrics={"attempt": float(attempt)}, seconds=t.seconds)

@@ -96,7 +96,8 @@ def fit_to_resolution(image: np.ndarray, width: int, height: int, policy: str = 
     return out, info
 
 
-def make_editor(config=None, *, layout=None, relation: str | None = None, record_dir=None) -> Editor:
+def make_editor(config=None, *, layout=None, relation: str | None = None, record_dir=None,
+                fault_key: int | None = None) -> Editor:
     """The editor backend ``config.backend`` names.
 
     Args:
@@ -104,6 +105,7 @@ def make_editor(config=None, *, layout=None, relation: str | None = None, record
         layout: the scene's ``SceneLayout`` (simulated backend only).
         relation: the scene's goal relation (simulated backend only).
         record_dir: folder of the sealed evaluation record (simulated backend only).
+        fault_key: the scene's key for the simulated editor's fault draws (``simulated.scene_key``).
 
     Raises:
         EditError: the simulated backend lacks its scene arguments.
@@ -120,4 +122,4 @@ def make_editor(config=None, *, layout=None, relation: str | None = None, record
         raise EditError(f"the simulated editor needs {', '.join(missing)}")
     from .simulated import SimulatedGoalEditor
 
-    return SimulatedGoalEditor(layout, relation, record_dir, config)
+    return SimulatedGoalEditor(layout, relation, record_dir, config, fault_key=fault_key)

@@ -12,7 +12,8 @@ edit it
 3. draws the fault modes, each with its probability per edit (anchor altered,
    wrong relation, infeasible goal: penetrating, floating or unstable, image shift;
    ``config.faults``, set by a named difficulty), from a stream of their own
-   (``rng.spawn``), so an edit no fault hits is the same at every difficulty,
+   (``rng.spawn``, mixed with the scene's ``fault_key``), so an edit no fault hits is the
+   same at every difficulty, and scenes that share a seed draw their faults independently,
 4. rebuilds the scene with the (scaled) target at the depicted pose only, so it
    is removed from its start pose, the anchor and camera unchanged, and renders it,
 5. corrupts the image photometrically (exposure, colour cast, blur, noise, JPEG).
@@ -27,6 +28,7 @@ backend reads: it has to derive its estimate from the scene the image shows.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 
 import cv2
@@ -88,6 +90,20 @@ def scaled_asset(asset: Asset, scale: float) -> Asset:
     )
 
 
+def scene_key(scene_id: str) -> int:
+    """A stable 63-bit integer naming a scene (its id's SHA-256), for ``fault_key``."""
+    return int.from_bytes(hashlib.sha256(scene_id.encode()).digest()[:8], "little") >> 1
+
+
+def fault_stream(rng: np.random.Generator, fault_key: int | None = None) -> np.random.Generator:
+    """The fault draws' own generator: a child of ``rng`` (``rng`` itself does not move), mixed
+    with the scene's ``fault_key`` when given."""
+    child = rng.spawn(1)[0]
+    if fault_key is None:
+        return child
+    return np.random.default_rng([int(fault_key), *child.integers(0, 2**32, size=2).tolist()])
+
+
 def draw_faults(faults: FaultConfig, rng: np.random.Generator) -> list[str]:
     """The fault modes one edit gets: each drawn independently with its probability (``FAULTS`` order)."""
     draws = rng.random(len(FAULTS))
@@ -127,6 +143,8 @@ class SimulatedGoalEditor:
         config: editor settings (the defaults are the benchmark's difficulty).
         target: name of the target object in ``layout``.
         anchor: name of the anchor object in ``layout``.
+        fault_key: an integer naming the scene (``scene_key``), mixed into the fault stream so that
+            scenes that share a seed do not share their faults; ``None``: the edit's rng alone.
     """
 
     name = "simulated"
@@ -139,6 +157,7 @@ class SimulatedGoalEditor:
         config: EditorConfig | None = None,
         target: str = "target",
         anchor: str = "anchor",
+        fault_key: int | None = None,
     ):
         names = {o.name: o for o in layout.objects}
         for role, n in (("target", target), ("anchor", anchor)):
@@ -148,6 +167,7 @@ class SimulatedGoalEditor:
         self.relation = get_relation(relation)
         self.record_dir = Path(record_dir)
         self.config = config or EditorConfig()
+        self.fault_key = fault_key
         self.target_name, self.anchor_name = target, anchor
         self._target, self._anchor = names[target], names[anchor]
 
@@ -316,7 +336,7 @@ class SimulatedGoalEditor:
         T_wa = np.array(self._anchor.T_wo, dtype=float)
 
         # The faults come from a stream of their own: drawing them does not move ``rng``.
-        frng = rng.spawn(1)[0]
+        frng = fault_stream(rng, self.fault_key)
         faults = draw_faults(faults_cfg, frng)
         fired = set(faults)
 

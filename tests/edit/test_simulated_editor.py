@@ -263,3 +263,19 @@ def test_make_editor_and_record_errors(scene, tmp_path):
         read_record(tmp_path / "nowhere")
     m = np.random.default_rng(0).random((37, 53)) > 0.5
     assert np.array_equal(decode_mask(encode_mask(m)), m)
+
+
+def test_scenes_that_share_a_seed_draw_their_faults_independently():
+    from imengine_core.edit.config import DIFFICULTIES
+    from imengine_core.edit.simulated import draw_faults, fault_stream, scene_key
+
+    paper = FaultConfig(**DIFFICULTIES["paper"])
+    ids = [f"{task}-{seed}" for task in ("mug", "dish1", "tube", "scissor") for seed in range(500)]
+    keys = {scene_key(i) for i in ids}
+    assert len(keys) == len(ids)  # ids that share a long prefix still get their own key
+    # Every scene edited with the same seed [2, 1]: the faults follow the rates, not the seed.
+    draws = [draw_faults(paper, fault_stream(np.random.default_rng([2, 1]), scene_key(i))) for i in ids]
+    rate = sum(bool(d) for d in draws) / len(draws)
+    assert abs(rate - paper.faulty_fraction()) < 0.025
+    again = draw_faults(paper, fault_stream(np.random.default_rng([2, 1]), scene_key(ids[7])))
+    assert again == draws[7]
