@@ -156,6 +156,7 @@ def perceived_row(scene, folder: Path, row: dict) -> dict:
 
     from imengine_core.evaluation.goal_benchmark import task_of
     from imengine_core.evaluation.relations import RelationState, check_relation
+    from imengine_core.geometry.se3 import T_from_pos_quat
     from imengine_core.sim.contacts import touching
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.scene import compile_scene
@@ -172,7 +173,8 @@ def perceived_row(scene, folder: Path, row: dict) -> dict:
                    insertion_ok=bool(t.get("insertion_ok")))
     npz = folder / "trajectory.npz"
     if out["arm_ok"] and npz.exists():
-        T_final = np.load(npz)["object_pose"][-1]
+        pose = np.load(npz)["object_pose"][-1]  # (7,): position [m] + quaternion (w, x, y, z)
+        T_final = T_from_pos_quat(pose[:3], pose[3:])
         layout = scene_layout(scene)
         objs = {o.name: o for o in layout.objects}
         sim = compile_scene(layout)
