@@ -123,10 +123,7 @@ def process_scene(
             with transaction(commit_mode=CommitMode.EAGER):
                 state = task_.with_options(refresh_cache=True)(**kwargs, return_state=True)
         if not state.is_completed():
-            try:
-                state.result()
-            except BaseException as e:  # noqa: BLE001 — the stage's own error becomes the scene's reason
-                raise e from None
+            state.result()  # raises the stage's own error, which becomes the scene's reason
             raise StageFailed(state.message or "failed")
         (cached if state.name == "Cached" else computed).append(stage.name)
         return state.result()

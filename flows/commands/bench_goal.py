@@ -51,13 +51,6 @@ def _last_attempt_dir(folder: Path) -> Path:
     return attempts[-1] if attempts else folder
 
 
-def _edits(row: dict) -> list[dict]:
-    e = row.get("edits")
-    if isinstance(e, str):
-        return json.loads(e)
-    return list(e) if isinstance(e, list) else []
-
-
 def first_edit(folder: Path, edits: list[dict]):
     """The perception of a scene's first edit (``PerceivedEdit``), or the reason there is none."""
     from imengine_core.dataset.scene_files import load_camera, load_image
@@ -94,7 +87,7 @@ def register(app: typer.Typer) -> None:
 
         _quiet_console()  # before Prefect is imported
         from flows.build import run_build
-        from imengine_core.dataset.run_manifest import read_run_manifest
+        from imengine_core.dataset.run_manifest import cell_list, read_run_manifest
         from imengine_core.dataset.scene_manifest import load_manifest
         from imengine_core.evaluation.goal_benchmark import (
             METHODS, TASKS, evaluate_method, ours_trial, per_call, prepare_scene, summarize)
@@ -134,7 +127,7 @@ def register(app: typer.Typer) -> None:
                 for sc in sel:
                     row = rows.get(sc.id, {})
                     folder = out / "scenes" / sc.id
-                    edits = _edits(row)
+                    edits = cell_list(row.get("edits"))
                     if "ours" in chosen:
                         row = {**row, "edits": edits}
                         val = _json_file(folder / "validation.json", _last_attempt_dir(folder) / "validation.json")
@@ -195,9 +188,11 @@ def register(app: typer.Typer) -> None:
 
 def _rejections(rows: list[dict]) -> dict[str, int]:
     """Rejected editor calls by the stage that rejected them."""
+    from imengine_core.dataset.run_manifest import cell_list
+
     out: dict[str, int] = {}
     for r in rows:
-        for e in _edits(r):
+        for e in cell_list(r.get("edits")):
             if e.get("reason") != "accepted" and e.get("stage"):
                 out[e["stage"]] = out.get(e["stage"], 0) + 1
     return out

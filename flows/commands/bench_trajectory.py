@@ -145,15 +145,11 @@ def summarize_trajectory(rows: list[dict]) -> dict[str, dict[str, list[int]]]:
     return out
 
 
-def _num(v) -> float:
-    """A manifest cell as a float: 0 for missing, ``None`` or NaN."""
-    return float(v) if isinstance(v, (int, float)) and v == v else 0.0
-
-
 def perceived_row(scene, folder: Path, row: dict) -> dict:
     """The trajectory figures of one scene of a ``goal-trajectory`` build (evaluation side)."""
     import numpy as np
 
+    from imengine_core.dataset.run_manifest import cell_number
     from imengine_core.evaluation.goal_benchmark import task_of
     from imengine_core.evaluation.relations import RelationState, check_relation
     from imengine_core.geometry.se3 import T_from_pos_quat
@@ -165,7 +161,7 @@ def perceived_row(scene, folder: Path, row: dict) -> dict:
     goal_ok = row.get("status") == "succeeded" or stage == "trajectory"
     out = {"scene": scene.id, "task": task_of(scene.id), "goal_ok": bool(goal_ok),
            "arm_ok": row.get("status") == "succeeded", "failed_step": stage, "reason": row.get("reason") or "",
-           "edit_calls": int(_num(row.get("edit_calls"))), "seconds": _num(row.get("trajectory_seconds"))}
+           "edit_calls": int(cell_number(row.get("edit_calls"))), "seconds": cell_number(row.get("trajectory_seconds"))}
     tj = folder / "trajectory.json"
     if goal_ok and tj.exists():
         t = json.loads(tj.read_text())
@@ -182,7 +178,7 @@ def perceived_row(scene, folder: Path, row: dict) -> dict:
         rel = check_relation(scene.relation, objs["target"].asset, objs["anchor"].asset,
                              RelationState(T_final, objs["anchor"].T_wo, touching(sim, "target")))
         out.update(arm_relation_ok=bool(rel.ok), relation_reason=rel.reason,
-                   final_error_mm=_num(row.get("trajectory_final_error_mm")))
+                   final_error_mm=cell_number(row.get("trajectory_final_error_mm")))
     return out
 
 

@@ -12,14 +12,13 @@ next to the report (``OUT/report_files/``) so the page opens quickly and works o
 from __future__ import annotations
 
 import html
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .atomic import atomic_save_png, atomic_write_text
-from .run_manifest import read_run_manifest
+from .run_manifest import cell_list, read_run_manifest
 
 # A scene's figure, by task: (caption, file in the scene folder), in the order of its columns.
 GOAL_FIGURE = (
@@ -86,16 +85,6 @@ def scene_markdown(scene_id: str, task: str, folder: str | Path, status: str = "
         lines += ["", "no pictures yet"]
     lines += ["", f"scene folder: `{folder}`"]
     return "\n".join(lines)
-
-
-def _edits(value) -> list[dict]:
-    """The ``edits`` cell of a run-manifest row (JSON text) as a list."""
-    if isinstance(value, str) and value:
-        try:
-            return list(json.loads(value))
-        except ValueError:
-            return []
-    return list(value) if isinstance(value, list) else []
 
 
 def _resized_bgr(src: Path, width: int) -> np.ndarray | None:
@@ -221,7 +210,7 @@ def write_report(out: str | Path) -> Path:
         if rec.get("failed_stage"):
             parts.append(f"<p>failed at <b>{html.escape(str(rec['failed_stage']))}</b>: "
                          f"{html.escape(str(rec.get('reason', '')))}</p>")
-        rejected = [e for e in _edits(rec.get("edits")) if e.get("reason") != "accepted" and e.get("stage")
+        rejected = [e for e in cell_list(rec.get("edits")) if e.get("reason") != "accepted" and e.get("stage")
                     and (folder / "attempts" / str(e.get("attempt"))).is_dir()]
         if rejected:
             figs = []

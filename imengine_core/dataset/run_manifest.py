@@ -173,6 +173,21 @@ def query_run_manifest(df: pd.DataFrame, where: str | None = None, columns: list
     return df
 
 
+def cell_number(value) -> float:
+    """A numeric run-manifest cell as a float: 0 for a missing, ``None`` or NaN cell."""
+    return float(value) if isinstance(value, (int, float)) and value == value else 0.0
+
+
+def cell_list(value) -> list:
+    """A run-manifest cell holding a list (stored as JSON text, see ``upsert_rows``) as a list."""
+    if isinstance(value, str) and value:
+        try:
+            return list(json.loads(value))
+        except ValueError:
+            return []
+    return list(value) if isinstance(value, list) else []
+
+
 def failed_ids(out: str | Path) -> list[str]:
     """Ids of the scenes whose status is ``failed``."""
     df = read_run_manifest(out)

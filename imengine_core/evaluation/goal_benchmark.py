@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from ..assets.asset import Asset
+from ..dataset.run_manifest import cell_number
 from ..dataset.scene_manifest import Scene
 from ..errors import ImEngineError
 from ..geometry.camera import Camera, backproject_world
@@ -149,11 +150,6 @@ def prepare_scene(scene: Scene, cache_dir: str | None = None) -> SceneContext:
     return SceneContext(scene, layout, sim, timings={"layout": time.perf_counter() - t})
 
 
-def _number(v) -> float:
-    """A manifest cell as a float: 0 for missing, ``None`` or NaN."""
-    return float(v) if isinstance(v, (int, float)) and v == v else 0.0
-
-
 def ours_trial(scene_id: str, row: dict, validation: dict | None = None, evaluation: dict | None = None) -> GoalTrial:
     """The ``ours`` trial of a scene from its build: run-manifest row, ``validation.json``, ``evaluation.json``.
 
@@ -172,14 +168,14 @@ def ours_trial(scene_id: str, row: dict, validation: dict | None = None, evaluat
                            and validation.get("accepted", 0) > 0)
     success = ok_run and relation_ok is True
     reason = "" if success else (row.get("reason") or "relation does not hold")
-    secs = sum(_number(v) for k, v in row.items() if k.endswith("_seconds"))
+    secs = sum(cell_number(v) for k, v in row.items() if k.endswith("_seconds"))
     T = validation.get("T_validated") if validation else None
     return GoalTrial(
         scene_id, task_of(scene_id), "ours", success, valid, relation_ok, reason,
-        n_proposals=int(_number(row.get("perceive_hypotheses"))),
+        n_proposals=int(cell_number(row.get("perceive_hypotheses"))),
         accepted=int(validation.get("accepted", 0)) if validation else 0,
         T_goal=None if T is None else np.round(np.asarray(T, float), 6).tolist(),
-        seconds=secs, edit_calls=int(_number(row.get("edit_calls"))), edits=list(edits),
+        seconds=secs, edit_calls=int(cell_number(row.get("edit_calls"))), edits=list(edits),
     )
 
 
