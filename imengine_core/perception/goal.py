@@ -11,18 +11,14 @@ target asset.
 
 from __future__ import annotations
 
-import ctypes
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import lru_cache
-from pathlib import Path
 
 import cv2
 import numpy as np
 
 from ..assets.asset import Asset
+from ..blas import blas_threads
 from ..errors import EditRejected, ImEngineError
 from ..geometry.hopf import hopf_grid
 from ..sim.render import RenderedScene
@@ -94,43 +90,6 @@ class GoalPerception:
     @property
     def T_wo(self) -> np.ndarray:
         return self.pose.best.T_wo
-
-
-@lru_cache(maxsize=1)
-def _openblas_thread_controls() -> tuple[tuple[Callable[[], int], Callable[[int], None]], ...]:
-    """``(get, set)`` thread-count functions of the OpenBLAS builds that numpy and scipy bundle."""
-    import scipy
-
-    out = []
-    for pkg, suffix in ((np, "64_"), (scipy, "")):
-        for path in sorted((Path(pkg.__file__).parent.parent / f"{pkg.__name__}.libs").glob("libscipy_openblas*.so*")):
-            lib = ctypes.CDLL(str(path))  # the loaded library itself (dlopen of a loaded path)
-            get = getattr(lib, f"scipy_openblas_get_num_threads{suffix}", None)
-            set_ = getattr(lib, f"scipy_openblas_set_num_threads{suffix}", None)
-            if get is not None and set_ is not None:
-                get.restype, set_.argtypes = ctypes.c_int, [ctypes.c_int]
-                out.append((get, set_))
-    return tuple(out)
-
-
-@contextmanager
-def blas_threads(n: int) -> Iterator[None]:
-    """Runs the block with numpy's and scipy's OpenBLAS limited to ``n`` threads, then restores them.
-
-    Perception's linear algebra works on small matrices (3x3 SVDs, a 36-unknown depth field):
-    on a loaded 2-core machine OpenBLAS's threads cost more in hand-offs than they save
-    (the field alignment: 0.2 s single-threaded, 0.5-5 s with its threads). Where the
-    OpenBLAS builds are not found (another BLAS), nothing changes.
-    """
-    controls = _openblas_thread_controls()
-    before = [get() for get, _ in controls]
-    try:
-        for _, set_ in controls:
-            set_(int(n))
-        yield
-    finally:
-        for (_, set_), k in zip(controls, before):
-            set_(k)
 
 
 def target_appearance(s0: RenderedScene, target: Asset, config: GoalPerceptionConfig = GoalPerceptionConfig(),

@@ -78,7 +78,7 @@ def _helper_main(inbox, results, lock, job, nxt) -> None:
     # One OpenMP thread (Open3D's ICP): the processes already share the cores; Open3D's results
     # do not depend on its thread count (checked on the goal benchmark's ICP stages).
     os.environ["OMP_NUM_THREADS"] = "1"
-    from .goal import blas_threads
+    from ..blas import blas_threads
 
     state, key = None, None
     parent = os.getppid()

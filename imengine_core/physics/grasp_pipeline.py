@@ -41,8 +41,8 @@ from scipy.spatial import cKDTree
 from ..assets.asset import Asset
 from ..evaluation.functional import FunctionalResult, contacts_from_rollout, functional_score
 from ..geometry.se3 import make_T
-from ..trajectory.retarget import TIP_IDX, HandKeypoints, RetargetResult, retarget
-from ..trajectory.shadow_hand import ShadowHand
+from ..robots.retarget import TIP_IDX, HandKeypoints, RetargetResult, retarget
+from ..robots.shadow_hand import ShadowHand
 from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, _tilt_up,
                            grasp_search, initial_mean, pregrasp_penetration)
 

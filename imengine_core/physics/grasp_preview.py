@@ -16,7 +16,7 @@ from ..geometry.se3 import quat_wxyz_from_R
 from ..sim.render import SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, Table, build_spec, compile_scene
 from ..sim.view import ViewSettings, select_view
-from ..trajectory.shadow_hand import ShadowHand
+from ..robots.shadow_hand import ShadowHand
 
 _PREFIX = "hand/"
 _OBJECT = "object"

@@ -66,8 +66,8 @@ from ..assets.asset import Asset
 from ..geometry.camera import Camera
 from ..geometry.se3 import inv_T, make_T, rotation_angle
 from ..sim.scene import SceneLayout, SceneObject, Table, build_spec
-from ..trajectory.retarget import TIP_IDX, RetargetResult, fingertip_ik
-from ..trajectory.shadow_hand import ShadowHand, set_wrist
+from ..robots.retarget import TIP_IDX, RetargetResult, fingertip_ik
+from ..robots.shadow_hand import ShadowHand, set_wrist
 from .pregrasp_ik import pregrasp_ik
 
 HAND_PREFIX = "hand/"

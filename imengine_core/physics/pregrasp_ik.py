@@ -38,7 +38,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from ..trajectory.retarget import TIP_IDX
+from ..robots.retarget import TIP_IDX
 
 if TYPE_CHECKING:  # grasp_search builds its initial mean with this solve
     from .grasp_search import GraspSimulator

@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from ..errors import SimulationError
 from ..geometry.se3 import make_T, quat_wxyz_from_R, rot_z, transform_points
 from ..sim.scene import SceneLayout, SimScene, build_spec, compile_scene
-from .robots import RobotModel
+from ..robots.xarm7 import RobotModel
 
 PREFIX = "robot/"
 

@@ -61,8 +61,8 @@ from ..sim.scene import (
 )
 from .arm import pose_errors
 from .hand_approach import ApproachSettings, HandApproach, HandClearance, plan_hand_approach, standoff_direction
-from .robots import RobotModel, load_xarm7
-from .shadow_hand import ShadowHand, load_shadow_hand
+from ..robots.xarm7 import RobotModel, load_xarm7
+from ..robots.shadow_hand import ShadowHand, load_shadow_hand
 from .timing import TimedTrajectory, time_parameterize
 
 ROBOT_PREFIX = "robot/"

@@ -41,7 +41,7 @@ from .escape import EscapeSettings, plan_escape, scene_with_held_gripper
 from .grasp_pose import GripperProxy, path_anchor_clearance, sample_grasps
 from .insertion import InsertionSettings, insert
 from .replay import ReplayResult, ReplaySettings, replay
-from .robots import load_xarm7
+from ..robots.xarm7 import load_xarm7
 from .timing import time_parameterize
 
 

@@ -41,7 +41,7 @@ from scipy.spatial.transform import Rotation
 from ..assets.asset import Asset
 from ..geometry.se3 import quat_wxyz_from_R
 from ..sim.scene import SceneLayout, SceneObject, Table, build_spec
-from .shadow_hand import ShadowHand
+from ..robots.shadow_hand import ShadowHand
 
 _PREFIX = "approach/"
 _OBJECT = "object"

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from imengine_core.perception.goal import _openblas_thread_controls, blas_threads
+from imengine_core.blas import _openblas_thread_controls, blas_threads
 
 
 def test_blas_threads_limits_and_restores():

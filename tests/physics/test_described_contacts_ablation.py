@@ -9,7 +9,7 @@ from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
 from imengine_core.physics import grasp_pipeline as gp
 from imengine_core.physics.grasp_pipeline import predicted_contacts, validate_grasp
-from imengine_core.trajectory.retarget import TIP_IDX, RetargetResult
+from imengine_core.robots.retarget import TIP_IDX, RetargetResult
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from imengine_core.geometry.se3 import make_T
 from imengine_core.physics.grasp_pipeline import (contact_counts, functional_check, geometric_candidates,
                                                   predicted_contacts, validate_grasp)
 from imengine_core.physics.grasp_search import GraspSearchConfig, GraspSimulator, pregrasp_penetration
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 from .test_grasp_search import side_grasp
 
@@ -122,7 +122,7 @@ def test_forearm_clear_retarget_tilts_a_forearm_out_of_the_table(setup):
 
     from imengine_core.physics.grasp_pipeline import forearm_clear_retarget
     from imengine_core.physics.grasp_search import PALM_PIVOT_R, _penetrating_fingers
-    from imengine_core.trajectory.retarget import RetargetResult
+    from imengine_core.robots.retarget import RetargetResult
 
     hand, asset, T_wo, sim = setup
     tol = GraspSearchConfig().penetration_tol

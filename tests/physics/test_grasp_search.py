@@ -8,8 +8,8 @@ from imengine_core.geometry.se3 import make_T
 from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, GraspTarget,
                                                 collision_free_pregrasp, grasp_search, initial_mean,
                                                 pregrasp_penetration)
-from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, retarget
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 
 def side_grasp(hand, c_w, r, gap=0.005, th4=0.5, th3=0.6, palm_z=0.11):

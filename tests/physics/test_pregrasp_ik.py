@@ -8,8 +8,8 @@ from imengine_core.assets.registry import build_asset
 from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, collision_free_pregrasp,
                                                 inward_thickness, pregrasp_penetration)
 from imengine_core.physics.pregrasp_ik import pregrasp_ik
-from imengine_core.trajectory.retarget import TIP_IDX
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.retarget import TIP_IDX
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 from .test_grasp_search import side_grasp
 
@@ -110,7 +110,7 @@ def test_closing_targets_move_the_wrist_to_where_the_closed_fingers_reach_them(s
     # Joints the closing does not move (abduction, thumb rotation) are shared by both shapes.
     assert np.allclose(r.q_close[~closing], r.q[~closing])
     # The closed shape at the plain solve's wrist misses by more.
-    from imengine_core.trajectory.retarget import fingertip_ik
+    from imengine_core.robots.retarget import fingertip_ik
     q_plain = fingertip_ik(hand, plain.T_wr, close_tips, q_c, movable=closing, tip_weights=w)
     err_plain = np.linalg.norm(hand.keypoints_w(plain.T_wr, q_plain)[list(TIP_IDX)] - close_tips, axis=1)
     assert (w * r.close_tip_errors).sum() < (w * err_plain).sum()

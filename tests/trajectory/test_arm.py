@@ -21,7 +21,7 @@ from imengine_core.trajectory.arm import (
     set_arm,
 )
 from imengine_core.trajectory.grasp_pose import sample_grasps
-from imengine_core.trajectory.robots import fallback_xarm7
+from imengine_core.robots.xarm7 import fallback_xarm7
 
 
 class _Empty(AssetParams):

@@ -33,9 +33,9 @@ from imengine_core.trajectory.arm_hand import (
     pose_errors,
     standoff_pose,
 )
-from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
-from imengine_core.trajectory.robots import load_xarm7
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, retarget
+from imengine_core.robots.xarm7 import load_xarm7
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 
 def side_grasp(hand, c_w, r, gap=0.005):

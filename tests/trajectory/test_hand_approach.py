@@ -18,8 +18,8 @@ from imengine_core.trajectory.hand_approach import (
     plan_hand_approach,
     standoff_direction,
 )
-from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, retarget
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, retarget
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 from .test_arm_hand import side_grasp
 

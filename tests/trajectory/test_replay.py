@@ -6,7 +6,7 @@ import pytest
 from imengine_core.trajectory.arm import PHASES, build_arm_scene, plan_pick_and_place
 from imengine_core.trajectory.grasp_pose import best_grasp
 from imengine_core.trajectory.replay import ReplaySettings, replay
-from imengine_core.trajectory.robots import fallback_xarm7
+from imengine_core.robots.xarm7 import fallback_xarm7
 from imengine_core.trajectory.timing import time_parameterize
 from tests.trajectory.test_arm import (
     T_GOAL,

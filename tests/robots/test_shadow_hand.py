@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import imengine_core  # noqa: F401  (sets MUJOCO_GL before mujoco)
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 
 @pytest.fixture(scope="module")

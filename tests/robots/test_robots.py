@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from imengine_core.errors import AssetError
-from imengine_core.trajectory.robots import (
+from imengine_core.robots.xarm7 import (
     FALLBACK_XML,
     check_robot,
     find_menagerie_xarm7,

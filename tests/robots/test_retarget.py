@@ -3,8 +3,8 @@ import pytest
 
 import imengine_core  # noqa: F401
 from imengine_core.geometry.se3 import make_T, rot_x, rot_z
-from imengine_core.trajectory.retarget import TIP_IDX, HandKeypoints, fingertip_ik, retarget
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, fingertip_ik, retarget
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 
 @pytest.fixture(scope="module")
