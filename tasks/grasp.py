@@ -28,7 +28,7 @@ from imengine_core.perception.hand import SimulatedHandEstimator
 from imengine_core.physics.grasp_pipeline import contact_counts, functional_check, validate_grasp
 from imengine_core.physics.grasp_preview import grasp_views
 from imengine_core.physics.grasp_search import GraspSearchConfig
-from imengine_core.trajectory.shadow_hand import load_shadow_hand
+from imengine_core.robots.shadow_hand import load_shadow_hand
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
 from .scene_state import edited_of, layout_of, s0_of, save_edit

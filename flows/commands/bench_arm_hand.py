@@ -69,7 +69,7 @@ def first_lifting_geometric_grasp(hand, asset, T_wo, n: int, threads: int, rng):
         GraspSimulator,
         GraspTarget,
     )
-    from imengine_core.trajectory.retarget import RetargetResult
+    from imengine_core.robots.retarget import RetargetResult
 
     sim = GraspSimulator(hand, asset, T_wo)
     cfg = GraspSearchConfig(n_threads=threads)
@@ -182,8 +182,8 @@ def register(app: typer.Typer) -> None:
         import imengine_core  # noqa: F401  (headless GL before mujoco)
         from imengine_core.dataset.grasps import read_grasps
         from imengine_core.dataset.scene_manifest import load_manifest
-        from imengine_core.trajectory.robots import load_xarm7
-        from imengine_core.trajectory.shadow_hand import load_shadow_hand
+        from imengine_core.robots.xarm7 import load_xarm7
+        from imengine_core.robots.shadow_hand import load_shadow_hand
 
         if split not in ("train", "test", "all"):
             die(f"--split: unknown '{split}'; known: train, test, all")

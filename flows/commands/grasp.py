@@ -56,7 +56,7 @@ def run_grasp_scene(manifest: Path, scene_id: str, out: Path, width: int = 1200,
     from imengine_core.sim.render import SceneRenderer
     from imengine_core.sim.scene import build_spec, compile_scene
     from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
-    from imengine_core.trajectory.shadow_hand import load_shadow_hand
+    from imengine_core.robots.shadow_hand import load_shadow_hand
 
     t_start = time.perf_counter()
     out = Path(out)
