@@ -25,9 +25,10 @@ from imengine_core.errors import ImEngineError
 from imengine_core.perception.depth import DepthConfig, make_depth_estimator
 from imengine_core.perception.grasp import perceive_grasp
 from imengine_core.perception.hand import SimulatedHandEstimator
-from imengine_core.physics.grasp_pipeline import contact_counts, functional_check, validate_grasp
+from imengine_core.physics.grasp_pipeline import functional_check, validate_grasp
 from imengine_core.physics.grasp_preview import grasp_views
 from imengine_core.physics.grasp_search import GraspSearchConfig
+from imengine_core.physics.validated_grasp import rollout_from_record, validated_grasp_record
 from imengine_core.robots.shadow_hand import load_shadow_hand
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
@@ -100,14 +101,7 @@ def grasp_validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
                            GraspSearchConfig(), np.random.default_rng([int(scene["seed"]), 3]),
                            category=scene["grasp_category"])
         s, b = v.search, v.best
-        record = {"method": v.method, "candidates": s.n_candidates, "collision": s.n_collision, "lift": s.n_lift,
-                  "lift_without_contacts": s.n_lift_without_contacts, "banked": len(s.banked),
-                  "candidates_per_s": s.candidates_per_s, "ok": b is not None}
-        if b is not None:
-            record.update(T_wr=b.T_wr.tolist(), q_pre=b.q_pre.tolist(), q_post=b.q_post.tolist(),
-                          lift_height_m=b.z_lift, reward=b.reward, tip_contacts=b.tip_touch.tolist(),
-                          contact_counts=contact_counts(b).tolist(), contact_points_o=b.contact_points_o.tolist(),
-                          contact_finger=b.contact_finger.tolist(), tip_points_o=b.tip_points_o.tolist())
+        record = validated_grasp_record(v)
         atomic_write_json(folder / GRASP, record)
         if b is None:
             raise GraspRejected(f"no banked grasp among {s.n_candidates} candidates "
@@ -123,16 +117,6 @@ def grasp_validate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
                        metrics=metrics, seconds=t.seconds)
 
 
-def _rollout_view(record: dict):
-    """The fields of a banked rollout that the functional rules read, from ``grasp.json``."""
-    from types import SimpleNamespace
-
-    return SimpleNamespace(contact_points_o=np.asarray(record["contact_points_o"], float).reshape(-1, 3),
-                           contact_finger=np.asarray(record["contact_finger"], int),
-                           tip_touch=np.asarray(record["tip_contacts"], bool),
-                           tip_points_o=np.asarray(record["tip_points_o"], float), L=True, banked=True)
-
-
 @stage_task("grasp_evaluate")
 def grasp_evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     """The category's functional rule on the validated grasp; writes ``grasp_evaluation.json``."""
@@ -140,7 +124,7 @@ def grasp_evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     with Timer() as t:
         record = json.loads((folder / GRASP).read_text())
         obj = layout_of(scene).objects[0]
-        fs = functional_check(scene["grasp_category"], obj.asset, _rollout_view(record))
+        fs = functional_check(scene["grasp_category"], obj.asset, rollout_from_record(record))
         atomic_write_json(folder / GRASP_EVAL, {"functional": fs.functional, "reason": fs.reason,
                                                 "details": fs.details})
     return StageResult("grasp_evaluate", artifacts={"evaluation": GRASP_EVAL},

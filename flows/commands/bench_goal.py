@@ -16,10 +16,9 @@ import time
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 
-from .common import bench_group, check_difficulty, die, user_errors
+from .common import bench_group, check_difficulty, die, select_scenes, user_errors
 
 
 def _table(summary: dict, tasks: dict, title: str) -> "object":
@@ -36,32 +35,6 @@ def _table(summary: dict, tasks: dict, title: str) -> "object":
         cells = [f"{row[t][0]}/{row[t][1]}" if t in row else "-" for t in cols]
         table.add_row(method, *cells, f"{row['overall'][0]}/{row['overall'][1]}")
     return table
-
-
-def _json_file(*candidates: Path) -> dict | None:
-    for p in candidates:
-        if p.exists():
-            return json.loads(p.read_text())
-    return None
-
-
-def _last_attempt_dir(folder: Path) -> Path:
-    attempts = sorted((folder / "attempts").glob("*"), key=lambda p: int(p.name)) if (folder / "attempts").is_dir() \
-        else []
-    return attempts[-1] if attempts else folder
-
-
-def first_edit(folder: Path, edits: list[dict]):
-    """The perception of a scene's first edit (``PerceivedEdit``), or the reason there is none."""
-    from imengine_core.dataset.scene_files import load_camera, load_image
-    from imengine_core.evaluation.goal_benchmark import PerceivedEdit
-
-    where = folder / "attempts" / "0" if edits and edits[0].get("attempt") == 0 and edits[0]["reason"] != "accepted" \
-        and (folder / "attempts" / "0").is_dir() else folder
-    mask, depth = where / "mask_target.png", where / "depth_aligned.npy"
-    if not (mask.exists() and depth.exists() and (folder / "camera.json").exists()):
-        return None, (edits[0]["reason"] if edits else "the first edit was not perceived")
-    return PerceivedEdit(load_image(mask) > 0, np.load(depth), load_camera(folder)), ""
 
 
 def register(app: typer.Typer) -> None:
@@ -88,9 +61,18 @@ def register(app: typer.Typer) -> None:
         _quiet_console()  # before Prefect is imported
         from flows.build import run_build
         from imengine_core.dataset.run_manifest import cell_list, read_run_manifest
-        from imengine_core.dataset.scene_manifest import load_manifest
         from imengine_core.evaluation.goal_benchmark import (
-            METHODS, TASKS, evaluate_method, ours_trial, per_call, prepare_scene, summarize)
+            METHODS,
+            TASKS,
+            evaluate_method,
+            first_edit,
+            ours_from_build,
+            per_call,
+            prepare_scene,
+            rejections,
+            summarize,
+            written_failing_relation,
+        )
 
         chosen = tuple(m.strip() for m in methods.split(",") if m.strip())
         bad = [m for m in chosen if m not in METHODS]
@@ -107,13 +89,7 @@ def register(app: typer.Typer) -> None:
         report: dict = {}
         grid_trials: dict = {}
         with user_errors():
-            man = load_manifest(manifest)
-            if scenes:
-                sel = [man.scene(s.strip()) for s in scenes.split(",") if s.strip()]
-            else:
-                sel = [s for s in man.scenes if s.task == "goal"]
-            if not sel:
-                die(f"no goal scenes selected from {manifest}")
+            sel = select_scenes(manifest, "goal", scenes)
             ids = [s.id for s in sel]
             for level in levels:
                 out = work / level
@@ -129,10 +105,7 @@ def register(app: typer.Typer) -> None:
                     folder = out / "scenes" / sc.id
                     edits = cell_list(row.get("edits"))
                     if "ours" in chosen:
-                        row = {**row, "edits": edits}
-                        val = _json_file(folder / "validation.json", _last_attempt_dir(folder) / "validation.json")
-                        ev = _json_file(folder / "evaluation.json") if row.get("status") == "succeeded" else None
-                        mine.append(ours_trial(sc.id, row, val, ev))
+                        mine.append(ours_from_build(sc.id, {**row, "edits": edits}, folder))
                     base = [m for m in chosen if m != "ours"]
                     if base:
                         ctx = prepare_scene(sc)
@@ -153,11 +126,10 @@ def register(app: typer.Typer) -> None:
                     t.timings["difficulty"] = level
                 trials.extend(mine)
                 ours_rows = [rows[i] for i in ids if i in rows]
-                written_failing = sum(1 for r in ours_rows if r.get("status") == "succeeded"
-                                      and r.get("evaluate_relation_ok") != 1.0)
+                written_failing = written_failing_relation(ours_rows)
                 report[level] = {"summary": summarize(mine), "per_call": per_call(mine),
                                  "written_goals_failing_relation": written_failing if "ours" in chosen else None,
-                                 "rejected_edits": _rejections(ours_rows)}
+                                 "rejected_edits": rejections(ours_rows)}
         wall = time.perf_counter() - t0
         if as_json:
             typer.echo(json.dumps({
@@ -184,15 +156,3 @@ def register(app: typer.Typer) -> None:
                               f"rejected edits by stage: {r['rejected_edits'] or 'none'}")
         console.print(f"{len(sel)} scenes, methods {', '.join(chosen)}, difficulties {', '.join(levels)}, "
                       f"wall time {wall:.1f} s; builds in {work}")
-
-
-def _rejections(rows: list[dict]) -> dict[str, int]:
-    """Rejected editor calls by the stage that rejected them."""
-    from imengine_core.dataset.run_manifest import cell_list
-
-    out: dict[str, int] = {}
-    for r in rows:
-        for e in cell_list(r.get("edits")):
-            if e.get("reason") != "accepted" and e.get("stage"):
-                out[e["stage"]] = out.get(e["stage"], 0) + 1
-    return out

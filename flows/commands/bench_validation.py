@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import bench_group, user_errors
+from .common import bench_group, select_scenes, user_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -25,16 +25,13 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print JSON rows instead of the table."),
     ) -> None:
         """Validate each scene's depicted goal: candidates/s vs raw mj_step/s, and the success ceiling."""
-        from imengine_core.dataset.scene_manifest import load_manifest
         from imengine_core.evaluation.validation_bench import bench_scene
         from imengine_core.physics.goal_validation import GoalValidationSettings
 
         settings = GoalValidationSettings(n_candidates=candidates, refine_rounds=rounds, threads=threads)
         t0 = time.perf_counter()
         with user_errors():
-            man = load_manifest(manifest)
-            ids = [s.strip() for s in scenes.split(",") if s.strip()]
-            sel = [man.scene(i) for i in ids] if ids else [s for s in man.scenes if s.task == "goal"]
+            sel = select_scenes(manifest, "goal", scenes)
             rows = []
             for sc in sel:
                 rows.append(bench_scene(sc, settings))

@@ -50,3 +50,28 @@ def check_difficulty(value: str | None) -> str | None:
     if value is not None and value not in DIFFICULTIES:
         die(f"--difficulty: unknown '{value}'; choose {' or '.join(DIFFICULTIES)}")
     return value
+
+
+SPLITS = ("train", "test", "all")
+
+
+def select_scenes(manifest, task: str, scenes: str = "", split: str = "all") -> list:
+    """The bench commands' scene selection: ``--scenes`` ids (comma-separated) if given, else the
+    manifest's ``task`` scenes of ``--split``; exits with a clear error on an unknown split, a scene of
+    another task or an empty selection."""
+    from imengine_core.dataset.scene_manifest import load_manifest
+
+    if split not in SPLITS:
+        die(f"--split: unknown '{split}'; known: {', '.join(SPLITS)}")
+    man = load_manifest(manifest)
+    ids = [s.strip() for s in scenes.split(",") if s.strip()]
+    if ids:
+        sel = [man.scene(i) for i in ids]
+        bad = [s.id for s in sel if s.task != task]
+        if bad:
+            die(f"--scenes: not {task} scenes: {bad}")
+    else:
+        sel = [s for s in man.scenes if s.task == task and (split == "all" or s.split == split)]
+    if not sel:
+        die(f"no {task} scenes selected from {manifest}" + (f" (split '{split}')" if split != "all" else ""))
+    return sel

@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 import json
-import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 
-from .common import bench_group, check_difficulty, die, user_errors
+from .common import bench_group, check_difficulty, die, select_scenes, user_errors
 
 PERCEPTION_STAGES = ("render", "edit", "perceive", "evaluate")
-PERCEPTION_FIGURES = ("rotation_error_deg", "translation_error_mm", "mask_iou", "depth_alignment_mae_mm")
 
 
 def _config(editor_config: Optional[Path], depth_config: Optional[Path], difficulty: Optional[str] = None,
@@ -39,6 +36,7 @@ def _scene(manifest: Path, scene_id: str) -> dict:
 
 def perceive_one(scene: dict, out: str, config: dict) -> dict:
     """render → edit → perceive → evaluate of one scene; the figures of ``goal perceive``."""
+    from imengine_core.evaluation.goal_metrics import PERCEPTION_FIGURES
     from imengine_core.perception.search_pool import start_helpers
     from tasks.local import run_local
 
@@ -52,13 +50,6 @@ def perceive_one(scene: dict, out: str, config: dict) -> dict:
            "seconds": run.results["perceive"].seconds if "perceive" in run.results else None,
            "seconds_total": run.seconds, "folder": str(run.folder)}
     return row
-
-
-def _stats(values: list[float]) -> dict:
-    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
-    if not len(v):
-        return {"median": None, "p90": None, "n": 0}
-    return {"median": float(np.median(v)), "p90": float(np.percentile(v, 90)), "n": int(len(v))}
 
 
 def register(app: typer.Typer) -> None:
@@ -100,6 +91,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     ):
         """The whole goal pipeline for one scene: render → edit → perceive → validate → trajectory → episode."""
+        from imengine_core.evaluation.goal_metrics import PERCEPTION_FIGURES
         from imengine_core.perception.search_pool import start_helpers
         from tasks.local import run_local
 
@@ -146,12 +138,10 @@ def register(app: typer.Typer) -> None:
         from rich.progress import track
         from rich.table import Table
 
-        from imengine_core.dataset.scene_manifest import load_manifest
+        from imengine_core.evaluation.goal_metrics import perception_summary
 
         with user_errors():
-            m = load_manifest(manifest)
-            ids = scenes.split(",") if scenes else [s.id for s in m.scenes if s.task == "goal"]
-            todo = [m.scene(i).model_dump(mode="json") for i in ids]
+            todo = [s.model_dump(mode="json") for s in select_scenes(manifest, "goal", scenes or "")]
             config = _config(editor_config, depth_config, difficulty)
         from flows.settings import shared_cores
 
@@ -160,13 +150,7 @@ def register(app: typer.Typer) -> None:
             futs = [pool.submit(perceive_one, s, str(out), config) for s in todo]
             for f in track(futs, description="perception", transient=True):
                 rows.append(f.result())
-        groups: dict[str, list[dict]] = {}
-        for r in rows:
-            groups.setdefault(r["scene"].rsplit("-", 1)[0], []).append(r)
-        groups["overall"] = rows
-        summary = {g: {"scenes": len(rs), "failed": sum(not r["ok"] for r in rs),
-                       **{k: _stats([r[k] for r in rs]) for k in (*PERCEPTION_FIGURES, "seconds")}}
-                   for g, rs in groups.items()}
+        summary = perception_summary(rows)
         if as_json:
             typer.echo(json.dumps({"summary": summary, "scenes": rows}))
             return

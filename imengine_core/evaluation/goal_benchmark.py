@@ -24,15 +24,17 @@ gives the baselines nothing but the layout and the edit's perception.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import asdict, dataclass, field
 from itertools import permutations, product
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from ..assets.asset import Asset
-from ..dataset.run_manifest import cell_number
+from ..dataset.run_manifest import cell_list, cell_number
 from ..dataset.scene_manifest import Scene
 from ..errors import ImEngineError
 from ..geometry.camera import Camera, backproject_world
@@ -424,3 +426,53 @@ def per_call(trials: list[GoalTrial]) -> dict[str, tuple[int, int]]:
         if calls:
             out[m] = (sum(t.success for t in mine), calls)
     return out
+
+
+def _json_file(*candidates: Path) -> dict | None:
+    """The first of ``candidates`` that exists, read as JSON."""
+    for p in candidates:
+        if p.exists():
+            return json.loads(p.read_text())
+    return None
+
+
+def _last_attempt_dir(folder: Path) -> Path:
+    """The archive of the scene's last rejected edit (``attempts/<k>/``), or the scene folder itself."""
+    attempts = sorted((folder / "attempts").glob("*"), key=lambda p: int(p.name)) if (folder / "attempts").is_dir() \
+        else []
+    return attempts[-1] if attempts else folder
+
+
+def ours_from_build(scene_id: str, row: dict, folder: Path) -> GoalTrial:
+    """``ours``'s trial of one scene of a ``goal-generation`` build: its run-manifest row (``edits``
+    parsed) and the validation and evaluation files in its scene folder."""
+    val = _json_file(folder / "validation.json", _last_attempt_dir(folder) / "validation.json")
+    ev = _json_file(folder / "evaluation.json") if row.get("status") == "succeeded" else None
+    return ours_trial(scene_id, row, val, ev)
+
+
+def first_edit(folder: Path, edits: list[dict]) -> tuple[PerceivedEdit | None, str]:
+    """The perception of a scene's first edit (``PerceivedEdit``), or the reason there is none."""
+    from ..dataset.scene_files import load_camera, load_image
+
+    where = folder / "attempts" / "0" if edits and edits[0].get("attempt") == 0 and edits[0]["reason"] != "accepted" \
+        and (folder / "attempts" / "0").is_dir() else folder
+    mask, depth = where / "mask_target.png", where / "depth_aligned.npy"
+    if not (mask.exists() and depth.exists() and (folder / "camera.json").exists()):
+        return None, (edits[0]["reason"] if edits else "the first edit was not perceived")
+    return PerceivedEdit(load_image(mask) > 0, np.load(depth), load_camera(folder)), ""
+
+
+def rejections(rows: list[dict]) -> dict[str, int]:
+    """Rejected editor calls by the stage that rejected them, over run-manifest rows."""
+    out: dict[str, int] = {}
+    for r in rows:
+        for e in cell_list(r.get("edits")):
+            if e.get("reason") != "accepted" and e.get("stage"):
+                out[e["stage"]] = out.get(e["stage"], 0) + 1
+    return out
+
+
+def written_failing_relation(rows: list[dict]) -> int:
+    """Scenes written as succeeded whose evaluation says the relation does not hold (the gate keeps this 0)."""
+    return sum(1 for r in rows if r.get("status") == "succeeded" and r.get("evaluate_relation_ok") != 1.0)

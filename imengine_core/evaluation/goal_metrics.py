@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -95,3 +97,26 @@ def goal_perception_metrics(
         m = np.asarray(record.target_mask, bool) & (depth_true > 0) & np.isfinite(depth_aligned)  # holes: no estimate
         out["depth_alignment_mae_mm"] = float(np.abs(depth_aligned[m] - depth_true[m]).mean() * 1000.0) if m.any() else float("nan")
     return out
+
+
+PERCEPTION_FIGURES = ("rotation_error_deg", "translation_error_mm", "mask_iou", "depth_alignment_mae_mm")
+
+
+def _stats(values: list) -> dict:
+    """Median, 90th percentile and count of the finite values (``None`` skipped)."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+    if not len(v):
+        return {"median": None, "p90": None, "n": 0}
+    return {"median": float(np.median(v)), "p90": float(np.percentile(v, 90)), "n": int(len(v))}
+
+
+def perception_summary(rows: list[dict]) -> dict:
+    """``{task | "overall": {"scenes", "failed", figure: {"median", "p90", "n"}}}`` over per-scene perception
+    rows (``scene``, ``ok``, the ``PERCEPTION_FIGURES`` and ``seconds``); the task is the scene id's prefix."""
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(r["scene"].rsplit("-", 1)[0], []).append(r)
+    groups["overall"] = rows
+    return {g: {"scenes": len(rs), "failed": sum(not r["ok"] for r in rs),
+                **{k: _stats([r[k] for r in rs]) for k in (*PERCEPTION_FIGURES, "seconds")}}
+            for g, rs in groups.items()}

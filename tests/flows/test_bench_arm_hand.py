@@ -4,24 +4,27 @@ import numpy as np
 from typer.testing import CliRunner
 
 from flows.cli import app
-from flows.commands.bench_arm_hand import run_grasp, summarize
+from imengine_core.evaluation.arm_hand_benchmark import run_grasp, summarize
 
 
-def _write(root, sid, ours):
+def _write(root, sid, record):
     (root / sid).mkdir(parents=True)
-    (root / sid / "grasp.json").write_text(json.dumps({"scene": sid, "methods": {"ours": ours}}))
+    (root / sid / "grasp.json").write_text(json.dumps({"method": "ours", **record}))
 
 
-def test_run_grasp_reads_the_banked_ours_grasp(tmp_path):
-    g = {"lifted": True, "T_wr": np.eye(4).tolist(), "q_pre": [0.1] * 22, "q_post": [0.2] * 22}
+def test_run_grasp_reads_the_banked_grasp_of_a_bench_workdir_or_a_build(tmp_path):
+    g = {"ok": True, "candidates": 144, "T_wr": np.eye(4).tolist(), "q_pre": [0.1] * 22, "q_post": [0.2] * 22}
     _write(tmp_path, "cup-1", g)
     got, why = run_grasp(tmp_path, "cup-1")
     assert why == "" and got["q_pre"] == [0.1] * 22 and np.array(got["T_wr"]).shape == (4, 4)
+    _write(tmp_path / "scenes", "cup-4", g)  # a build's OUT/scenes/<id>/grasp.json
+    got, why = run_grasp(tmp_path, "cup-4")
+    assert why == "" and got["q_post"] == [0.2] * 22
 
 
 def test_run_grasp_says_why_there_is_none(tmp_path):
-    _write(tmp_path, "cup-2", {"lifted": False, "reason": "no banked grasp among 144 candidates"})
-    _write(tmp_path, "cup-3", {"lifted": True, "T_wr": np.eye(4).tolist(), "q_post": [0.0] * 22})
+    _write(tmp_path, "cup-2", {"ok": False, "candidates": 144})
+    _write(tmp_path, "cup-3", {"ok": True, "candidates": 144, "T_wr": np.eye(4).tolist(), "q_post": [0.0] * 22})
     assert run_grasp(tmp_path, "cup-9") == (None, f"no {tmp_path / 'cup-9' / 'grasp.json'}")
     got, why = run_grasp(tmp_path, "cup-2")
     assert got is None and "no banked grasp among 144" in why

@@ -1,7 +1,7 @@
 from typer.testing import CliRunner
 
 from flows.cli import app
-from flows.commands.bench_grasp import summarize
+from imengine_core.evaluation.grasp_benchmark import summarize
 
 
 def _row(cat, **methods):
@@ -29,7 +29,7 @@ def test_unknown_method_is_a_clear_error():
 def test_every_selected_scene_counts_for_every_method_and_category():
     """A scene that failed before the methods (no method results) and a scene missing one method
     are failed trials of the methods concerned: full denominators, reasons kept in the rows."""
-    from flows.commands.bench_grasp import fill_missing
+    from imengine_core.evaluation.grasp_benchmark import fill_missing
 
     methods = ("ours", "ours-nodesc", "direct", "geometric")
     failed = {"category": "paper_cup", "failed_stage": "perceive", "reason": "RuntimeError: no hand found",
@@ -73,7 +73,7 @@ def test_bench_json_keeps_failed_scenes_in_every_denominator(tmp_path, monkeypat
     a scene where one method raised and a scene whose chain raised are all trials of every method."""
     import json
 
-    import flows.commands.grasp as grasp_cmd
+    import imengine_core.evaluation.grasp_benchmark as grasp_benchmark
 
     def fake_run(manifest, scene_id, out, *a, methods=("ours",), **k):
         cat = scene_id.rsplit("-", 1)[0]
@@ -89,7 +89,7 @@ def test_bench_json_keeps_failed_scenes_in_every_denominator(tmp_path, monkeypat
                                   "reason": "ValueError: boom", "candidates_per_s": 0.0}
         return {"scene": scene_id, "category": cat, "failed_stage": None, "reason": "", "methods": res}
 
-    monkeypatch.setattr(grasp_cmd, "run_grasp_scene", fake_run)
+    monkeypatch.setattr(grasp_benchmark, "grasp_trial", fake_run)
     methods = "ours,ours-nodesc,direct,geometric"
     r = CliRunner().invoke(app, ["bench", "grasp", "--scenes", "paper_cup-8,paper_cup-9,power_drill-8,wine_glass-8",
                                  "--methods", methods, "--json", "--workdir", str(tmp_path)])

@@ -156,3 +156,19 @@ def test_unknown_difficulty_is_one_line_exit_2(tmp_path, args):
     r = runner.invoke(app, [a.replace("OUT", str(tmp_path / "o")) for a in args])
     assert r.exit_code == 2 and "--difficulty: unknown 'hard'" in r.output
     assert not (tmp_path / "o").exists()
+
+
+def test_bench_commands_share_the_scene_selection_and_its_errors():
+    r = CliRunner().invoke(app, ["bench", "arm-hand", "--split", "dev"])
+    assert r.exit_code == 2 and "--split: unknown 'dev'" in r.output
+    r = CliRunner().invoke(app, ["bench", "grasp", "--scenes", "mug-0",
+                                 "--manifest", "assets/manifests/goal_benchmark.yaml"])
+    assert r.exit_code == 2 and "not grasp scenes: ['mug-0']" in r.output
+    r = CliRunner().invoke(app, ["bench", "validation", "--manifest", "assets/manifests/grasp_benchmark.yaml"])
+    assert r.exit_code == 2 and "no goal scenes selected" in r.output
+
+
+def test_grasp_run_refuses_a_goal_scene_and_names_the_command_to_use(tmp_path):
+    r = CliRunner().invoke(app, ["grasp", "run", "--manifest", "assets/manifests/goal_benchmark.yaml",
+                                 "--scene", "mug-0", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "imengine goal run" in r.output

@@ -1,6 +1,6 @@
 """``imengine bench trajectory`` summary: per-task columns, and arm successes that pushed the robot through things."""
 
-from flows.commands.bench_trajectory import (
+from imengine_core.evaluation.trajectory_benchmark import (
     ARM_PENETRATION_MM,
     clean_arm_success,
     summarize_trajectory,
@@ -30,7 +30,7 @@ def test_summary_counts_per_task_and_overall():
 
 
 def test_perceived_trajectory_summary_counts_every_scene_and_the_rolled_goals():
-    from flows.commands.bench_trajectory import summarize_perceived
+    from imengine_core.evaluation.trajectory_benchmark import summarize_perceived
 
     rows = [
         {"task": "mug", "goal_ok": True, "arm_ok": True, "arm_relation_ok": True, "goal_roll_deg": 0.0},
