@@ -33,8 +33,7 @@ def blas_threads(n: int) -> Iterator[None]:
     """Runs the block with numpy's and scipy's OpenBLAS limited to ``n`` threads, then restores them.
 
     Perception's linear algebra works on small matrices (3x3 SVDs, a 36-unknown depth field):
-    on a loaded 2-core machine OpenBLAS's threads cost more in hand-offs than they save
-    (the field alignment: 0.2 s single-threaded, 0.5-5 s with its threads). Where the
+    on a loaded machine OpenBLAS's threads cost more in hand-offs than they save. Where the
     OpenBLAS builds are not found (another BLAS), nothing changes.
     """
     controls = _openblas_thread_controls()

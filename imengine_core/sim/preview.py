@@ -84,8 +84,7 @@ def cloud_on_anchor(
     from .view import ViewSettings
 
     cam = select_view(aabb, ViewSettings(yaw_deg=yaw_deg, pitch_deg=pitch_deg, width=size[0], height=size[1], fill=0.6))
-    # A 2048² shadow map is plenty for this picture's size: colours within a level of the
-    # scene's 4096² one (mean 0.03), 0.19 -> 0.12 s.
+    # A 2048² shadow map is plenty for this picture's size (colours within a level of a 4096² one).
     img = render_layout(side, cam, shadowsize=2048).copy()
     if len(pts):
         uv, z = cam.project(pts)

@@ -209,7 +209,7 @@ class SceneRenderer:
         """The colour pass without the skybox, laid over ``background`` by its coverage: ``(H, W, 3) uint8``, top row first.
 
         The skybox fills every pixel, multisampled, after the geometry: on the software rasteriser
-        a fifth of a 288 px view of one object (6.6 -> 5.4 ms for a mug, with the flat pass). Without
+        about a fifth of the time of a small view of one object. Without
         it the pass clears to black with alpha 0 and opaque geometry writes alpha 1, so the
         resolved alpha is each pixel's coverage and ``rgb + (1 - alpha) * background`` is the image
         the skybox would give over the same colours, to a level of rounding. Transparent surfaces
