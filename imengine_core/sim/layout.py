@@ -13,12 +13,13 @@ import mujoco
 import numpy as np
 
 from ..assets.asset import Asset
+from ..assets.fixtures import Table, Wall
 from ..assets.registry import build_asset
 from ..assets.relations import get_relation
 from ..dataset.scene_manifest import Scene
 from ..errors import SimulationError
 from ..geometry.se3 import make_T, rot_z, transform_points
-from .scene import SceneLayout, SceneObject, SimScene, Table, Wall, compile_scene
+from .scene import SceneLayout, SceneObject, SimScene, compile_scene
 
 # Distance kept between the target's and the anchor's collision geometry at the start [m].
 START_CLEARANCE = 0.02

@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from ..assets.asset import Asset
+from ..assets.fixtures import Table, Wall
 from ..errors import SimulationError
 from ..geometry.se3 import quat_wxyz_from_R
 
@@ -43,28 +44,6 @@ class SceneObject:
     asset: Asset
     T_wo: np.ndarray
     fixed: bool = False
-
-
-@dataclass
-class Wall:
-    """A vertical wall whose front face is the plane ``x = x`` [m], facing +x."""
-
-    x: float = -0.3
-    thickness: float = 0.04
-    width: float = 1.6
-    height: float = 1.0
-    rgba: tuple = (0.82, 0.80, 0.76, 1.0)
-
-
-@dataclass
-class Table:
-    """A table whose top is the plane z = 0, centred at ``(x, y)``."""
-
-    size_x: float = 1.2
-    size_y: float = 1.6
-    thickness: float = 0.05
-    x: float = 0.0
-    y: float = 0.0
 
 
 @dataclass

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 import imengine_core  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+from imengine_core.assets.fixtures import Wall
 from imengine_core.assets.registry import build_asset, get_generator
 from imengine_core.assets.relations import get_relation
 from imengine_core.evaluation.relations import RelationState, check_relation
 from imengine_core.geometry.se3 import make_T, rot_z
-from imengine_core.sim.scene import SceneLayout, SceneObject, Wall, compile_scene
+from imengine_core.sim.scene import SceneLayout, SceneObject, compile_scene
 from imengine_core.sim.settle import settle
 
 CASES = [  # (relation, target kind, anchor kind)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...geometry.se3 import make_T
-from ...sim.scene import Wall
 from ..asset import Asset
+from ..fixtures import Wall
 from ..relations import GoalRelation, register_relation
 
 MOUNT_HEIGHT = 0.55  # hook arms above the table top [m]
