@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from imengine_core.backends import make_editor
 from imengine_core.edit.config import parse_editor_config
 from imengine_core.edit.prompts import goal_prompt
-from imengine_core.edit.protocol import make_editor
-from imengine_core.edit.simulated import scene_key
+from imengine_core.simulated.goal_editor import scene_key
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
 from .scene_state import layout_of, s0_of, save_edit
@@ -27,11 +27,11 @@ def edit_seed(scene: dict, attempt: int = 0) -> list[int]:
 @stage_task("edit", remote=True)
 def edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None = None,
          editor_config: dict | None = None, attempt: int = 0) -> StageResult:
-    """Edits ``s0.png`` with the scene's prompt; writes ``edited.png`` (and the backend's sidecar).
+    """Edits ``s0.png`` with the scene's prompt; writes ``edited.png`` and ``edit.json``.
 
     ``attempt`` counts the editor calls of the scene: a re-edit after a rejection asks again
-    with the same prompt and a new seed. The simulated editor's ground truth goes to
-    ``OUT/evaluation/<id>/`` only.
+    with the same prompt and a new seed. The simulated editor's ground truth and sidecar go
+    to ``OUT/evaluation/<id>/`` only.
     """
     with Timer() as t:
         cfg = editor_settings(editor, editor_config)

@@ -16,9 +16,10 @@ from imengine_core.dataset.scene_files import load_image
 from imengine_core.evaluation.goal_metrics import goal_perception_metrics
 from imengine_core.evaluation.record import RECORD_FILE, read_record
 from imengine_core.evaluation.relations import RelationState, check_relation
+from imengine_core.simulated.sidecar import SIDECAR_DEPTH_KEY, SIDECAR_FILE, read_sidecar
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
-from .scene_state import edited_of, layout_of
+from .scene_state import layout_of
 from .validate import VALIDATION
 
 
@@ -28,13 +29,14 @@ def evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     with Timer() as t:
         objs = {o.name: o for o in layout_of(scene).objects}
         metrics: dict[str, float] = {}
-        if (evaluation_dir(folder) / RECORD_FILE).exists():  # real editors leave no ground truth
-            record = read_record(evaluation_dir(folder))
+        sealed = evaluation_dir(folder)
+        if (sealed / RECORD_FILE).exists():  # real editors leave no ground truth
+            record = read_record(sealed)
             pose = json.loads((folder / "pose.json").read_text())
-            _, sidecar = edited_of(folder)
+            sidecar = read_sidecar(sealed) if (sealed / SIDECAR_FILE).exists() else {}
             mask = load_image(folder / "mask_target.png") > 0
             metrics = goal_perception_metrics(record, np.asarray(pose["T_wo"]), mask,
-                                              np.load(folder / "depth_aligned.npy"), sidecar.get("depth"),
+                                              np.load(folder / "depth_aligned.npy"), sidecar.get(SIDECAR_DEPTH_KEY),
                                               objs["target"].asset.annotations)
         reason = ""
         if (folder / VALIDATION).exists():  # absent in perception-only runs (``imengine bench perception``)

@@ -2,8 +2,9 @@
 and the xArm7 + ShadowHand rollout of the written grasp.
 
 IO only: each stage reads what earlier stages left in ``OUT/scenes/<id>/`` and calls
-one core function (``SimulatedGraspEditor.edit``, ``perceive_grasp``,
-``validate_grasp``, ``functional_check``, ``write_grasp``, ``plan_arm_hand_grasp``).
+one core function (the ``make_grasp_editor`` editor's ``edit``, ``perceive_grasp``,
+``validate_grasp``, ``evaluation.functional.functional_check``, ``write_grasp``,
+``plan_arm_hand_grasp``). The functional judge runs after the search, on the validated grasp.
 The grasp is written before the arm-hand rollout: a grasp the arm cannot execute is
 still grasp supervision, and a rerun of the failed scene repeats only the rollout.
 """
@@ -15,21 +16,23 @@ from pathlib import Path
 
 import numpy as np
 
+from imengine_core.backends import make_depth_estimator, make_grasp_editor
 from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_json
 from imengine_core.dataset.grasps import GraspRow, write_grasp
+from imengine_core.dataset.lock import dataset_lock
 from imengine_core.dataset.scene_files import load_camera, save_image
-from imengine_core.edit.config import parse_editor_config
-from imengine_core.edit.grasp_editor import SimulatedGraspEditor
+from imengine_core.edit.config import EditorConfig, parse_editor_config
 from imengine_core.edit.prompts import grasp_prompt
 from imengine_core.errors import ImEngineError
-from imengine_core.perception.depth import DepthConfig, make_depth_estimator
+from imengine_core.evaluation.functional import functional_check
+from imengine_core.perception.depth import DepthConfig
 from imengine_core.perception.grasp import perceive_grasp
-from imengine_core.perception.hand import SimulatedHandEstimator
-from imengine_core.physics.grasp_pipeline import functional_check, validate_grasp
+from imengine_core.physics.grasp_pipeline import validate_grasp
 from imengine_core.physics.grasp_preview import grasp_views
-from imengine_core.physics.grasp_search import GraspSearchConfig
+from imengine_core.physics.grasp_types import GraspSearchConfig
 from imengine_core.physics.validated_grasp import rollout_from_record, validated_grasp_record
 from imengine_core.robots.shadow_hand import load_shadow_hand
+from imengine_core.simulated.hand import SimulatedHandEstimator
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
 from .scene_state import edited_of, layout_of, s0_of, save_edit
@@ -54,17 +57,17 @@ class ArmHandFailed(ImEngineError):
 @stage_task("grasp_edit", remote=True)
 def grasp_edit(scene: dict, scene_dir: str, upstream: dict, editor: str | None = None,
                editor_config: dict | None = None) -> StageResult:
-    """Draws the category's functional human grasp into ``s0.png``; writes ``edited.png`` and the sidecar.
+    """Draws the category's functional human grasp into ``s0.png``; writes ``edited.png`` and ``edit.json``.
 
-    The hand the editor depicted goes to ``OUT/evaluation/<id>/`` only.
+    The hand the editor depicted and its sidecar go to ``OUT/evaluation/<id>/`` only.
     """
     with Timer() as t:
         cfg = parse_editor_config(editor_config)
-        backend = editor or cfg.backend
-        if backend != "simulated":
-            raise ImEngineError(f"editor: grasp scenes support the 'simulated' backend only, got '{backend}'")
+        # The editor settings choose the backend; the grasp editor draws at the default photometric settings.
+        grasp_cfg = EditorConfig().model_copy(update={"backend": editor or cfg.backend})
+        ed = make_grasp_editor(grasp_cfg, layout=layout_of(scene), category=scene["grasp_category"],
+                               record_dir=evaluation_dir(scene_dir))
         prompt = grasp_prompt(scene["grasp_category"])
-        ed = SimulatedGraspEditor(layout_of(scene), scene["grasp_category"], evaluation_dir(scene_dir))
         out = ed.edit(s0_of(scene_dir), prompt, np.random.default_rng([int(scene["seed"]), 1]))
         arts = save_edit(scene_dir, out, prompt)
     return StageResult("grasp_edit", artifacts=arts, seconds=t.seconds)
@@ -76,9 +79,10 @@ def grasp_perceive(scene: dict, scene_dir: str, upstream: dict, depth_config: di
     folder = Path(scene_dir)
     with Timer() as t:
         obj = layout_of(scene).objects[0]
-        image, sidecar = edited_of(folder)
-        depth = make_depth_estimator(DepthConfig.model_validate(depth_config or {}))
-        gp = perceive_grasp(image, sidecar, s0_of(folder), obj.asset, obj.T_wo,
+        image = edited_of(folder)
+        # The simulated depth reads the editor's sealed sidecar itself; perception gets none.
+        depth = make_depth_estimator(DepthConfig.model_validate(depth_config or {}), record_dir=evaluation_dir(folder))
+        gp = perceive_grasp(image, None, s0_of(folder), obj.asset, obj.T_wo,
                             SimulatedHandEstimator(evaluation_dir(folder)), depth,
                             rng=np.random.default_rng([int(scene["seed"]), 2]))
         if gp.hand_mask.sum() == 0:
@@ -134,8 +138,6 @@ def grasp_evaluate(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
 @stage_task("grasp_write")
 def grasp_write(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
     """The validated grasp into ``OUT/dataset.zarr/grasps/`` (keyed by scene id, under the dataset lock)."""
-    from .write import _locked
-
     folder = Path(scene_dir)
     with Timer() as t:
         g = json.loads((folder / GRASP).read_text())
@@ -147,7 +149,7 @@ def grasp_write(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
                        lift_height=g["lift_height_m"], tip_contacts=np.asarray(g["tip_contacts"], bool),
                        contact_counts=np.asarray(g["contact_counts"]), functional=bool(ev["functional"]),
                        functional_reason=str(ev["reason"]), reward=g["reward"])
-        with _locked(folder.parent.parent / ".dataset.lock"):
+        with dataset_lock(folder.parent.parent):
             write_grasp(folder.parent.parent / DATASET, row)
     return StageResult("grasp_write", artifacts={}, metrics={}, seconds=t.seconds)
 
@@ -161,9 +163,8 @@ def grasp_trajectory(scene: dict, scene_dir: str, upstream: dict) -> StageResult
     the episode goes to ``OUT/dataset.zarr/arm_hand_episodes/`` only when the replay lifted the object.
     """
     from imengine_core.dataset.grasp_episodes import arm_hand_episode, write_arm_hand_episodes
-    from imengine_core.trajectory.arm_hand import HandGrasp, plan_arm_hand_grasp
-
-    from .write import _locked
+    from imengine_core.trajectory.arm_hand import plan_arm_hand_grasp
+    from imengine_core.trajectory.arm_hand_plan import HandGrasp
 
     folder = Path(scene_dir)
     with Timer() as t:
@@ -183,7 +184,7 @@ def grasp_trajectory(scene: dict, scene_dir: str, upstream: dict) -> StageResult
         if not res.ok:
             raise ArmHandFailed(f"{res.failed_step}: {res.reason}")
         episode = arm_hand_episode(scene["id"], res.replay)
-        with _locked(folder.parent.parent / ".dataset.lock"):
+        with dataset_lock(folder.parent.parent):
             write_arm_hand_episodes(folder.parent.parent / DATASET, [episode])
     return StageResult("grasp_trajectory", artifacts={"arm_hand": ARM_HAND},
                        metrics={"arm_hand_lift_m": res.lift_height, "episode_length": float(episode.length),

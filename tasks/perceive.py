@@ -6,13 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
+from imengine_core.backends import make_depth_estimator
 from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_json
 from imengine_core.dataset.scene_files import save_image
-from imengine_core.perception.depth import DepthConfig, make_depth_estimator
+from imengine_core.perception.depth import DepthConfig
 from imengine_core.perception.goal import perceive_goal
 from imengine_core.sim.preview import cloud_on_anchor, pose_overlay
 
-from .common import StageResult, Timer, stage_task
+from .common import StageResult, Timer, evaluation_dir, stage_task
 from .scene_state import POSE, edited_of, layout_of, s0_of
 
 
@@ -27,9 +28,10 @@ def perceive(scene: dict, scene_dir: str, upstream: dict, depth_config: dict | N
         layout = layout_of(scene)
         target = next(o.asset for o in layout.objects if o.name == "target")
         s0 = s0_of(folder)
-        image, sidecar = edited_of(folder)
-        depth = make_depth_estimator(DepthConfig.model_validate(depth_config or {}))
-        p = perceive_goal(image, sidecar, s0, target, depth, seed=int(scene["seed"]))
+        image = edited_of(folder)
+        # The simulated depth reads the editor's sealed sidecar itself; perception gets none.
+        depth = make_depth_estimator(DepthConfig.model_validate(depth_config or {}), record_dir=evaluation_dir(folder))
+        p = perceive_goal(image, None, s0, target, depth, seed=int(scene["seed"]))
         save_image(folder, "mask_target.png", p.mask.astype(np.uint8) * 255)
         atomic_save_npy(folder / "depth_aligned.npy", p.depth_aligned)
         atomic_save_npy(folder / "goal_cloud.npy", p.cloud_w.astype(np.float32))

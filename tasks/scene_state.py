@@ -14,7 +14,6 @@ from imengine_core.sim.render import RenderedScene
 from imengine_core.sim.scene import SceneLayout
 
 EDITED = "edited.png"
-SIDECAR = "edit_sidecar.npz"
 POSE = "pose.json"
 
 
@@ -27,15 +26,9 @@ def s0_of(scene_dir: str | Path) -> RenderedScene:
     return load_rendered_scene(scene_dir)
 
 
-def edited_of(scene_dir: str | Path) -> tuple[np.ndarray, dict]:
-    """The edited image and the editor's backend-private sidecar (``{}`` when there is none)."""
-    folder = Path(scene_dir)
-    image = load_image(folder / EDITED)
-    sidecar = {}
-    if (folder / SIDECAR).exists():
-        with np.load(folder / SIDECAR) as z:
-            sidecar = {k: z[k] for k in z.files}
-    return image, sidecar
+def edited_of(scene_dir: str | Path) -> np.ndarray:
+    """The edited image (a simulated editor's sidecar is sealed in ``OUT/evaluation/<id>/``, not here)."""
+    return load_image(Path(scene_dir) / EDITED)
 
 
 def pose_hypotheses_of(scene_dir: str | Path) -> list[np.ndarray]:
@@ -44,20 +37,13 @@ def pose_hypotheses_of(scene_dir: str | Path) -> list[np.ndarray]:
 
 
 def save_edit(scene_dir: str | Path, edited, prompt: str) -> dict[str, str]:
-    """Writes an ``EditedImage``: ``edited.png``, its sidecar (when the backend has one), ``edit.json``."""
-    import io
-
-    from imengine_core.dataset.atomic import atomic_write_bytes, atomic_write_json
+    """Writes an ``EditedImage``'s ``edited.png`` and ``edit.json`` (its sidecar is the editor's to seal)."""
+    from imengine_core.dataset.atomic import atomic_write_json
     from imengine_core.dataset.scene_files import save_image
 
     folder = Path(scene_dir)
     save_image(folder, EDITED, edited.image)
     arts = {"edited": EDITED}
-    if edited.sidecar:
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **{k: np.asarray(v) for k, v in edited.sidecar.items()})
-        atomic_write_bytes(folder / SIDECAR, buf.getvalue())
-        arts["sidecar"] = SIDECAR
     atomic_write_json(folder / "edit.json", {"prompt": prompt, "provenance": edited.provenance})
     arts["provenance"] = "edit.json"
     return arts

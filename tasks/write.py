@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import fcntl
 import json
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from imengine_core.dataset.episodes import Episode, write_episode
 from imengine_core.dataset.goals import write_goal
+from imengine_core.dataset.lock import dataset_lock
 
 from .common import StageResult, Timer, stage_task
 from .scene_state import layout_of
@@ -18,18 +17,6 @@ from .trajectory import TRAJECTORY
 from .validate import VALIDATION
 
 DATASET = "dataset.zarr"
-
-
-@contextmanager
-def _locked(path: Path):
-    """Exclusive lock across threads and processes (each ``open`` is its own flock holder)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 @stage_task("write")
@@ -42,7 +29,7 @@ def write(scene: dict, scene_dir: str, upstream: dict) -> StageResult:
         with np.load(folder / TRAJECTORY) as z:
             data = {"timestamp": z["t"], "joint_pos": z["q"], "joint_vel": z["qd"], "action": z["action"],
                     "ee_pose": z["ee_pose"], "object_pose": z["object_pose"], "gripper": z["gripper"]}
-        with _locked(folder.parent.parent / ".dataset.lock"):
+        with dataset_lock(folder.parent.parent):
             write_goal(root, scene["id"], scene["relation"], np.asarray(val["T_validated"]), anchor.T_wo,
                        val["translation_drift_m"], val["rotation_drift_deg"])
             write_episode(root, Episode(scene["id"], data))

@@ -5,6 +5,9 @@ the render's resolution, so masks and depth on the unchanged anchor compare pixe
 for pixel with ``s0``; a backend whose model returns another size resizes it back
 and says so in ``provenance`` (or raises ``EditError`` when configured to reject).
 
+Types only: the backends (``edit/gemini.py``, ``imengine_core/simulated``) implement
+it, and ``imengine_core/backends.py`` builds them from an ``EditorConfig``.
+
 ``sidecar`` is opaque, backend-private data. Only the *simulated* backends read it
 (the simulated monocular depth model needs the edited scene's true depth, which no
 real editor could give). Perception code that is not a simulated backend must
@@ -36,8 +39,9 @@ class EditedImage:
         provenance: JSON-serialisable facts about how the image was made (backend,
             model id, prompt, attempts, whether it was resized and from what size).
         sidecar: backend-private data; only the matching simulated backends read it.
-            The simulated goal editor stores ``{"depth": (H, W) float32 [m]}``, the
-            edited scene's z-depth aligned with ``image`` (0 where there is no geometry).
+            The simulated editors store ``{"depth": (H, W) float32 [m]}``, the edited
+            scene's z-depth aligned with ``image`` (0 where there is no geometry), and write
+            the same sealed to their record folder (``simulated/sidecar.py``).
     """
 
     image: np.ndarray
@@ -95,31 +99,3 @@ def fit_to_resolution(image: np.ndarray, width: int, height: int, policy: str = 
     info["resized"] = True
     return out, info
 
-
-def make_editor(config=None, *, layout=None, relation: str | None = None, record_dir=None,
-                fault_key: int | None = None) -> Editor:
-    """The editor backend ``config.backend`` names.
-
-    Args:
-        config: an ``EditorConfig`` (default: the benchmark defaults, ``simulated``).
-        layout: the scene's ``SceneLayout`` (simulated backend only).
-        relation: the scene's goal relation (simulated backend only).
-        record_dir: folder of the sealed evaluation record (simulated backend only).
-        fault_key: the scene's key for the simulated editor's fault draws (``simulated.scene_key``).
-
-    Raises:
-        EditError: the simulated backend lacks its scene arguments.
-    """
-    from .config import EditorConfig
-
-    config = config or EditorConfig()
-    if config.backend == "gemini":
-        from .gemini import GeminiEditor
-
-        return GeminiEditor(config.gemini)
-    missing = [n for n, v in (("layout", layout), ("relation", relation), ("record_dir", record_dir)) if v is None]
-    if missing:
-        raise EditError(f"the simulated editor needs {', '.join(missing)}")
-    from .simulated import SimulatedGoalEditor
-
-    return SimulatedGoalEditor(layout, relation, record_dir, config, fault_key=fault_key)

@@ -20,11 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from ..physics.grasp_pipeline import geometric_candidates
-from ..physics.grasp_search import GraspSearchConfig, GraspSimulator, GraspTarget
+from ..physics.grasp_sim import GraspSimulator
+from ..physics.grasp_types import GraspSearchConfig, GraspTarget
 from ..physics.validated_grasp import banked_grasp
 from ..robots.retarget import RetargetResult
 from ..sim.layout import scene_layout
-from ..trajectory.arm_hand import HandGrasp, plan_arm_hand_grasp
+from ..trajectory.arm_hand import plan_arm_hand_grasp
+from ..trajectory.arm_hand_plan import HandGrasp
 
 
 def summarize(rows: list[dict]) -> dict:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..assets.asset import Annotations
+from ..assets.asset import Annotations, Asset
 
 ADJACENT = 0.01
 ON = 0.003
@@ -168,7 +168,7 @@ CRITERIA = {
 
 
 def contacts_from_rollout(rollout) -> GraspContacts:
-    """``GraspContacts`` of a ``physics.grasp_search.Rollout`` (its contacts at the end of the lift).
+    """``GraspContacts`` of a ``physics.grasp_types.Rollout`` (its contacts at the end of the lift).
 
     Fingertip contacts are those of the distal links; the rollout records them per
     finger, so a contact counts as a tip contact when its finger's tip touches and
@@ -180,3 +180,14 @@ def contacts_from_rollout(rollout) -> GraspContacts:
         if f < 5 and rollout.tip_touch[f]:
             is_tip[i] = np.linalg.norm(p - rollout.tip_points_o[f]) <= 0.02
     return GraspContacts(points_o=pts, finger=fing, is_tip=is_tip, lifted=bool(rollout.L))
+
+
+def functional_check(category: str, asset: Asset, rollout) -> FunctionalResult | None:
+    """The category's functional rule on a validated grasp's final contacts (``None`` without a grasp).
+
+    ``rollout`` is a banked ``physics.grasp_types.Rollout``, or its fields read back from
+    ``grasp.json`` (``physics.validated_grasp.rollout_from_record``).
+    """
+    if rollout is None:
+        return None
+    return functional_score(category, contacts_from_rollout(rollout), asset.annotations)

@@ -111,16 +111,16 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
     and ``reason`` and the others still run; a failure before the methods (render, edit,
     perception) leaves ``summary["methods"]`` empty, with the scene's ``failed_stage``/``reason``.
     """
+    from imengine_core.backends import make_grasp_editor
     from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_json
     from imengine_core.dataset.scene_manifest import load_manifest
-    from imengine_core.edit.grasp_editor import SimulatedGraspEditor
     from imengine_core.edit.prompts import grasp_prompt
-    from imengine_core.perception.depth import SimulatedDepth
+    from imengine_core.evaluation.functional import functional_check
     from imengine_core.perception.grasp import perceive_grasp
-    from imengine_core.perception.hand import SimulatedHandEstimator
-    from imengine_core.physics.grasp_pipeline import (METHOD_VARIANTS, contact_counts, functional_check,
-                                                      validate_grasp)
-    from imengine_core.physics.grasp_search import GraspSearchConfig
+    from imengine_core.physics.grasp_pipeline import METHOD_VARIANTS, contact_counts, validate_grasp
+    from imengine_core.physics.grasp_types import GraspSearchConfig
+    from imengine_core.simulated.depth import SimulatedDepth
+    from imengine_core.simulated.hand import SimulatedHandEstimator
     from imengine_core.physics.validated_grasp import validated_grasp_record
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.render import SceneRenderer
@@ -162,7 +162,7 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
 
         stage = "edit"
         record_dir = out / "record"  # sealed: read by the simulated hand estimator only
-        editor = SimulatedGraspEditor(layout, scene.grasp_category, record_dir)
+        editor = make_grasp_editor(layout=layout, category=scene.grasp_category, record_dir=record_dir)
         edited = editor.edit(s0, grasp_prompt(scene.grasp_category), rng)
         png("edited.png", edited.image)
         tick(stage)

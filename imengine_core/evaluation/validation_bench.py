@@ -77,7 +77,7 @@ def bench_scene(scene: Scene, settings: GoalValidationSettings = GoalValidationS
                 cache_dir: str | None = None) -> ValidationBenchRow:
     """Depicts the scene's goal, validates the depicted pose, times it against raw stepping."""
     from ..edit.prompts import goal_prompt
-    from ..edit.protocol import make_editor
+    from ..backends import make_editor
     from ..sim.render import SceneRenderer
     from ..sim.view import objects_aabb, select_view
 

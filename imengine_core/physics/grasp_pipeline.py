@@ -2,8 +2,9 @@
 
 The core of the grasp pipeline after the image edit. ``validate_grasp`` takes the
 refined 21 human joints that perception recovered (``perception.grasp.perceive_grasp``)
-and returns the validated ShadowHand grasp; ``functional_check`` scores the final
-grasp's contacts against the category's functional rule (asset annotations only).
+and returns the validated ShadowHand grasp. Judging it (the category's functional rule,
+``evaluation.functional.functional_check``) is evaluation's, after the search: nothing here
+reads the functional score.
 
 Fingertip contact targets (``predicted_contacts``): the perceived human fingertips projected
 onto the object's surface, the fingers that the category's grasp description names onto the
@@ -39,12 +40,13 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..assets.asset import Asset
-from ..evaluation.functional import FunctionalResult, contacts_from_rollout, functional_score
 from ..geometry.se3 import make_T
 from ..robots.retarget import TIP_IDX, HandKeypoints, RetargetResult, retarget
 from ..robots.shadow_hand import ShadowHand
-from .grasp_search import (GraspSearchConfig, GraspSearchResult, GraspSimulator, GraspTarget, Rollout, _tilt_up,
-                           grasp_search, initial_mean, pregrasp_penetration)
+from .grasp_search import grasp_search
+from .grasp_sim import GraspSimulator
+from .grasp_types import GraspSearchConfig, GraspSearchResult, GraspTarget, Rollout
+from .pregrasp import initial_mean, pregrasp_penetration, tilt_up
 
 METHODS = ("ours", "ours-nodesc", "direct", "geometric")
 # Methods that are another method with settings changed: name -> (base method, ``validate_grasp`` keywords).
@@ -87,7 +89,7 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
     rising to the pump and the wrist extended, the forearm level. The ShadowHand's forearm is
     rigid to its palm (its wrist hinges are held at zero), so the retargeted palm orientation
     can put the forearm through the table. The wrist pose is rotated by ``FOREARM_TILT_STEP``
-    about the point in front of the palm where the fingers close (``grasp_search._tilt_up``)
+    about the point in front of the palm where the fingers close (``pregrasp.tilt_up``)
     until no forearm geom is deeper than ``tol`` [m] in the table, up to ``FOREARM_TILT_MAX``;
     only a forearm deeper than ``FOREARM_DEPTH_MIN`` is tilted here (a forearm grazing the table,
     a palm or finger in it are left to ``collision_free_pregrasp``). The fingers keep
@@ -116,7 +118,7 @@ def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float)
         pregrasp_penetration(sim, T, ret.q)
         if forearm_depth() <= tol:
             break
-        T, tilt = _tilt_up(T, FOREARM_TILT_STEP), tilt + FOREARM_TILT_STEP
+        T, tilt = tilt_up(T, FOREARM_TILT_STEP), tilt + FOREARM_TILT_STEP
     if tilt == 0.0:
         return ret, 0.0
     return dataclasses.replace(ret, T_wr=T), tilt
@@ -307,13 +309,6 @@ def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: n
     else:
         res = grasp_search(sim, target, cfg, rng=rng)
     return GraspValidation(name, ret, res, time.perf_counter() - t0)
-
-
-def functional_check(category: str, asset: Asset, rollout: Rollout | None) -> FunctionalResult | None:
-    """The category's functional rule on a validated rollout (``None`` without one)."""
-    if rollout is None:
-        return None
-    return functional_score(category, contacts_from_rollout(rollout), asset.annotations)
 
 
 def contact_counts(rollout: Rollout) -> np.ndarray:

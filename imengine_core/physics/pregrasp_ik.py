@@ -40,8 +40,8 @@ from scipy.spatial.transform import Rotation
 
 from ..robots.retarget import TIP_IDX
 
-if TYPE_CHECKING:  # grasp_search builds its initial mean with this solve
-    from .grasp_search import GraspSimulator
+if TYPE_CHECKING:  # pregrasp.initial_mean builds the search's initial mean with this solve
+    from .grasp_sim import GraspSimulator
 
 
 @dataclass(frozen=True)

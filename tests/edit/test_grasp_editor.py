@@ -3,19 +3,20 @@ import pytest
 
 import imengine_core  # noqa: F401
 from imengine_core.assets.registry import build_asset
-from imengine_core.edit.grasp_editor import MAX_PENETRATION, SimulatedGraspEditor
 from imengine_core.edit.prompts import grasp_prompt
 from imengine_core.evaluation.grasp_record import read_grasp_record
 from imengine_core.evaluation.hoi_metrics import hoi_metrics
-from imengine_core.perception.depth import SimulatedDepth
 from imengine_core.perception.grasp import perceive_grasp
-from imengine_core.perception.hand import SimulatedHandEstimator
 from imengine_core.perception.hand_refine import ObjectSDF
 from imengine_core.perception.segmentation import change_mask, mask_iou
 from imengine_core.sim.layout import resting_pose
 from imengine_core.sim.render import SceneRenderer
 from imengine_core.sim.scene import SceneLayout, SceneObject, Table, build_spec, compile_scene
 from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
+from imengine_core.simulated.depth import SimulatedDepth
+from imengine_core.simulated.grasp_editor import SimulatedGraspEditor
+from imengine_core.simulated.grasp_fit import MAX_PENETRATION
+from imengine_core.simulated.hand import SimulatedHandEstimator
 
 
 # Category → (finger, region its pad must touch) of the paper's grasp descriptions.
@@ -29,7 +30,7 @@ FUNCTIONAL_PADS = {
 
 
 def test_required_pads_are_the_paper_descriptions():
-    from imengine_core.edit.grasp_editor import GRASP_SPECS
+    from imengine_core.simulated.grasp_fit import GRASP_SPECS
 
     for category, pads in FUNCTIONAL_PADS.items():
         required = {(t.finger, t.region) for t in GRASP_SPECS[category].targets if t.required}
@@ -44,7 +45,8 @@ def test_fit_grasp_meets_its_acceptance_criterion(cache_dir, category):
     """The fit is accepted: at most MAX_PENETRATION deep, each required pad on its region (the
     paper's description), from the first seed as from another."""
     from imengine_core.assets import hand as H
-    from imengine_core.edit.grasp_editor import contacts, fit_grasp, fit_sdf
+    from imengine_core.simulated.grasp_editor import contacts
+    from imengine_core.simulated.grasp_fit import fit_grasp, fit_sdf
 
     asset = build_asset(category, None, cache_dir=cache_dir)
     sdf = fit_sdf(asset, category)
@@ -60,7 +62,7 @@ def test_fit_grasp_meets_its_acceptance_criterion(cache_dir, category):
 
 
 def _fake_fit(ok: bool, cost: float, penetration: float = 0.0):
-    from imengine_core.edit.grasp_editor import GraspFit
+    from imengine_core.simulated.grasp_fit import GraspFit
 
     err = 0.0 if ok else 0.01
     return GraspFit(np.zeros(20), np.eye(4), penetration, {"index": err}, cost, required=("index",))
@@ -69,7 +71,7 @@ def _fake_fit(ok: bool, cost: float, penetration: float = 0.0):
 def test_fit_grasp_keeps_the_best_accepted_start(cache_dir, monkeypatch):
     """Starts run until ``keep`` are accepted; the accepted one of least cost wins over any
     rejected start, however cheap; with none accepted, the least penetrating."""
-    from imengine_core.edit import grasp_editor as G
+    from imengine_core.simulated import grasp_fit as G
 
     asset = build_asset("wine_glass", None, cache_dir=cache_dir)
     landings = iter([_fake_fit(False, 0.1), _fake_fit(True, 5.0), _fake_fit(False, 0.2), _fake_fit(True, 3.0),
@@ -86,7 +88,7 @@ def test_fit_grasp_keeps_the_best_accepted_start(cache_dir, monkeypatch):
 
 def test_fit_grasp_starts_do_not_depend_on_earlier_landings(cache_dir, monkeypatch):
     """Start k draws from the k-th spawned child of the caller's generator, whatever ran before."""
-    from imengine_core.edit import grasp_editor as G
+    from imengine_core.simulated import grasp_fit as G
 
     asset = build_asset("wine_glass", None, cache_dir=cache_dir)
     draws = []
@@ -161,7 +163,7 @@ def test_cup_fit_thumb_opposes_fingers(cache_dir, seed):
     """The drawn cup wrap passes the paper's cup rule itself: thumb and fingers on the body, the
     thumb's contact at least 90 deg about the cup axis from the fingers' mean contact."""
     from imengine_core.assets import hand as H
-    from imengine_core.edit.grasp_editor import fit_grasp
+    from imengine_core.simulated.grasp_fit import fit_grasp
     from imengine_core.evaluation.functional import GraspContacts, functional_score
 
     asset = build_asset("paper_cup", {"bottom_radius": 0.03, "top_radius": 0.04, "height": 0.1}, cache_dir=cache_dir)
@@ -184,7 +186,7 @@ def test_spray_bottle_fit_wraps_the_upper_body(cache_dir):
     acceptance criterion does not bound ``surface_gaps``."""
     from imengine_core.assets import hand as H
     from imengine_core.assets.grasp.spray_bottle import PARTS
-    from imengine_core.edit.grasp_editor import CONTACT_TOL, fit_grasp
+    from imengine_core.simulated.grasp_fit import CONTACT_TOL, fit_grasp
 
     asset = build_asset("spray_bottle", None, cache_dir=cache_dir)
     sdf = ObjectSDF(asset, np.eye(4))

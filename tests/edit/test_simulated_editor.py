@@ -13,7 +13,7 @@ from imengine_core.assets.relations import GoalRelation, register_relation, rela
 from imengine_core.edit.config import EditorConfig, FaultConfig, PhotometricConfig
 from imengine_core.edit.protocol import EditedImage
 from imengine_core.edit.prompts import goal_prompt
-from imengine_core.edit.simulated import SimulatedGoalEditor, scaled_asset
+from imengine_core.simulated.goal_editor import SimulatedGoalEditor, scaled_asset
 from imengine_core.evaluation.record import read_record
 from imengine_core.geometry.se3 import make_T, pose_error, rot_z
 from imengine_core.sim.contacts import max_penetration, touching
@@ -222,7 +222,7 @@ def test_fault_wrong_relation_rests_on_the_table_beside_the_anchor(scene, tmp_pa
 
 def test_fault_rates_are_drawn_at_their_probabilities():
     from imengine_core.edit.config import DIFFICULTIES, FAULTS
-    from imengine_core.edit.simulated import draw_faults
+    from imengine_core.simulated.goal_editor import draw_faults
 
     paper = FaultConfig(**DIFFICULTIES["paper"])
     assert 0.08 <= paper.faulty_fraction() <= 0.12  # about one edit in ten
@@ -241,7 +241,7 @@ def test_an_edit_no_fault_hits_is_the_same_at_every_difficulty(scene, tmp_path):
 
     a, ra = _edit(scene, tmp_path / "a", seed=7)
     # seed 7 draws no fault at the paper rates (checked here), so the edit must not change
-    from imengine_core.edit.simulated import draw_faults
+    from imengine_core.simulated.goal_editor import draw_faults
     paper = FaultConfig(**DIFFICULTIES["paper"])
     assert draw_faults(paper, np.random.default_rng(7).spawn(1)[0]) == []
     b, rb = _edit(scene, tmp_path / "b", seed=7, faults=paper)
@@ -249,7 +249,8 @@ def test_an_edit_no_fault_hits_is_the_same_at_every_difficulty(scene, tmp_path):
 
 
 def test_make_editor_and_record_errors(scene, tmp_path):
-    from imengine_core.edit.protocol import EditError, Editor, make_editor
+    from imengine_core.backends import make_editor
+    from imengine_core.edit.protocol import EditError, Editor
     from imengine_core.evaluation.record import RecordError, decode_mask, encode_mask
 
     layout, _ = scene
@@ -267,7 +268,7 @@ def test_make_editor_and_record_errors(scene, tmp_path):
 
 def test_scenes_that_share_a_seed_draw_their_faults_independently():
     from imengine_core.edit.config import DIFFICULTIES
-    from imengine_core.edit.simulated import draw_faults, fault_stream, scene_key
+    from imengine_core.simulated.goal_editor import draw_faults, fault_stream, scene_key
 
     paper = FaultConfig(**DIFFICULTIES["paper"])
     ids = [f"{task}-{seed}" for task in ("mug", "dish1", "tube", "scissor") for seed in range(500)]

@@ -12,7 +12,8 @@ transformers = pytest.importorskip("transformers")
 def test_depth_anything_adapter(tmp_path):
     from transformers import DepthAnythingConfig, DepthAnythingForDepthEstimation, Dinov2Config, DPTImageProcessor
 
-    from imengine_core.perception.depth import DepthConfig, make_depth_estimator
+    from imengine_core.backends import make_depth_estimator
+    from imengine_core.perception.depth import DepthConfig
 
     bb = Dinov2Config(hidden_size=32, num_hidden_layers=2, num_attention_heads=2, intermediate_size=64,
                       image_size=56, patch_size=14, out_indices=[1, 2], out_features=["stage1", "stage2"],

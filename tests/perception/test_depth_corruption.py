@@ -15,13 +15,8 @@ import pytest
 
 from imengine_core.errors import ImEngineError
 from imengine_core.perception.alignment import align_depth, depth_edges
-from imengine_core.perception.depth import (
-    DepthConfig,
-    SimulatedDepth,
-    bleed_edges,
-    low_frequency_field,
-    object_segments,
-)
+from imengine_core.perception.depth import DepthConfig, bleed_edges
+from imengine_core.simulated.depth import SimulatedDepth, low_frequency_field, object_segments
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -8,9 +8,11 @@ import imengine_core  # noqa: F401
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
-from imengine_core.physics.grasp_pipeline import (contact_counts, functional_check, geometric_candidates,
-                                                  predicted_contacts, validate_grasp)
-from imengine_core.physics.grasp_search import GraspSearchConfig, GraspSimulator, pregrasp_penetration
+from imengine_core.evaluation.functional import functional_check
+from imengine_core.physics.grasp_pipeline import contact_counts, geometric_candidates, predicted_contacts, validate_grasp
+from imengine_core.physics.grasp_sim import GraspSimulator
+from imengine_core.physics.grasp_types import GraspSearchConfig
+from imengine_core.physics.pregrasp import pregrasp_penetration
 from imengine_core.robots.shadow_hand import load_shadow_hand
 
 from .test_grasp_search import side_grasp
@@ -121,7 +123,7 @@ def test_forearm_clear_retarget_tilts_a_forearm_out_of_the_table(setup):
     from scipy.spatial.transform import Rotation
 
     from imengine_core.physics.grasp_pipeline import forearm_clear_retarget
-    from imengine_core.physics.grasp_search import PALM_PIVOT_R, _penetrating_fingers
+    from imengine_core.physics.pregrasp import PALM_PIVOT_R, _penetrating_fingers
     from imengine_core.robots.retarget import RetargetResult
 
     hand, asset, T_wo, sim = setup

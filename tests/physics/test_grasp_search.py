@@ -5,9 +5,10 @@ import imengine_core  # noqa: F401
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
-from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, GraspTarget,
-                                                collision_free_pregrasp, grasp_search, initial_mean,
-                                                pregrasp_penetration)
+from imengine_core.physics.grasp_search import grasp_search
+from imengine_core.physics.grasp_sim import GraspSimulator
+from imengine_core.physics.grasp_types import GraspSearchConfig, GraspSearchResult, GraspTarget
+from imengine_core.physics.pregrasp import collision_free_pregrasp, initial_mean, pregrasp_penetration
 from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, retarget
 from imengine_core.robots.shadow_hand import load_shadow_hand
 
@@ -132,7 +133,7 @@ def test_search_that_banks_nothing_restarts_once_from_the_plain_pre_grasp(setup,
     def fake_search(sim_, target, cfg, rng, x0):
         runs.append(cfg.reach_aware)
         best = None if cfg.reach_aware else "banked"
-        return gs.GraspSearchResult(best=best, banked=[], n_candidates=10, n_collision=3, n_lift=4,
+        return GraspSearchResult(best=best, banked=[], n_candidates=10, n_collision=3, n_lift=4,
                                     n_lift_without_contacts=4, candidates_per_s=5.0)
 
     monkeypatch.setattr(gs, "_search", fake_search)

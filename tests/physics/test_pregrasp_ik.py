@@ -5,8 +5,9 @@ import pytest
 import imengine_core  # noqa: F401
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
-from imengine_core.physics.grasp_search import (GraspSearchConfig, GraspSimulator, collision_free_pregrasp,
-                                                inward_thickness, pregrasp_penetration)
+from imengine_core.physics.grasp_sim import GraspSimulator
+from imengine_core.physics.grasp_types import GraspSearchConfig
+from imengine_core.physics.pregrasp import collision_free_pregrasp, inward_thickness, pregrasp_penetration
 from imengine_core.physics.pregrasp_ik import pregrasp_ik
 from imengine_core.robots.retarget import TIP_IDX
 from imengine_core.robots.shadow_hand import load_shadow_hand

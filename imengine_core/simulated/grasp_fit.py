@@ -1,31 +1,20 @@
-"""The simulated grasp editor: the offline default, drawing a functional human grasp.
+"""The functional human grasp the simulated grasp editor draws: per-category specs and the hand fit.
 
-Per edit it
-
-1. places the kinematic right hand (``assets/hand.py``) in the category's
-   functional grasp (the paper's grasp descriptions: pistol grip with the index on
-   the drill's trigger, index on the pump button or the sprayer's trigger, fingers
-   round the glass stem below the bowl, fingers wrapping the cup body with the
-   thumb opposite), by least squares over the wrist pose and the 20 joint angles:
-   fingertip pads on the annotated functional regions, every capsule of the hand
-   outside the object's collision pieces, a weak prior towards the category's
-   pre-shape; the hand's approach side is drawn at random where the object allows;
-2. rejects fits that penetrate the object by more than ``MAX_PENETRATION``;
-3. adds the hand to the scene as a visual-only fixed body in skin colour, renders
-   it from the camera of ``s0`` and corrupts the image photometrically exactly as
-   the goal editor does (``EditorConfig.photometric``).
-
-The hand (joints, vertices, contacts, category) goes to the sealed grasp record
-(``evaluation/grasp_record.py``); the sidecar carries only the edited scene's true
-depth, for the simulated monocular depth backend.
+``GRASP_SPECS`` states each category's functional grasp on the object's annotations (the
+paper's grasp descriptions: pistol grip with the index on the drill's trigger, index on the
+pump button or the sprayer's trigger, fingers round the glass stem below the bowl, fingers
+wrapping the cup body with the thumb opposite). ``fit_grasp`` places the kinematic right hand
+(``assets/hand.py``) in it by least squares over the wrist pose and the 20 joint angles:
+fingertip pads on the annotated functional regions, every capsule of the hand outside the
+object's collision pieces, a weak prior towards the category's pre-shape; the hand's approach
+side is drawn at random where the object allows. Fits that penetrate the object by more than
+``MAX_PENETRATION`` are rejected.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -33,15 +22,10 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..assets import hand as H
-from ..assets.asset import Annotations, Asset, VisualPart
-from ..evaluation.grasp_record import GraspRecord, write_grasp_record
-from ..geometry.se3 import inv_T, make_T, transform_points
+from ..assets.asset import Annotations, Asset
+from ..edit.protocol import EditError
+from ..geometry.se3 import make_T
 from ..perception.hand_refine import ObjectSDF
-from ..sim.render import RenderedScene, SceneRenderer
-from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
-from . import photometric
-from .config import EditorConfig
-from .protocol import EditedImage, EditError
 
 MAX_PENETRATION = 0.002  # [m]
 CONTACT_TOL = 0.003  # a pad within this of a region touches it [m]
@@ -54,8 +38,6 @@ _CLEARANCE = 0.0008  # capsules are kept this far outside the object [m]
 # Balls of the capsule radius at this many points per capsule cover the capsule to within
 # r - sqrt(r^2 - (L / 2(n-1))^2) < 0.5 mm for the hand's bones.
 _SAMPLES_PER_BONE = 11
-# Skin tones [0, 1] RGB the editor draws from (light to dark), all inside the usual YCrCb skin locus.
-SKIN_TONES = np.array([[0.92, 0.74, 0.63], [0.87, 0.66, 0.54], [0.76, 0.55, 0.42], [0.60, 0.42, 0.31]])
 
 
 @dataclass(frozen=True)
@@ -134,10 +116,9 @@ def _preshape(finger_flex: tuple, thumb: tuple, index: tuple | None = None) -> n
 
 
 _WRAP = (55.0, 70.0, 35.0)
-# Starts per fit: enough that a fit with none accepted is rarer than 1 in 1000. Measured share of
-# single starts accepted (this CPU's default kernels / OpenBLAS Sandybridge with numpy's AVX2 off):
-# drill 10/12 / 8/12, wine glass 9/12 / 8/12 (8 starts); sprayer 7/12 / 4/12, spray bottle
-# 3/12 / 5/12, cup 14/32 (16 starts).
+# Starts per fit (``GraspSpec.starts``): enough that a fit with none accepted is rarer than 1 in 1000.
+# Share of single starts accepted, on two BLAS builds: drill 10/12, 8/12, wine glass 9/12, 8/12
+# (8 starts); sprayer 7/12, 4/12, spray bottle 3/12, 5/12, cup 14/32 (16 starts).
 # Hand frame: +x distal, +y radial (thumb side), +z dorsal. ``approach`` is where the back of
 # the hand faces; ``grip_axis`` is the hand's +y, so the index is the finger nearest its tip.
 GRASP_SPECS: dict[str, GraspSpec] = {
@@ -424,85 +405,3 @@ def _fit_from_start(spec: GraspSpec, ann: Annotations, sdf: ObjectSDF, approach_
                     opposition_error=opposition_error(pads))
 
 
-def hand_asset(model: H.HandModel, rgba: tuple) -> Asset:
-    """The posed hand as a visual-only asset (its mesh already in the frame of ``model.T_fh``'s parent)."""
-    mesh = model.surface.mesh
-    key = hashlib.sha1(np.ascontiguousarray(mesh.vertices).tobytes()).hexdigest()[:16]
-    return Asset(kind="human_hand", params={}, key=key, visual=[VisualPart(mesh, rgba=tuple(rgba))],
-                 collision=[], mass=0.0, annotations=Annotations(), rest_rotation=np.eye(3))
-
-
-def contacts(asset: Asset, pose_o: H.HandPose, tol: float = CONTACT_TOL) -> dict:
-    """Finger → names of the object regions its pad (object frame) is within ``tol`` [m] of."""
-    pads = H.fingertip_pads(pose_o)
-    return {f: sorted(k for k, r in asset.annotations.regions.items() if r.distance(pads[i])[0] <= tol)
-            for i, f in enumerate(H.FINGERS)}
-
-
-class SimulatedGraspEditor:
-    """Simulated grasp editor for one grasp scene.
-
-    Args:
-        layout: the scene of ``s0`` (one free object named ``object``).
-        category: grasp category (``GRASP_SPECS``).
-        record_dir: folder that receives the sealed grasp record.
-        config: editor settings (the photometric difficulty is the goal editor's).
-        target: the object's name in ``layout``.
-        starts: most starts of the grasp fit (default: the category's, ``GraspSpec.starts``).
-    """
-
-    name = "simulated"
-
-    def __init__(self, layout: SceneLayout, category: str, record_dir: str | Path,
-                 config: EditorConfig | None = None, target: str = "object", starts: int | None = None):
-        names = {o.name: o for o in layout.objects}
-        if target not in names:
-            raise EditError(f"target: no object '{target}' in the layout; objects: {sorted(names)}")
-        if category not in GRASP_SPECS:
-            raise EditError(f"grasp_category: unknown '{category}'; known: {', '.join(GRASP_SPECS)}")
-        self.layout, self.category, self.record_dir = layout, category, Path(record_dir)
-        self.config = config or EditorConfig()
-        self.target_name, self._obj, self.starts = target, names[target], starts
-
-    def edit(self, rendered: RenderedScene, prompt: str, rng: np.random.Generator) -> EditedImage:
-        """Draws the functional grasp into ``s0``; writes the grasp record to ``record_dir``."""
-        cam = rendered.camera
-        W, Hh = int(cam.width), int(cam.height)
-        if np.asarray(rendered.rgb).shape[:2] != (Hh, W):
-            raise EditError(f"rendered.rgb has shape {np.asarray(rendered.rgb).shape}, its camera says {W}x{Hh}")
-        asset, T_wo = self._obj.asset, np.asarray(self._obj.T_wo, dtype=float)
-        sdf = fit_sdf(asset, self.category)
-        cam_o = transform_points(inv_T(T_wo), cam.T_wc[:3, 3][None])[0]
-        approach = cam_o - asset.bounds.mean(axis=0)
-        best = fit_grasp(asset, self.category, rng, approach_o=approach, sdf=sdf, starts=self.starts)
-        if best.penetration > MAX_PENETRATION:
-            raise EditError(f"grasp '{self.category}': no fit within {MAX_PENETRATION * 1e3:.0f} mm penetration "
-                            f"(best {best.penetration * 1e3:.1f} mm)")
-        model_o = H.HandModel(best.theta, best.T_oh)
-        T_wh = T_wo @ best.T_oh
-        model_w = H.HandModel(best.theta, T_wh)
-        skin = SKIN_TONES[rng.integers(len(SKIN_TONES))]
-        skin = np.clip(skin * rng.uniform(0.95, 1.05, 3), 0, 1)
-        hand = SceneObject("hand", hand_asset(model_w, (*skin, 1.0)), np.eye(4), fixed=True)
-        layout = dataclasses.replace(self.layout, objects=[*self.layout.objects, hand])
-        sim = compile_scene(layout, build_spec(layout, offscreen=(max(W, 1200), max(Hh, 896))))
-        with SceneRenderer(sim) as r:
-            view = r.render(cam)
-        image, depth = view.rgb, view.depth
-        hand_mask = view.seg == view.object_ids["hand"]
-        photo: dict = {}
-        if self.config.photometric.enabled:
-            image, params = photometric.corrupt(image, rng, **self.config.photometric.ranges())
-            photo = params.to_dict()
-        record = GraspRecord(
-            category=self.category, theta=best.theta, T_wh=T_wh, joints_w=model_w.joints,
-            vertices_w=model_w.surface.mesh.vertices, T_wo=T_wo, hand_mask=hand_mask,
-            contacts=contacts(asset, model_o.pose), penetration_m=best.penetration, photometric=photo,
-            extra={"target_errors_m": best.target_errors, "surface_gaps_m": best.surface_gaps,
-                   "hand_pixels": int(hand_mask.sum()),
-                   "skin_rgb": skin.tolist()},
-        )
-        write_grasp_record(self.record_dir, record)
-        provenance = {"backend": self.name, "prompt": prompt, "resized": False, "returned_size": [W, Hh]}
-        return EditedImage(image=np.ascontiguousarray(image), provenance=provenance,
-                           sidecar={"depth": np.ascontiguousarray(depth, dtype=np.float32)})

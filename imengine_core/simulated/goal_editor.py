@@ -20,9 +20,11 @@ edit it
 
 What it depicted goes to the sealed evaluation record (``evaluation/record.py``)
 in the folder the caller gives, never to the ``EditedImage`` fields perception
-reads. The sidecar holds ``{"depth": (H, W) float32}``, the edited scene's true
-z-depth (shifted with the image), which only the *simulated* monocular depth
-backend reads: it has to derive its estimate from the scene the image shows.
+reads. The sidecar ``{"depth": (H, W) float32}``, the edited scene's true z-depth
+(shifted with the image), goes sealed to the same folder (``simulated/sidecar.py``)
+and rides along in ``EditedImage.sidecar`` for in-process callers; only the
+simulated monocular depth reads it: it has to derive its estimate from the scene
+the image shows.
 """
 
 from __future__ import annotations
@@ -37,14 +39,15 @@ import numpy as np
 
 from ..assets.asset import Annotations, Asset, Region, VisualPart
 from ..assets.relations import get_relation
+from ..edit import photometric
+from ..edit.config import FAULTS, EditorConfig, FaultConfig
+from ..edit.protocol import EditedImage, EditError
 from ..evaluation.record import EvaluationRecord, write_record
 from ..geometry.se3 import make_T, rot_axis_angle, transform_points
 from ..sim.contacts import max_penetration, touching
 from ..sim.render import RenderedScene, SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
-from . import photometric
-from .config import FAULTS, EditorConfig, FaultConfig
-from .protocol import EditedImage, EditError
+from .sidecar import SIDECAR_DEPTH_KEY, write_sidecar
 
 # How far the "penetrate" fault pushes the target towards the anchor at most [m],
 # and the step of that search [m] (also the step of raising an "unstable" goal clear).
@@ -139,7 +142,7 @@ class SimulatedGoalEditor:
     Args:
         layout: the scene as rendered in ``s0`` (start pose of the target, fixed anchor).
         relation: the scene's goal relation name.
-        record_dir: folder that receives the sealed evaluation record.
+        record_dir: folder that receives the sealed evaluation record and sidecar.
         config: editor settings (the defaults are the benchmark's difficulty).
         target: name of the target object in ``layout``.
         anchor: name of the anchor object in ``layout``.
@@ -326,7 +329,7 @@ class SimulatedGoalEditor:
             rng: the edit's only source of randomness.
 
         Returns:
-            The edited image at the render's resolution; the record is written to ``record_dir``.
+            The edited image at the render's resolution; the record and sidecar are written to ``record_dir``.
         """
         cam = rendered.camera
         W, H = int(cam.width), int(cam.height)
@@ -397,11 +400,12 @@ class SimulatedGoalEditor:
             extra={"touching": touches, "target_pixels": int(target_mask.sum())},
         )
         write_record(self.record_dir, record)
+        sidecar = {SIDECAR_DEPTH_KEY: np.ascontiguousarray(depth, dtype=np.float32)}
+        write_sidecar(self.record_dir, sidecar)
         provenance = {
             "backend": self.name,
             "prompt": prompt,
             "resized": False,
             "returned_size": [W, H],
         }
-        return EditedImage(image=np.ascontiguousarray(image), provenance=provenance,
-                           sidecar={"depth": np.ascontiguousarray(depth, dtype=np.float32)})
+        return EditedImage(image=np.ascontiguousarray(image), provenance=provenance, sidecar=sidecar)

@@ -1,0 +1,42 @@
+"""The sealed edit sidecar: the edited scene's true depth, written by the simulated editors.
+
+The simulated monocular depth has to derive its estimate from the scene the edited image
+shows, which no real editor could give. The simulated editors therefore write that scene's
+z-depth next to their sealed evaluation record (``evaluation/record.py``), in the folder the
+caller gives (the build's ``OUT/evaluation/<id>/``), never in the scene folder that
+perception reads. Only the simulated depth (``simulated/depth.py``) and evaluation read it.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from ..dataset.atomic import atomic_write_bytes
+from ..evaluation.record import RecordError
+
+SIDECAR_FILE = "edit_sidecar.npz"
+SIDECAR_DEPTH_KEY = "depth"
+
+
+def write_sidecar(folder: str | Path, sidecar: Mapping[str, np.ndarray]) -> Path:
+    """Writes ``sidecar`` (name -> array) atomically to ``folder/edit_sidecar.npz``; returns the path."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in sidecar.items()})
+    return atomic_write_bytes(Path(folder) / SIDECAR_FILE, buf.getvalue())
+
+
+def read_sidecar(folder: str | Path) -> dict[str, np.ndarray]:
+    """Reads the sidecar that ``write_sidecar`` wrote to ``folder``.
+
+    Raises:
+        RecordError: there is none.
+    """
+    path = Path(folder) / SIDECAR_FILE
+    if not path.exists():
+        raise RecordError(f"no edit sidecar at {path}")
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
