@@ -97,7 +97,7 @@ def target_appearance(s0: RenderedScene, target: Asset, config: GoalPerceptionCo
     """Colour model of the target from a spread of its rendered templates against the ``s0`` background."""
     cam = s0.camera
     dist = float(np.median(s0.depth[s0.mask(target_name)])) if s0.mask(target_name).any() else 0.6
-    rotations = hopf_grid(config.pose.n_sphere, config.pose.n_inplane)
+    rotations = hopf_grid(config.pose.templates.n_sphere, config.pose.templates.n_inplane)
     step = max(1, len(rotations) // config.appearance_templates)
     tpls = render_templates(target, float(cam.K[0, 0]), dist, rotations[::step], R_wc=cam.T_wc[:3, :3])
     return AppearanceModel([x.rgb for x in tpls], [x.mask for x in tpls], s0.rgb, ~s0.mask(target_name))

@@ -8,7 +8,7 @@ import pytest
 from imengine_core.evaluation.goal_metrics import symmetric_rotation_error_deg
 from imengine_core.geometry.se3 import make_T, rot_x, rot_z
 from imengine_core.perception.alignment import align_depth_field, control_grid_field, visible_anchor_mask
-from imengine_core.perception.depth import SimulatedDepth
+from imengine_core.simulated.depth import SimulatedDepth
 from imengine_core.perception.pose import silhouette_iou
 from imengine_core.perception.segmentation import SegmentationConfig, change_mask
 
@@ -100,7 +100,7 @@ def test_geometric_provider_recovers_synthetic_pose(goal_scene):
 
 def test_render_score_prefers_true_pose_over_flip(goal_scene):
     """The test mug's shape is symmetric under a half turn about its x axis through the centre; texture is not."""
-    from imengine_core.perception.render_compare import HypothesisRenderer
+    from imengine_core.perception.pose import HypothesisRenderer
 
     g = goal_scene
     flip = g.T_wo_goal @ make_T(rot_x(np.pi), [0.0, 0.0, 0.10])  # body spans z in [0, 0.10]
@@ -130,7 +130,7 @@ def test_turn_axes_flip_a_tube_about_its_middle(cache_dir):
 def test_composite_cue_and_scene_priors(goal_scene):
     """The hypothesis rendered over s0 explains the edit at the true pose, not at a turned one;
     a pose inside the table, or one reaching out of the compared crop, loses its silhouette."""
-    from imengine_core.perception.render_compare import HypothesisRenderer
+    from imengine_core.perception.pose import HypothesisRenderer
 
     g = goal_scene
     turned = g.T_wo_goal @ make_T(rot_z(np.pi / 2))
@@ -152,7 +152,7 @@ def test_centre_on_mask_removes_image_plane_offset(goal_scene):
     """A pose off by 8 mm across the view and 1 cm along it is brought back onto the viewing ray of
     the true pose (where its silhouette covers the observed mask), moving parallel to the image
     plane only; a turned pose gains score by it."""
-    from imengine_core.perception.render_compare import HypothesisRenderer
+    from imengine_core.perception.pose import HypothesisRenderer
 
     g = goal_scene
     R_wc, c = g.camera.T_wc[:3, :3], g.camera.T_wc[:3, 3]
@@ -178,7 +178,7 @@ def test_depth_model_and_scale_fit(goal_scene):
     """The render score predicts the depth smoothed across the silhouette (as the depth model does),
     and a pose fitted by its image alone at the wrong distance is moved back by the depth."""
     from imengine_core.perception.depth import bleed_edges
-    from imengine_core.perception.render_compare import HypothesisRenderer
+    from imengine_core.perception.pose import HypothesisRenderer
 
     g = goal_scene
     bled = bleed_edges(g.goal.depth, 3, 0.02)

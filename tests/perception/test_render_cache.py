@@ -2,7 +2,7 @@
 
 
 from imengine_core.geometry.se3 import make_T
-from imengine_core.perception.render_compare import HypothesisRenderer
+from imengine_core.perception.pose import HypothesisRenderer
 
 
 def test_cached_score_equals_a_fresh_render(goal_scene):
@@ -124,23 +124,25 @@ def test_templates_without_the_table_texture_are_the_same(goal_scene):
     import numpy as np
 
     from imengine_core.geometry.hopf import hopf_grid
-    from imengine_core.perception import pose
+    from imengine_core.perception.pose import templates
 
     g = goal_scene
     args = (g.target, float(g.camera.K[0, 0]), 0.6, hopf_grid(6, 8)[::6])
-    plain = pose.render_templates(*args, R_wc=g.camera.T_wc[:3, :3])
-    build = pose.build_spec
+    plain = templates.render_templates(*args, R_wc=g.camera.T_wc[:3, :3])
+    build = templates.build_spec
     try:
-        pose.build_spec = lambda layout, offscreen, table_texture=True: build(layout, offscreen=offscreen)
-        textured = pose.render_templates(*args, R_wc=g.camera.T_wc[:3, :3])
+        templates.build_spec = lambda layout, offscreen, table_texture=True: build(layout, offscreen=offscreen)
+        textured = templates.render_templates(*args, R_wc=g.camera.T_wc[:3, :3])
     finally:
-        pose.build_spec = build
+        templates.build_spec = build
     for a, b in zip(plain, textured):
         assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth) and np.array_equal(a.mask, b.mask)
 
 
 def test_sweeps_scored_at_once_take_the_same_moves(goal_scene):
-    """``score_many`` (a sweep's poses scored at once, speculatively) ends where one at a time does."""
+    """A ``BatchScorer`` (a sweep's poses scored at once, speculatively) ends where one at a time does."""
+    from types import SimpleNamespace
+
     import numpy as np
 
     from imengine_core.perception.pose import turn_axes
@@ -155,13 +157,13 @@ def test_sweeps_scored_at_once_take_the_same_moves(goal_scene):
         for hr in (one, many, other):
             hr.set_resolution(112)
         batches = []
-        many.score_many = lambda poses: batches.append(len(poses)) or [other.score(T) for T in poses]
+        scorer = SimpleNamespace(score_many=lambda poses: batches.append(len(poses)) or [other.score(T) for T in poses])
         Ta, sa = one.refine_translation(T0, rounds=1)
-        Tb, sb = many.refine_translation(T0, rounds=1)
+        Tb, sb = many.refine_translation(T0, rounds=1, scorer=scorer)
         np.testing.assert_array_equal(Ta, Tb)
         assert sa == sb and not np.allclose(Ta, T0)
         Ta, sa = one.refine_rotation(Ta, c_o, axes_o, steps_deg=(5.0,))
-        Tb, sb = many.refine_rotation(Tb, c_o, axes_o, steps_deg=(5.0,))
+        Tb, sb = many.refine_rotation(Tb, c_o, axes_o, steps_deg=(5.0,), scorer=scorer)
         np.testing.assert_array_equal(Ta, Tb)
         assert sa == sb
         assert max(batches) > 1  # poses went out together

@@ -7,8 +7,8 @@ from imengine_core.edit.photometric import corrupt
 from imengine_core.geometry.hopf import hopf_grid
 from imengine_core.geometry.se3 import pose_error
 from imengine_core.perception.alignment import align_depth, visible_anchor_mask
-from imengine_core.perception.depth import SimulatedDepth
-from imengine_core.perception.pose import PoseConfig, estimate_pose, render_templates
+from imengine_core.simulated.depth import SimulatedDepth
+from imengine_core.perception.pose import PoseConfig, RenderCompareConfig, estimate_pose, render_templates
 from imengine_core.perception.segmentation import AppearanceModel, mask_iou, segment_target_classic
 
 
@@ -89,7 +89,7 @@ def test_auto_renders_templates_only_where_features_can_match(goal_scene, edited
     monkeypatch.setattr(pose.PoseSearchState, "template", counting)
     # One process, so that every template is rendered where it is counted; the templates are the
     # point here, not the ranking.
-    cfg = PoseConfig(rc_candidates=0, processes=1)
+    cfg = PoseConfig(render_compare=RenderCompareConfig(candidates=0), processes=1)
     sift = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, dataclasses.replace(cfg, provider="sift"))
     assert calls == list(range(48))
     calls.clear()
@@ -99,7 +99,7 @@ def test_auto_renders_templates_only_where_features_can_match(goal_scene, edited
     estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, cfg)
     assert calls == list(range(0, 48, 4))
     calls.clear()
-    auto = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, dataclasses.replace(cfg, min_matches=3))
+    auto = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, dataclasses.replace(cfg, templates=dataclasses.replace(cfg.templates, min_matches=3)))
     assert calls[:12] == list(range(0, 48, 4)) and sorted(calls) == list(range(48))
     assert auto.timings["templates"] > 0 and auto.timings["matching"] > 0
     calls.clear()
@@ -115,7 +115,7 @@ def hanger_scene(tmp_path_factory):
     """Benchmark scene hanger-3 (a blue wire hanger with its shadow on the wall), rendered and edited."""
     from pathlib import Path
 
-    from imengine_core.dataset.scene_manifest import load_manifest
+    from imengine_core.manifest.scene_manifest import load_manifest
     from tasks.local import run_local
 
     root = Path(__file__).resolve().parents[2]
@@ -128,13 +128,13 @@ def hanger_scene(tmp_path_factory):
 
 def test_hanger_mask_iou(hanger_scene):
     """The wire is segmented at about its own width, without its cast shadow (IoU was 0.30 before)."""
-    from imengine_core.evaluation.record import read_record
+    from imengine_core.sealed.record import read_record
     from imengine_core.perception.goal import segment_goal_target
     from tasks.scene_state import edited_of, layout_of, s0_of
 
     scene, folder, out = hanger_scene
     target = next(o.asset for o in layout_of(scene).objects if o.name == "target")
-    image, _ = edited_of(folder)
+    image = edited_of(folder)
     mask = segment_goal_target(image, s0_of(folder), target)
     truth = read_record(out / "evaluation" / scene["id"]).target_mask  # evaluation side only
     iou = mask_iou(mask, truth)
