@@ -25,11 +25,11 @@ from prefect.futures import as_completed
 from prefect.task_runners import ThreadPoolTaskRunner
 from prefect.transactions import CommitMode, transaction
 
-from imengine_core.dataset.atomic import atomic_write_json
+from imengine_core.atomic import atomic_write_json
 from imengine_core.dataset.report import scene_markdown
 from imengine_core.edit.config import with_difficulty
 from imengine_core.dataset.run_manifest import read_run_manifest, upsert_rows
-from imengine_core.dataset.scene_manifest import Manifest, Scene, load_manifest
+from imengine_core.manifest.scene_manifest import Manifest, Scene, load_manifest
 from imengine_core.errors import ImEngineError
 from tasks.common import (
     StageResult,

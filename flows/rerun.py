@@ -17,7 +17,7 @@ from prefect import flow
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from imengine_core.dataset.run_manifest import failed_ids, read_run_manifest
-from imengine_core.dataset.scene_manifest import Scene, load_manifest
+from imengine_core.manifest.scene_manifest import Scene, load_manifest
 from imengine_core.errors import ImEngineError, ManifestError
 
 from .build import BUILD_FILE, Runner, make_task_runner, process_scenes

@@ -128,7 +128,7 @@ def start_server(host: str, port: int, timeout: float = 90.0,
 
 
 def _write_record(rec: UIServer, environ: dict | None = None) -> None:
-    from imengine_core.dataset.atomic import atomic_write_json
+    from imengine_core.atomic import atomic_write_json
 
     atomic_write_json(record_path(environ), asdict(rec))
 

@@ -25,7 +25,7 @@ from prefect.filesystems import LocalFileSystem, RemoteFileSystem, WritableFileS
 from prefect.tasks import exponential_backoff
 
 import imengine_core
-from imengine_core.dataset.atomic import atomic_write_bytes
+from imengine_core.atomic import atomic_write_bytes
 from imengine_core.errors import ImEngineError
 
 STAGE_CACHE_POLICY = INPUTS + TASK_SOURCE

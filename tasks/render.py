@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from imengine_core.dataset.scene_files import save_rendered_scene
-from imengine_core.dataset.scene_manifest import Scene
+from imengine_core.manifest.scene_manifest import Scene
 from imengine_core.sim.layout import scene_layout
 from imengine_core.sim.render import render_scene
 from imengine_core.sim.scene import compile_scene

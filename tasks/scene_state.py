@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from imengine_core.dataset.scene_files import load_image, load_rendered_scene
-from imengine_core.dataset.scene_manifest import Scene
+from imengine_core.manifest.scene_manifest import Scene
 from imengine_core.sim.layout import scene_layout
 from imengine_core.sim.render import RenderedScene
 from imengine_core.sim.scene import SceneLayout
@@ -38,7 +38,7 @@ def pose_hypotheses_of(scene_dir: str | Path) -> list[np.ndarray]:
 
 def save_edit(scene_dir: str | Path, edited, prompt: str) -> dict[str, str]:
     """Writes an ``EditedImage``'s ``edited.png`` and ``edit.json`` (its sidecar is the editor's to seal)."""
-    from imengine_core.dataset.atomic import atomic_write_json
+    from imengine_core.atomic import atomic_write_json
     from imengine_core.dataset.scene_files import save_image
 
     folder = Path(scene_dir)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from imengine_core.dataset.atomic import atomic_write_json
+from imengine_core.atomic import atomic_write_json
 from imengine_core.errors import EditRejected
 
 from .common import Stage, StageResult, evaluation_dir, stage_config

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imengine_core.dataset.atomic import atomic_write_bytes, atomic_write_json
+from imengine_core.atomic import atomic_write_bytes, atomic_write_json
 from imengine_core.errors import ImEngineError
 from imengine_core.trajectory.goal_trajectory import plan_goal_trajectory
 

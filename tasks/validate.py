@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imengine_core.dataset.atomic import atomic_write_json
+from imengine_core.atomic import atomic_write_json
 from imengine_core.dataset.scene_files import save_image
 from imengine_core.errors import EditRejected, ImEngineError
 from imengine_core.evaluation.relations import RelationResult, RelationState, check_relation, get_predicate

@@ -1,10 +1,10 @@
 """Import layering of ``imengine_core``, read from the source with ``ast`` (nothing is imported).
 
 * perception, physics and trajectory never import the offline stand-ins
-  (``imengine_core.simulated``) or the ground-truth side (``imengine_core.evaluation``),
+  (``imengine_core.simulated``), the sealed ground truth or the ground-truth side (``imengine_core.evaluation``),
   at module level or inside a function, absolutely or relatively;
-* outside ``simulated`` and ``evaluation`` no core module imports the sealed records
-  (``evaluation.record``, ``evaluation.grasp_record``) or the edit sidecar (``simulated.sidecar``);
+* outside ``simulated`` and ``evaluation`` no core module imports the sealed ground truth
+  (``imengine_core.sealed``: the editors' records and the edit's true-depth sidecar);
 * the editor contract (``edit/protocol.py``) imports none of its backends nor the factory
   (``imengine_core/backends.py``).
 """
@@ -18,8 +18,8 @@ import pytest
 
 CORE = Path(__file__).resolve().parents[1] / "imengine_core"
 LOWER = ("perception", "physics", "trajectory")
-FORBIDDEN_BELOW = ("imengine_core.simulated", "imengine_core.evaluation")
-SEALED = ("imengine_core.evaluation.record", "imengine_core.evaluation.grasp_record", "imengine_core.simulated.sidecar")
+FORBIDDEN_BELOW = ("imengine_core.simulated", "imengine_core.sealed", "imengine_core.evaluation")
+SEALED = ("imengine_core.sealed",)
 SEALED_READERS = ("simulated", "evaluation")
 
 
@@ -72,7 +72,7 @@ def test_lower_layers_import_neither_simulated_nor_evaluation(package):
 
 
 def test_only_simulated_and_evaluation_read_sealed_data():
-    readers = {CORE / pkg for pkg in SEALED_READERS}
+    readers = {CORE / pkg for pkg in (*SEALED_READERS, "sealed")}
     bad = {}
     for f in sorted(CORE.rglob("*.py")):
         if any(r in f.parents for r in readers):
@@ -94,7 +94,7 @@ def test_editor_protocol_imports_no_backend():
 def test_the_parser_sees_local_and_relative_imports():
     src = (
         "import imengine_core.simulated.depth\n"
-        "from ..evaluation.record import read_record\n"
+        "from ..sealed.record import read_record\n"
         "from .alignment import align_depth\n"
         "def f():\n"
         "    from .. import evaluation\n"
@@ -104,7 +104,7 @@ def test_the_parser_sees_local_and_relative_imports():
     names = imported_modules(src, "imengine_core.perception.goal")
     assert "imengine_core.perception.alignment" in names
     assert _hits(names, FORBIDDEN_BELOW) == [
-        "imengine_core.evaluation", "imengine_core.evaluation.record", "imengine_core.evaluation.record.read_record",
+        "imengine_core.evaluation", "imengine_core.sealed.record", "imengine_core.sealed.record.read_record",
         "imengine_core.simulated.depth", "imengine_core.simulated.hand",
     ]
     assert _hits({"imengine_core.sim", "imengine_core.simulatedx"}, FORBIDDEN_BELOW) == []

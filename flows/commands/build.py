@@ -17,7 +17,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from imengine_core.dataset.run_manifest import RunManifestError, manifest_path, query_run_manifest, read_run_manifest
-from imengine_core.dataset.scene_manifest import load_manifest
+from imengine_core.manifest.scene_manifest import load_manifest
 
 from .common import check_difficulty, die, user_errors
 

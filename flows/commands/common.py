@@ -59,7 +59,7 @@ def select_scenes(manifest, task: str, scenes: str = "", split: str = "all") -> 
     """The bench commands' scene selection: ``--scenes`` ids (comma-separated) if given, else the
     manifest's ``task`` scenes of ``--split``; exits with a clear error on an unknown split, a scene of
     another task or an empty selection."""
-    from imengine_core.dataset.scene_manifest import load_manifest
+    from imengine_core.manifest.scene_manifest import load_manifest
 
     if split not in SPLITS:
         die(f"--split: unknown '{split}'; known: {', '.join(SPLITS)}")

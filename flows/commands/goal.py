@@ -26,7 +26,7 @@ def _config(editor_config: Optional[Path], depth_config: Optional[Path], difficu
 
 
 def _scene(manifest: Path, scene_id: str) -> dict:
-    from imengine_core.dataset.scene_manifest import load_manifest
+    from imengine_core.manifest.scene_manifest import load_manifest
 
     s = load_manifest(manifest).scene(scene_id)
     if s.task != "goal":

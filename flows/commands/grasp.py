@@ -49,7 +49,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """The whole grasp pipeline for one scene: render → edit → perceive → search → functional → write → arm-hand."""
         from flows.build import load_config_file
-        from imengine_core.dataset.scene_manifest import load_manifest
+        from imengine_core.manifest.scene_manifest import load_manifest
         from tasks.local import run_local
 
         with user_errors():

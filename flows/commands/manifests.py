@@ -17,7 +17,7 @@ DEFAULT_DIR = Path(__file__).resolve().parents[2] / "assets" / "manifests"
 
 def shipped_manifests(first_seed: int = 0) -> dict[str, dict]:
     """The shipped manifests; with ``first_seed`` > 0, the benchmarks re-seeded from there (held out)."""
-    from imengine_core.dataset import benchmarks
+    from imengine_core.manifest import benchmarks
 
     if first_seed:
         return {
@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
                                                   "Other seeds give held-out scenes that played no part in tuning.")):
         """Regenerates goal_benchmark.yaml, grasp_benchmark.yaml and demo.yaml from their seeds
         (or, with --first-seed, held-out benchmark manifests goal_benchmark_seed<N>.yaml, grasp_benchmark_seed<N>.yaml)."""
-        from imengine_core.dataset.atomic import atomic_write_text
+        from imengine_core.atomic import atomic_write_text
 
         with user_errors():
             for name, m in shipped_manifests(first_seed).items():
@@ -57,7 +57,7 @@ def register(app: typer.Typer) -> None:
     @manifests.command("check")
     def check(manifest: Path = typer.Argument(..., help="Manifest YAML to validate.")):
         """Validates a manifest and lists its scenes."""
-        from imengine_core.dataset.scene_manifest import load_manifest
+        from imengine_core.manifest.scene_manifest import load_manifest
 
         with user_errors():
             m = load_manifest(manifest)

@@ -12,7 +12,7 @@ from .common import user_errors
 def render_manifest_scene(manifest: Path, scene_id: str, out: Path, width: int, height: int) -> dict[str, Path]:
     """Loads the scene, lays it out, renders the default view and writes s0/depth0/seg0/camera."""
     from imengine_core.dataset.scene_files import save_rendered_scene
-    from imengine_core.dataset.scene_manifest import load_manifest
+    from imengine_core.manifest.scene_manifest import load_manifest
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.render import SceneRenderer
     from imengine_core.sim.scene import build_spec, compile_scene

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_save_png, atomic_write_text
+from ..atomic import atomic_save_png, atomic_write_text
 from .run_manifest import cell_list, read_run_manifest
 
 # A scene's figure, by task: (caption, file in the scene folder), in the order of its columns.

@@ -31,7 +31,7 @@ from typing import Iterable, Iterator, Literal
 import pandas as pd
 
 from ..errors import ImEngineError
-from .atomic import atomic_write_bytes
+from ..atomic import atomic_write_bytes
 
 MANIFEST_NAME = "manifest.parquet"
 STATUSES = ("pending", "succeeded", "failed")

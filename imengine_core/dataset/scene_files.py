@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import ImEngineError
 from ..geometry.camera import Camera
 from ..sim.render import RenderedScene
-from .atomic import atomic_save_npy, atomic_save_png, atomic_write_json
+from ..atomic import atomic_save_npy, atomic_save_png, atomic_write_json
 
 
 @dataclass(frozen=True)

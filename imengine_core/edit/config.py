@@ -226,7 +226,7 @@ def load_editor_config(path: str | Path | None) -> EditorConfig:
 
 def dump_editor_config(config: EditorConfig, path: str | Path) -> Path:
     """Writes ``config`` as YAML (without the API key)."""
-    from ..dataset.atomic import atomic_write_text
+    from ..atomic import atomic_write_text
 
     return atomic_write_text(path, yaml.safe_dump(config.to_yaml_dict(), sort_keys=False))
 

@@ -12,7 +12,7 @@ it, and ``imengine_core/backends.py`` builds them from an ``EditorConfig``.
 (the simulated monocular depth model needs the edited scene's true depth, which no
 real editor could give). Perception code that is not a simulated backend must
 never look inside it, and what an editor depicted (goal pose, scale, masks) is not
-in it: that goes to the sealed evaluation record (``evaluation/record.py``).
+in it: that goes to the sealed evaluation record (``sealed/record.py``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ class EditedImage:
         sidecar: backend-private data; only the matching simulated backends read it.
             The simulated editors store ``{"depth": (H, W) float32 [m]}``, the edited
             scene's z-depth aligned with ``image`` (0 where there is no geometry), and write
-            the same sealed to their record folder (``simulated/sidecar.py``).
+            the same sealed to their record folder (``sealed/sidecar.py``).
     """
 
     image: np.ndarray

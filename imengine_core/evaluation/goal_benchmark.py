@@ -35,7 +35,7 @@ import numpy as np
 
 from ..assets.asset import Asset
 from ..dataset.run_manifest import cell_list, cell_number
-from ..dataset.scene_manifest import Scene
+from ..manifest.scene_manifest import Scene
 from ..errors import ImEngineError
 from ..geometry.camera import Camera, backproject_world
 from ..geometry.se3 import make_T, transform_points

@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..geometry.se3 import pose_error
-from .record import EvaluationRecord
+from ..sealed.record import EvaluationRecord
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:

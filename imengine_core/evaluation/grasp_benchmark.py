@@ -112,8 +112,8 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
     perception) leaves ``summary["methods"]`` empty, with the scene's ``failed_stage``/``reason``.
     """
     from imengine_core.backends import make_grasp_editor
-    from imengine_core.dataset.atomic import atomic_save_npy, atomic_write_json
-    from imengine_core.dataset.scene_manifest import load_manifest
+    from imengine_core.atomic import atomic_save_npy, atomic_write_json
+    from imengine_core.manifest.scene_manifest import load_manifest
     from imengine_core.edit.prompts import grasp_prompt
     from imengine_core.evaluation.functional import functional_check
     from imengine_core.perception.grasp import perceive_grasp

@@ -31,11 +31,9 @@ def evaluate_trajectory_scene(scene, warm: bool = True, cold: bool = True, arm: 
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.scene import compile_scene
     from imengine_core.trajectory.escape import plan_escape
-    from imengine_core.trajectory.goal_trajectory import (
-        GoalTrajectorySettings,
-        escape_and_insert,
-        plan_arm_trajectory,
-    )
+    from imengine_core.trajectory.goal_escape import escape_and_insert
+    from imengine_core.trajectory.goal_settings import GoalTrajectorySettings
+    from imengine_core.trajectory.goal_trajectory import plan_arm_trajectory
     from imengine_core.trajectory.insertion import insert, straight_reference
 
     t0 = time.perf_counter()

@@ -20,11 +20,11 @@ from dataclasses import asdict, dataclass
 import mujoco
 import numpy as np
 
-from ..dataset.scene_manifest import Scene
+from ..manifest.scene_manifest import Scene
 from ..geometry.se3 import pose_error
 from ..physics.goal_validation import GoalValidationSettings, validate_goal
 from .goal_benchmark import judge, prepare_scene
-from .record import read_record
+from ..sealed.record import read_record
 
 
 @dataclass

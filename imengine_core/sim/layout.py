@@ -16,7 +16,7 @@ from ..assets.asset import Asset
 from ..assets.fixtures import Table, Wall
 from ..assets.registry import build_asset
 from ..assets.relations import get_relation
-from ..dataset.scene_manifest import Scene
+from ..manifest.scene_manifest import Scene
 from ..errors import SimulationError
 from ..geometry.se3 import make_T, rot_z, transform_points
 from .scene import SceneLayout, SceneObject, SimScene, compile_scene

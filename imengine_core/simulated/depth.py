@@ -1,7 +1,7 @@
 """The simulated monocular depth: the offline benchmark stand-in for Depth Anything.
 
 It reads the edited scene's true z-depth (the simulated editors' sealed sidecar,
-``simulated/sidecar.py``) and corrupts it the way a monocular network errs. Two
+``sealed/sidecar.py``) and corrupts it the way a monocular network errs. Two
 corruption families (``DepthConfig.corruption``):
 
 * ``affine`` (default, the benchmark definition): a smooth low-frequency
@@ -26,7 +26,7 @@ from scipy import ndimage
 
 from ..errors import ImEngineError
 from ..perception.depth import DepthConfig, bleed_edges
-from .sidecar import SIDECAR_DEPTH_KEY, read_sidecar
+from ..sealed.sidecar import SIDECAR_DEPTH_KEY, read_sidecar
 
 
 def low_frequency_field(shape: tuple[int, int], cells: int, rng: np.random.Generator) -> np.ndarray:

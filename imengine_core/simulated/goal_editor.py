@@ -18,10 +18,10 @@ edit it
    is removed from its start pose, the anchor and camera unchanged, and renders it,
 5. corrupts the image photometrically (exposure, colour cast, blur, noise, JPEG).
 
-What it depicted goes to the sealed evaluation record (``evaluation/record.py``)
+What it depicted goes to the sealed evaluation record (``sealed/record.py``)
 in the folder the caller gives, never to the ``EditedImage`` fields perception
 reads. The sidecar ``{"depth": (H, W) float32}``, the edited scene's true z-depth
-(shifted with the image), goes sealed to the same folder (``simulated/sidecar.py``)
+(shifted with the image), goes sealed to the same folder (``sealed/sidecar.py``)
 and rides along in ``EditedImage.sidecar`` for in-process callers; only the
 simulated monocular depth reads it: it has to derive its estimate from the scene
 the image shows.
@@ -42,12 +42,12 @@ from ..assets.relations import get_relation
 from ..edit import photometric
 from ..edit.config import FAULTS, EditorConfig, FaultConfig
 from ..edit.protocol import EditedImage, EditError
-from ..evaluation.record import EvaluationRecord, write_record
+from ..sealed.record import EvaluationRecord, write_record
 from ..geometry.se3 import make_T, rot_axis_angle, transform_points
 from ..sim.contacts import max_penetration, touching
 from ..sim.render import RenderedScene, SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
-from .sidecar import SIDECAR_DEPTH_KEY, write_sidecar
+from ..sealed.sidecar import SIDECAR_DEPTH_KEY, write_sidecar
 
 # How far the "penetrate" fault pushes the target towards the anchor at most [m],
 # and the step of that search [m] (also the step of raising an "unstable" goal clear).

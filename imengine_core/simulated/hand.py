@@ -1,7 +1,7 @@
 """The simulated hand estimator: the benchmark's stand-in for HaMeR, built to be hard.
 
 It reads the hand the simulated grasp editor drew (the sealed grasp record,
-``evaluation/grasp_record.py``) ONLY as the "network output" it then corrupts:
+``sealed/grasp_record.py``) ONLY as the "network output" it then corrupts:
 
 * articulation noise: every joint angle, and the wrist's global orientation, gets
   N(0, σ = 5°) (angles clipped to the joint limits);
@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..assets import hand as H
-from ..evaluation.grasp_record import read_grasp_record
+from ..sealed.grasp_record import read_grasp_record
 from ..geometry.camera import Camera
 from ..geometry.se3 import make_T
 from ..perception.hand import HandEstimate

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from imengine_core.dataset.atomic import atomic_save_png
+from imengine_core.atomic import atomic_save_png
 from imengine_core.dataset.report import write_report
 from imengine_core.dataset.run_manifest import upsert_rows
 

@@ -6,8 +6,8 @@ import pytest
 import yaml
 
 from flows.commands.manifests import dump_manifest, shipped_manifests
-from imengine_core.dataset.benchmarks import GOAL_TASKS
-from imengine_core.dataset.scene_manifest import GRASP_CATEGORIES, load_manifest
+from imengine_core.manifest.benchmarks import GOAL_TASKS
+from imengine_core.manifest.scene_manifest import GRASP_CATEGORIES, load_manifest
 from imengine_core.sim.layout import scene_layout
 from imengine_core.sim.scene import compile_scene
 from imengine_core.sim.settle import settle

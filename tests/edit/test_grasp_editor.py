@@ -4,7 +4,7 @@ import pytest
 import imengine_core  # noqa: F401
 from imengine_core.assets.registry import build_asset
 from imengine_core.edit.prompts import grasp_prompt
-from imengine_core.evaluation.grasp_record import read_grasp_record
+from imengine_core.sealed.grasp_record import read_grasp_record
 from imengine_core.evaluation.hoi_metrics import hoi_metrics
 from imengine_core.perception.grasp import perceive_grasp
 from imengine_core.perception.hand_refine import ObjectSDF

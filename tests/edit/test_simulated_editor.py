@@ -14,7 +14,7 @@ from imengine_core.edit.config import EditorConfig, FaultConfig, PhotometricConf
 from imengine_core.edit.protocol import EditedImage
 from imengine_core.edit.prompts import goal_prompt
 from imengine_core.simulated.goal_editor import SimulatedGoalEditor, scaled_asset
-from imengine_core.evaluation.record import read_record
+from imengine_core.sealed.record import read_record
 from imengine_core.geometry.se3 import make_T, pose_error, rot_z
 from imengine_core.sim.contacts import max_penetration, touching
 from imengine_core.sim.render import SceneRenderer
@@ -251,7 +251,7 @@ def test_an_edit_no_fault_hits_is_the_same_at_every_difficulty(scene, tmp_path):
 def test_make_editor_and_record_errors(scene, tmp_path):
     from imengine_core.backends import make_editor
     from imengine_core.edit.protocol import EditError, Editor
-    from imengine_core.evaluation.record import RecordError, decode_mask, encode_mask
+    from imengine_core.sealed.record import RecordError, decode_mask, encode_mask
 
     layout, _ = scene
     ed = make_editor(EditorConfig(), layout=layout, relation=RELATION, record_dir=tmp_path)

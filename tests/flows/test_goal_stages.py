@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imengine_core.dataset.scene_manifest import load_manifest
+from imengine_core.manifest.scene_manifest import load_manifest
 from tasks.common import evaluation_dir, scene_dir
 from tasks.edit import edit
 from tasks.perceive import perceive

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imengine_core.dataset.atomic import atomic_write_text
+from imengine_core.atomic import atomic_write_text
 from imengine_core.dataset.scene_files import save_image
 from imengine_core.errors import ImEngineError
 from tasks.common import Stage, StageResult, register_pipeline, stage_task

@@ -13,12 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imengine_core.dataset.scene_manifest import load_manifest
+from imengine_core.backends import make_depth_estimator, make_editor
+from imengine_core.manifest.scene_manifest import load_manifest
 from imengine_core.edit.config import EditorConfig, FaultConfig
 from imengine_core.edit.prompts import goal_prompt
-from imengine_core.edit.protocol import make_editor
 from imengine_core.perception import goal as goal_perception
-from imengine_core.perception.depth import make_depth_estimator
 from imengine_core.sim.layout import scene_layout
 from imengine_core.sim.render import SceneRenderer
 from imengine_core.sim.scene import compile_scene

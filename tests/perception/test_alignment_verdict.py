@@ -12,7 +12,8 @@ from imengine_core.perception.alignment import (
     silhouette_blurred_depth,
     visible_anchor_mask,
 )
-from imengine_core.perception.depth import SimulatedDepth, bleed_edges
+from imengine_core.perception.depth import bleed_edges
+from imengine_core.simulated.depth import SimulatedDepth
 from imengine_core.perception.segmentation import change_mask
 
 H, W = 120, 160

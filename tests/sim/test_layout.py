@@ -11,7 +11,7 @@ from imengine_core.assets import primitives as P
 from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
 from imengine_core.assets.registry import AssetParams, register, registry
 from imengine_core.assets.relations import GoalRelation, register_relation, relations
-from imengine_core.dataset.scene_manifest import Scene
+from imengine_core.manifest.scene_manifest import Scene
 from imengine_core.geometry.se3 import make_T, rot_x, transform_points
 from imengine_core.sim.layout import START_CLEARANCE, _min_distance, resting_pose, scene_layout
 from imengine_core.sim.scene import compile_scene

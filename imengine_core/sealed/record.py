@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dataset.atomic import atomic_write_json
+from ..atomic import atomic_write_json
 from ..errors import ImEngineError
 
 RECORD_FILE = "evaluation_record.json"

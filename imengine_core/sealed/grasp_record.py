@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dataset.atomic import atomic_write_json
+from ..atomic import atomic_write_json
 from .record import RecordError, decode_mask, encode_mask
 
 GRASP_RECORD_FILE = "grasp_record.json"

@@ -2,7 +2,7 @@
 
 The simulated monocular depth has to derive its estimate from the scene the edited image
 shows, which no real editor could give. The simulated editors therefore write that scene's
-z-depth next to their sealed evaluation record (``evaluation/record.py``), in the folder the
+z-depth next to their sealed evaluation record (``sealed/record.py``), in the folder the
 caller gives (the build's ``OUT/evaluation/<id>/``), never in the scene folder that
 perception reads. Only the simulated depth (``simulated/depth.py``) and evaluation read it.
 """
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..dataset.atomic import atomic_write_bytes
-from ..evaluation.record import RecordError
+from ..atomic import atomic_write_bytes
+from .record import RecordError
 
 SIDECAR_FILE = "edit_sidecar.npz"
 SIDECAR_DEPTH_KEY = "depth"
