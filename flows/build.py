@@ -18,6 +18,8 @@ from typing import Any, Literal
 
 from . import settings  # Prefect environment defaults before Prefect starts
 
+# isort: split
+
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
@@ -27,10 +29,10 @@ from prefect.transactions import CommitMode, transaction
 
 from imengine_core.atomic import atomic_write_json
 from imengine_core.dataset.report import scene_markdown
-from imengine_core.edit.config import with_difficulty
 from imengine_core.dataset.run_manifest import read_run_manifest, upsert_rows
-from imengine_core.manifest.scene_manifest import Manifest, Scene, load_manifest
+from imengine_core.edit.config import with_difficulty
 from imengine_core.errors import ImEngineError
+from imengine_core.manifest.scene_manifest import Manifest, Scene, load_manifest
 from tasks.common import (
     StageResult,
     code_version,

@@ -13,12 +13,14 @@ from pathlib import Path
 
 from . import settings  # Prefect environment defaults before Prefect starts
 
+# isort: split
+
 from prefect import flow
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from imengine_core.dataset.run_manifest import failed_ids, read_run_manifest
-from imengine_core.manifest.scene_manifest import Scene, load_manifest
 from imengine_core.errors import ImEngineError, ManifestError
+from imengine_core.manifest.scene_manifest import Scene, load_manifest
 
 from .build import BUILD_FILE, Runner, make_task_runner, process_scenes
 from .ui_server import report_to_ui_server

@@ -214,7 +214,8 @@ def register_pipeline(name: str, goal: list[Stage], grasp: list[Stage]) -> None:
 
 def get_pipeline(name: str) -> dict[str, tuple[Stage, ...]]:
     """The pipeline ``name``: ``default``, ``goal-generation`` (``tasks/pipeline.py``), or one
-    registered under the name of the module that registers it (so a worker process that has not imported it yet imports it here)."""
+    registered under the name of the module that registers it (so a worker process that has not
+    imported it yet imports it here)."""
     if name not in _PIPELINES:
         from . import pipeline  # noqa: F401  (registers the default pipelines)
     if name not in _PIPELINES and name.replace(".", "").replace("_", "").isalnum():

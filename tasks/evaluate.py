@@ -14,8 +14,8 @@ import numpy as np
 from imengine_core.atomic import atomic_write_json
 from imengine_core.dataset.scene_files import load_image
 from imengine_core.evaluation.goal_metrics import goal_perception_metrics
-from imengine_core.sealed.record import RECORD_FILE, read_record
 from imengine_core.evaluation.relations import RelationState, check_relation
+from imengine_core.sealed.record import RECORD_FILE, read_record
 from imengine_core.sealed.sidecar import SIDECAR_DEPTH_KEY, SIDECAR_FILE, read_sidecar
 
 from .common import StageResult, Timer, evaluation_dir, stage_task

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from imengine_core.backends import make_depth_estimator, make_grasp_editor
 from imengine_core.atomic import atomic_save_npy, atomic_write_json
+from imengine_core.backends import make_depth_estimator, make_grasp_editor
 from imengine_core.dataset.grasps import GraspRow, write_grasp
 from imengine_core.dataset.lock import dataset_lock
 from imengine_core.dataset.scene_files import load_camera, save_image

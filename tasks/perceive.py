@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from imengine_core.backends import make_depth_estimator
 from imengine_core.atomic import atomic_save_npy, atomic_write_json
+from imengine_core.backends import make_depth_estimator
 from imengine_core.dataset.scene_files import save_image
 from imengine_core.perception.depth import DepthConfig
 from imengine_core.perception.goal import perceive_goal

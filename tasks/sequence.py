@@ -137,7 +137,8 @@ def run_stages(scene: dict, folder: str | Path, stages: tuple[Stage, ...], confi
         run.results[stage.name] = res
         i += 1
     if restart is not None:
-        standing = [{"attempt": attempt, "stage": run.failed_stage, "reason": run.reason or "accepted"}] if reached else []
+        standing = ([{"attempt": attempt, "stage": run.failed_stage, "reason": run.reason or "accepted"}]
+                    if reached else [])
         run.edits = list(rejected) + standing
         run.edit_calls = len(rejected) + int(reached)
         run.edits_rejected = len(rejected)

@@ -10,6 +10,7 @@ and ``grid``, which never sees the edit, runs once per scene for all difficultie
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import tempfile
 import time
@@ -97,7 +98,8 @@ def register(app: typer.Typer) -> None:
                 if "ours" in chosen or "lift2d" in chosen:
                     build = dict(workers=workers, pipeline="goal-generation", ids=ids, difficulty=level,
                                  max_edits=max_edits, editor_config=str(editor_config) if editor_config else None)
-                    _with_progress(len(ids), list(ids), str(out), lambda: run_build(str(manifest), str(out), **build))
+                    build_level = functools.partial(run_build, str(manifest), str(out), **build)
+                    _with_progress(len(ids), list(ids), str(out), build_level)
                     rows = {r["id"]: r for r in read_run_manifest(out).to_dict("records")}
                 mine = []
                 for sc in sel:

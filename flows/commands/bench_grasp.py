@@ -74,7 +74,7 @@ def register(app: typer.Typer) -> None:
                 try:
                     r = grasp_trial(manifest, sc.id, work / sc.id, width, height, n_envs, n_iters, threads,
                                     methods=chosen)
-                except Exception as e:  # a scene's failure is a failed trial of every method, not the end
+                except Exception as e:  # noqa: BLE001 — a scene's failure is a failed trial of every method, not the end
                     r = {"scene": sc.id, "category": sc.grasp_category, "failed_stage": "setup",
                          "reason": f"{type(e).__name__}: {e}", "methods": {}, "timings_s": {}, "seconds": 0.0}
                 rows.append(fill_missing(r, chosen))

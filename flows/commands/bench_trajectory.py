@@ -67,9 +67,8 @@ def register(app: typer.Typer) -> None:
             for sc in sel:
                 r = evaluate_trajectory_scene(sc, warm=not no_warm_start, cold=not no_cold, arm=not no_arm)
                 rows.append(r)
-                mark = lambda k: "-" if k not in r else ("ok" if r[k] else "fail")  # noqa: E731
-                typer.echo(f"{sc.id}: warm={mark('insertion_warm_ok')} cold={mark('insertion_cold_ok')} "
-                           f"arm={mark('arm_ok')} {r.get('failed_step', '')} {r.get('reason', '')[:160]} "
+                typer.echo(f"{sc.id}: warm={_mark(r, 'insertion_warm_ok')} cold={_mark(r, 'insertion_cold_ok')} "
+                           f"arm={_mark(r, 'arm_ok')} {r.get('failed_step', '')} {r.get('reason', '')[:160]} "
                            f"({r['seconds']:.0f} s)", err=True)
         summary = summarize_trajectory(rows)
         wall = time.perf_counter() - t0
@@ -85,9 +84,8 @@ def register(app: typer.Typer) -> None:
                   "s/scene"):
             table.add_column(c, justify="center")
         for task, cols in summary.items():
-            cell = lambda k: f"{cols[k][0]}/{cols[k][1]}" if k in cols else "-"  # noqa: E731
-            table.add_row(task, cell("insertion_warm"), cell("insertion_cold"), cell("arm"), cell("arm_clean"),
-                          str(cols["seconds"][0]))
+            table.add_row(task, _cell(cols, "insertion_warm"), _cell(cols, "insertion_cold"), _cell(cols, "arm"),
+                          _cell(cols, "arm_clean"), str(cols["seconds"][0]))
         Console(width=120).print(table)
         typer.echo(f"{len(rows)} scenes, wall time {wall:.1f} s")
 
@@ -131,3 +129,13 @@ def _perceived(manifest: Path, sel: list, difficulty: str, max_edits: int, worke
         table.add_row(task, *(f"{cols[k][0]}/{cols[k][1]}" for k in ("goal", "arm", "arm_relation", "rolled")))
     Console(width=120).print(table)
     typer.echo(f"{len(rows)} scenes, wall time {wall:.1f} s; build in {out}")
+
+
+def _mark(row: dict, key: str) -> str:
+    """A row's verdict on ``key`` for the progress line: ok, fail, or - where it was not run."""
+    return "-" if key not in row else ("ok" if row[key] else "fail")
+
+
+def _cell(cols: dict, key: str) -> str:
+    """A summary column's ``successes/trials``, or - where it was not run."""
+    return f"{cols[key][0]}/{cols[key][1]}" if key in cols else "-"

@@ -29,7 +29,8 @@ def die(message: str, code: int = 2) -> None:
 
 
 def command_group(app: typer.Typer, name: str, help: str) -> typer.Typer:
-    """The sub-command group ``name`` of ``app``: the registered one, else a new one (several modules add to a group)."""
+    """The sub-command group ``name`` of ``app``: the registered one, else a new one
+    (several modules add to a group)."""
     for g in app.registered_groups:
         if g.name == name and g.typer_instance is not None:
             return g.typer_instance

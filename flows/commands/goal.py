@@ -97,7 +97,8 @@ def register(app: typer.Typer) -> None:
 
         start_helpers()  # the pose search's helper processes import while the scene is rendered and edited
         with user_errors():
-            r = run_local(_scene(manifest, scene), str(out), _config(editor_config, depth_config, difficulty, max_edits))
+            r = run_local(_scene(manifest, scene), str(out),
+                          _config(editor_config, depth_config, difficulty, max_edits))
         res = r.results
         val = res["validate"].metrics if "validate" in res else {}
         ev = res["evaluate"].metrics if "evaluate" in res else {}
@@ -106,7 +107,8 @@ def register(app: typer.Typer) -> None:
             "relation_ok": bool(ev["relation_ok"]) if "relation_ok" in ev else None,
             "validated": "validate" in res, "trajectory_ok": "trajectory" in res,
             "failed_stage": r.failed_stage, "reason": r.reason,
-            "translation_drift_mm": val.get("translation_drift_mm"), "rotation_drift_deg": val.get("rotation_drift_deg"),
+            "translation_drift_mm": val.get("translation_drift_mm"),
+            "rotation_drift_deg": val.get("rotation_drift_deg"),
             "candidates": val.get("candidates"), "edit_calls": r.edit_calls, "edits": r.edits,
             "seconds": r.seconds, "stage_seconds": {k: v.seconds for k, v in res.items()},
             **{k: ev.get(k) for k in PERCEPTION_FIGURES if k in ev},
@@ -121,7 +123,8 @@ def register(app: typer.Typer) -> None:
     def bench_perception(
         manifest: Path = typer.Option(Path("assets/manifests/goal_benchmark.yaml"), "--manifest"),
         out: Path = typer.Option(Path("data/bench-perception"), "--out", help="Work folder."),
-        scenes: Optional[str] = typer.Option(None, "--scenes", help="Comma-separated scene ids (default: all goal scenes)."),
+        scenes: Optional[str] = typer.Option(None, "--scenes",
+                                             help="Comma-separated scene ids (default: all goal scenes)."),
         editor_config: Optional[Path] = typer.Option(None, "--editor-config"),
         depth_config: Optional[Path] = typer.Option(None, "--depth-config"),
         difficulty: str = typer.Option("paper", "--difficulty", help="Simulated editor's fault rates: paper | clean."),
@@ -160,7 +163,8 @@ def register(app: typer.Typer) -> None:
         for g, s in summary.items():
             t.add_row(g, str(s["scenes"]), str(s["failed"]), f(s["rotation_error_deg"]), f(s["translation_error_mm"]),
                       "-" if s["mask_iou"]["median"] is None else f"{s['mask_iou']['median']:.3f}",
-                      "-" if s["depth_alignment_mae_mm"]["median"] is None else f"{s['depth_alignment_mae_mm']['median']:.1f}",
+                      ("-" if s["depth_alignment_mae_mm"]["median"] is None
+                       else f"{s['depth_alignment_mae_mm']['median']:.1f}"),
                       "-" if s["seconds"]["median"] is None else f"{s['seconds']['median']:.2f}")
         Console().print(t)
         for r in rows:

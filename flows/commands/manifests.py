@@ -46,7 +46,8 @@ def register(app: typer.Typer) -> None:
                                              help="Re-seed the benchmarks from this seed (0: the shipped ones). "
                                                   "Other seeds give held-out scenes that played no part in tuning.")):
         """Regenerates goal_benchmark.yaml, grasp_benchmark.yaml and demo.yaml from their seeds
-        (or, with --first-seed, held-out benchmark manifests goal_benchmark_seed<N>.yaml, grasp_benchmark_seed<N>.yaml)."""
+        (or, with --first-seed, held-out benchmark manifests goal_benchmark_seed<N>.yaml,
+        grasp_benchmark_seed<N>.yaml)."""
         from imengine_core.atomic import atomic_write_text
 
         with user_errors():

@@ -24,13 +24,14 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, cast
 
 import numpy as np
 import zarr
+from zarr.codecs import BloscCodec, BloscShuffle, ZstdCodec
 
 from ..errors import ImEngineError
-from .zarr_groups import replace_group
+from .zarr_groups import read_array, replace_group
 
 GROUP = "episodes"
 DATA_KEYS = ("timestamp", "joint_pos", "joint_vel", "action", "ee_pose", "object_pose", "gripper")
@@ -72,7 +73,8 @@ class Episode:
             if len(a) != T:
                 raise EpisodeError(f"episode '{self.scene_id}': '{k}' has {len(a)} steps, timestamp has {T}")
         for k in FRAME_KEYS:
-            if k in self.data and (self.data[k].shape[1:] != (FRAME_SIZE, FRAME_SIZE, 3) or self.data[k].dtype != np.uint8):
+            if k in self.data and (self.data[k].shape[1:] != (FRAME_SIZE, FRAME_SIZE, 3)
+                                   or self.data[k].dtype != np.uint8):
                 raise EpisodeError(f"episode '{self.scene_id}': '{k}' must be (T, 224, 224, 3) uint8, "
                                    f"got {self.data[k].shape} {self.data[k].dtype}")
 
@@ -136,10 +138,10 @@ def read_episodes(root: str | os.PathLike, group: str = GROUP) -> EpisodeStore:
         return EpisodeStore({}, np.zeros(0, np.int64), [])
     g = zarr.open_group(str(path), mode="r")
     try:
-        ends = np.asarray(g["meta/episode_ends"][:], np.int64)
-        ids = [str(s) for s in g["meta/scene_id"][:]]
-        dg = g["data"]
-        data = {k: np.asarray(dg[k][:]) for k in dg.array_keys()}
+        ends = np.asarray(read_array(g, "meta/episode_ends"), np.int64)
+        ids = [str(s) for s in read_array(g, "meta/scene_id")]
+        dg = cast(zarr.Group, g["data"])
+        data = {k: read_array(dg, k) for k in dg.array_keys()}
     except KeyError as e:
         raise EpisodeError(f"{path}: missing {e}") from e
     check_invariants(data, ends, ids)
@@ -152,7 +154,7 @@ def _chunks(key: str, a: np.ndarray) -> tuple[int, ...]:
 
 
 def _fill_group(g: zarr.Group, episodes: list[Episode]) -> None:
-    comp = [zarr.codecs.BloscCodec(cname="zstd", clevel=5, shuffle=zarr.codecs.BloscShuffle.shuffle)]
+    comp = [BloscCodec(cname="zstd", clevel=5, shuffle=BloscShuffle.shuffle)]
     dg, mg = g.create_group("data"), g.create_group("meta")
     keys = sorted(set().union(*[e.data.keys() for e in episodes])) if episodes else list(DATA_KEYS)
     for k in keys:
@@ -164,7 +166,7 @@ def _fill_group(g: zarr.Group, episodes: list[Episode]) -> None:
     ends = np.cumsum([e.length for e in episodes]).astype(np.int64)
     mg.create_array("episode_ends", data=ends, chunks=(max(1, len(ends)),), compressors=comp)
     sid = mg.create_array("scene_id", shape=(len(episodes),), dtype=str, chunks=(max(1, len(episodes)),),
-                          compressors=[zarr.codecs.ZstdCodec(level=3)])
+                          compressors=[ZstdCodec(level=3)])
     if episodes:
         sid[:] = np.array([e.scene_id for e in episodes], dtype=object)
 

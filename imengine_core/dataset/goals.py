@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from .zarr_groups import replace_group
+from .zarr_groups import read_array, replace_group
 
 GROUP = "goals"
 _FLOAT_KEYS = ("T_wo", "T_wa", "translation_drift", "rotation_drift")
@@ -28,7 +28,7 @@ def read_goals(root: str | os.PathLike) -> dict[str, np.ndarray]:
         return {"scene_id": np.zeros(0, str), "relation": np.zeros(0, str), "T_wo": np.zeros((0, 4, 4)),
                 "T_wa": np.zeros((0, 4, 4)), "translation_drift": np.zeros(0), "rotation_drift": np.zeros(0)}
     g = zarr.open_group(str(path), mode="r")
-    out = {k: np.asarray(g[k][:]) for k in (*_STR_KEYS, *_FLOAT_KEYS)}
+    out = {k: read_array(g, k) for k in (*_STR_KEYS, *_FLOAT_KEYS)}
     for k in _STR_KEYS:  # zarr returns numpy's variable-width StringDType
         out[k] = np.array([str(v) for v in out[k]], dtype=str)
     return out

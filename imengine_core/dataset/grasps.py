@@ -16,11 +16,12 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zarr
 
-from .zarr_groups import replace_group
+from .zarr_groups import read_array, replace_group
 
 GROUP = "grasps"
 _STR_KEYS = ("scene_id", "category", "object_kind", "object_params", "functional_reason")
@@ -51,7 +52,8 @@ class GraspRow:
     def __post_init__(self):
         for name, shape in (("T_wo", (4, 4)), ("T_wr", (4, 4)), ("tip_contacts", (5,)), ("contact_counts", (6,))):
             if np.asarray(getattr(self, name)).shape != shape:
-                raise ValueError(f"GraspRow.{name} must have shape {shape}, got {np.asarray(getattr(self, name)).shape}")
+                raise ValueError(f"GraspRow.{name} must have shape {shape}, "
+                                 f"got {np.asarray(getattr(self, name)).shape}")
         if np.asarray(self.q_pre).shape != np.asarray(self.q_post).shape or np.asarray(self.q_pre).ndim != 1:
             raise ValueError("GraspRow.q_pre and q_post must be 1-D of the same length")
 
@@ -67,7 +69,7 @@ def read_grasps(root: str | os.PathLike) -> dict[str, np.ndarray]:
                    contact_counts=np.zeros((0, 6), np.int64))
         return out
     g = zarr.open_group(str(path), mode="r")
-    out = {k: np.asarray(g[k][:]) for k in (*_STR_KEYS, *_FLOAT_KEYS, *_BOOL_KEYS, *_INT_KEYS)}
+    out = {k: read_array(g, k) for k in (*_STR_KEYS, *_FLOAT_KEYS, *_BOOL_KEYS, *_INT_KEYS)}
     for k in _STR_KEYS:
         out[k] = np.array([str(v) for v in out[k]], dtype=str)
     return out
@@ -78,7 +80,7 @@ def write_grasp(root: str | os.PathLike, row: GraspRow) -> None:
     old = read_grasps(root)
     keep = old["scene_id"] != row.scene_id
     rows = {k: list(v[keep]) for k, v in old.items()}
-    new = {
+    new: dict[str, Any] = {
         "scene_id": row.scene_id, "category": row.category, "object_kind": row.object_kind,
         "object_params": json.dumps(row.object_params, sort_keys=True), "functional_reason": row.functional_reason,
         "T_wo": np.asarray(row.T_wo, float), "T_wr": np.asarray(row.T_wr, float),

@@ -140,7 +140,7 @@ def _plots(df: pd.DataFrame, files: Path) -> list[str]:
     ) if c in df.columns and df[c].notna().any()]
     if errs:
         fig, axes = plt.subplots(1, len(errs), figsize=(3.4 * len(errs), 3.0))
-        for ax, (c, lab) in zip(np.atleast_1d(axes), errs):
+        for ax, (c, lab) in zip(np.atleast_1d(axes), errs, strict=True):
             ax.hist(pd.to_numeric(df[c], errors="coerce").dropna(), bins=20, color="#4a78c2")
             ax.set_xlabel(lab)
         fig.suptitle("Perception against the depicted goal")
@@ -173,7 +173,8 @@ def write_report(out: str | Path) -> Path:
     files.mkdir(parents=True, exist_ok=True)
     n = len(df)
     counts = {s: int((df["status"] == s).sum()) for s in ("succeeded", "failed", "pending")}
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>IM-ENGINE report</title><style>{_CSS}</style></head><body>",
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>IM-ENGINE report</title>"
+             f"<style>{_CSS}</style></head><body>",
              "<h1>IM-ENGINE build report</h1>",
              f"<p class='sub'>{html.escape(str(out.resolve()))} — {n} scenes: "
              + ", ".join(f"{v} {k}" for k, v in counts.items()) + "</p>"]
@@ -196,7 +197,8 @@ def write_report(out: str | Path) -> Path:
             elif isinstance(v, float):
                 cells.append(f"<td>{'' if np.isnan(v) else f'{v:.3g}'}</td>")
             else:
-                cells.append(f"<td>{html.escape('' if v is None or (isinstance(v, float) and np.isnan(v)) else str(v))}</td>")
+                text = "" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v)
+                cells.append(f"<td>{html.escape(text)}</td>")
         parts.append("<tr>" + "".join(cells) + "</tr>")
     parts.append("</table>")
 
@@ -218,8 +220,8 @@ def write_report(out: str | Path) -> Path:
                 src = folder / "attempts" / str(e["attempt"]) / "edited.png"
                 dst = files / f"{sid}__attempt{e['attempt']}__edited.png"
                 cap = f"edit {int(e['attempt']) + 1} rejected at {e['stage']}"
-                img = (f"<img src='{FILES_DIR}/{dst.name}' alt='{html.escape(cap)}'>" if src.exists() and _thumb(src, dst)
-                       else f"<div class='missing'>no picture</div>")
+                img = (f"<img src='{FILES_DIR}/{dst.name}' alt='{html.escape(cap)}'>"
+                       if src.exists() and _thumb(src, dst) else "<div class='missing'>no picture</div>")
                 figs.append(f"<figure title='{html.escape(str(e['reason']))}'>{img}<figcaption>{html.escape(cap)}: "
                             f"{html.escape(str(e['reason'])[:120])}</figcaption></figure>")
             parts.append("<div class='fig'>" + "".join(figs) + "</div>")
@@ -231,7 +233,8 @@ def write_report(out: str | Path) -> Path:
                 figs.append(f"<figure><a href='{html.escape(str(src.resolve()))}'><img src='{FILES_DIR}/{dst.name}' "
                             f"alt='{label}'></a><figcaption>{label}</figcaption></figure>")
             else:
-                figs.append(f"<figure><div class='missing'>no {label} image</div><figcaption>{label}</figcaption></figure>")
+                figs.append(f"<figure><div class='missing'>no {label} image</div>"
+                            f"<figcaption>{label}</figcaption></figure>")
         parts.append("<div class='fig'>" + "".join(figs) + "</div></div>")
     parts.append("</body></html>")
     return atomic_write_text(out / REPORT_NAME, "\n".join(parts))

@@ -30,8 +30,8 @@ from typing import Iterable, Iterator, Literal
 
 import pandas as pd
 
-from ..errors import ImEngineError
 from ..atomic import atomic_write_bytes
+from ..errors import ImEngineError
 
 MANIFEST_NAME = "manifest.parquet"
 STATUSES = ("pending", "succeeded", "failed")
@@ -70,7 +70,7 @@ def read_run_manifest(out: str | Path) -> pd.DataFrame:
         return empty_manifest()
     try:
         df = pd.read_parquet(path)
-    except Exception as e:  # pyarrow raises several unrelated types for a bad file
+    except Exception as e:  # noqa: BLE001 — pyarrow raises several unrelated types for a bad file
         raise RunManifestError(f"{path}: not a readable parquet file: {e}") from None
     missing = [c for c in ("id", "status") if c not in df.columns]
     if missing:
@@ -159,7 +159,7 @@ def query_run_manifest(df: pd.DataFrame, where: str | None = None, columns: list
     if where:
         try:
             res = df.query(where, engine="python")
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 — the user's expression may raise any type; all are a bad --where
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
             raise RunManifestError(f"bad --where expression {where!r}: {msg}; columns: {cols}") from None
         if not isinstance(res, pd.DataFrame) or len(res.columns) != len(df.columns):

@@ -16,10 +16,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..atomic import atomic_save_npy, atomic_save_png, atomic_write_json
 from ..errors import ImEngineError
 from ..geometry.camera import Camera
 from ..sim.render import RenderedScene
-from ..atomic import atomic_save_npy, atomic_save_png, atomic_write_json
 
 
 @dataclass(frozen=True)

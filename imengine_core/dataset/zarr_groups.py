@@ -9,8 +9,9 @@ import os
 import shutil
 import uuid
 from pathlib import Path
-from typing import Callable
+from typing import Callable, cast
 
+import numpy as np
 import zarr
 
 
@@ -28,3 +29,12 @@ def replace_group(root: str | os.PathLike, name: str, build: Callable[[zarr.Grou
         shutil.rmtree(trash, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def read_array(g: zarr.Group, path: str) -> np.ndarray:
+    """The array at ``path`` in ``g``, read whole (``KeyError`` where there is none).
+
+    zarr types ``g[path]`` as an array or a group, and a read as an array or a scalar: every path
+    read with this is an array this package wrote, and a whole read of one is a numpy array.
+    """
+    return np.asarray(cast(zarr.Array, g[path])[:])

@@ -125,7 +125,8 @@ def _trigger_sprayer(c, ann):
 def _spray_bottle(c, ann):
     index_on = _near(c, ann, "pump_button", ADJACENT, fingers=[INDEX], tips_only=True).any()
     others = [THUMB, MIDDLE, RING, LITTLE, PALM]
-    body = _fingers(c, _near(c, ann, "body", ADJACENT, fingers=others) | _near(c, ann, "neck", ADJACENT, fingers=others))
+    body = _fingers(c, _near(c, ann, "body", ADJACENT, fingers=others)
+                    | _near(c, ann, "neck", ADJACENT, fingers=others))
     ok = index_on and len(body) >= 1
     return ok, ("index on pump, body held" if ok else f"index on pump: {index_on}; body fingers: {sorted(body)}"), \
         {"index_on_pump": bool(index_on), "body_fingers": sorted(body)}
@@ -152,7 +153,8 @@ def _paper_cup(c, ann):
         wrap = angle >= 90.0
     top = _near(c, ann, "upper_body", ON) | _near(c, ann, "rim", ON)
     high = bool(len(c.points_o)) and bool(np.all((c.points_o - centre) @ axis > 0))
-    topdown = bool((top & (c.finger == THUMB)).any()) and len(_fingers(c, top & (c.finger != THUMB) & (c.finger != PALM))) >= 2 and high
+    topdown = (bool((top & (c.finger == THUMB)).any())
+               and len(_fingers(c, top & (c.finger != THUMB) & (c.finger != PALM))) >= 2 and high)
     ok = wrap or topdown
     return ok, ("wrap grasp" if wrap else "top-down rim grasp" if topdown else "neither a wrap nor a rim grasp"), \
         {"thumb_angle_deg": angle, "wrap": wrap, "topdown": topdown}
@@ -176,7 +178,7 @@ def contacts_from_rollout(rollout) -> GraspContacts:
     """
     pts, fing = rollout.contact_points_o, rollout.contact_finger
     is_tip = np.zeros(len(pts), bool)
-    for i, (p, f) in enumerate(zip(pts, fing)):
+    for i, (p, f) in enumerate(zip(pts, fing, strict=True)):
         if f < 5 and rollout.tip_touch[f]:
             is_tip[i] = np.linalg.norm(p - rollout.tip_points_o[f]) <= 0.02
     return GraspContacts(points_o=pts, finger=fing, is_tip=is_tip, lifted=bool(rollout.L))

@@ -35,10 +35,10 @@ import numpy as np
 
 from ..assets.asset import Asset
 from ..dataset.run_manifest import cell_list, cell_number
-from ..manifest.scene_manifest import Scene
 from ..errors import ImEngineError
 from ..geometry.camera import Camera, backproject_world
 from ..geometry.se3 import make_T, transform_points
+from ..manifest.scene_manifest import Scene
 from ..physics.goal_validation import GoalValidationResult, GoalValidationSettings, validate_goal
 from ..sim.scene import SceneLayout, SimScene, compile_scene
 from .relations import RelationState, check_relation
@@ -48,6 +48,8 @@ BASELINES = ("lift2d", "grid")
 # Table 2 columns: scene-id prefix -> label.
 TASKS = {"mug": "Mug", "dish1": "Dish 1", "dish2": "Dish 2", "hanger": "Hanger", "tube": "Tube",
          "scissor": "Scissor", "wine1": "Wine 1", "wine2": "Wine 2"}
+# The refinement settings used unless given others (frozen, so one shared instance).
+_DEFAULT_VALIDATION = GoalValidationSettings()
 
 
 def task_of(scene_id: str) -> str:
@@ -238,7 +240,7 @@ def cube_rotations() -> np.ndarray:
     for perm in permutations(range(3)):
         for signs in product((1, -1), repeat=3):
             R = np.zeros((3, 3))
-            for i, (j, s) in enumerate(zip(perm, signs)):
+            for i, (j, s) in enumerate(zip(perm, signs, strict=True)):
                 R[i, j] = s
             if np.linalg.det(R) > 0:
                 mats.append(R)
@@ -279,19 +281,19 @@ def propose_grid(ctx: SceneContext, settings: GridSettings = GridSettings()) -> 
     # Dense points on the target's hulls, so thin parts leave a footprint in the grid.
     import trimesh
 
-    dense = np.concatenate([trimesh.Trimesh(h.vertices, h.faces).sample(400, seed=st.seed) for h in ctx.target.collision]
-                           + [tgt_pts])
+    dense = np.concatenate([trimesh.Trimesh(h.vertices, h.faces).sample(400, seed=st.seed)
+                            for h in ctx.target.collision] + [tgt_pts])
     reach = float(np.linalg.norm(tgt_pts, axis=1).max())
     H, xs, ys = _height_map(ctx.sim, lo[:2] - reach, hi[:2] + reach, st.cell, hi[2] + 2 * reach + 0.1)
-    proposals = []
+    proposals: list[np.ndarray] = []
     for R0 in cube_rotations():
         R = R0 @ ctx.target.rest_rotation
         p = dense @ R.T
         # Bottom profile of the rotated target on the grid's cells (relative to its origin).
         ci = np.round(p[:, 0] / st.cell).astype(int)
         cj = np.round(p[:, 1] / st.cell).astype(int)
-        cells = {}
-        for a, b, z in zip(ci, cj, p[:, 2]):
+        cells: dict[tuple[int, int], float] = {}
+        for a, b, z in zip(ci, cj, p[:, 2], strict=True):
             cells[(a, b)] = min(cells.get((a, b), np.inf), z)
         offs = np.array(list(cells.keys()))
         bottom = np.array(list(cells.values()))
@@ -326,7 +328,7 @@ def _anchor_contacts(sim: SimScene, T: np.ndarray, tol: float) -> int:
 
 
 def select_grid(ctx: SceneContext, proposals: list[np.ndarray], settings: GridSettings = GridSettings(),
-                validation: GoalValidationSettings = GoalValidationSettings()) -> tuple[np.ndarray, int]:
+                validation: GoalValidationSettings = _DEFAULT_VALIDATION) -> tuple[np.ndarray, int]:
     """Physics-checks all grid placements at once and picks one by the geometric heuristic.
 
     Returns:
@@ -355,13 +357,14 @@ def judge(ctx: SceneContext, result: GoalValidationResult) -> tuple[bool, bool |
     """Success, relation verdict and reason of a refinement result (evaluation side)."""
     if not result.ok:
         return False, None, result.reason
+    assert ctx.scene.relation is not None and result.T_validated is not None  # a goal scene; an accepted pose
     rel = check_relation(ctx.scene.relation, ctx.target, ctx.anchor,
                          RelationState(result.T_validated, ctx.T_wa, result.touching))
     return rel.ok, rel.ok, "" if rel.ok else f"relation does not hold: {rel.reason}"
 
 
 def evaluate_method(ctx: SceneContext, method: str,
-                    validation: GoalValidationSettings = GoalValidationSettings(),
+                    validation: GoalValidationSettings = _DEFAULT_VALIDATION,
                     grid: GridSettings = GridSettings()) -> GoalTrial:
     """Proposes with the baseline ``method``, refines with ``validate_goal`` and judges the settled pose.
 

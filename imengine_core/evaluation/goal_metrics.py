@@ -95,7 +95,8 @@ def goal_perception_metrics(
     }
     if depth_true is not None:
         m = np.asarray(record.target_mask, bool) & (depth_true > 0) & np.isfinite(depth_aligned)  # holes: no estimate
-        out["depth_alignment_mae_mm"] = float(np.abs(depth_aligned[m] - depth_true[m]).mean() * 1000.0) if m.any() else float("nan")
+        out["depth_alignment_mae_mm"] = (float(np.abs(depth_aligned[m] - depth_true[m]).mean() * 1000.0) if m.any()
+                                         else float("nan"))
     return out
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -111,33 +112,34 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
     and ``reason`` and the others still run; a failure before the methods (render, edit,
     perception) leaves ``summary["methods"]`` empty, with the scene's ``failed_stage``/``reason``.
     """
-    from imengine_core.backends import make_grasp_editor
     from imengine_core.atomic import atomic_save_npy, atomic_write_json
-    from imengine_core.manifest.scene_manifest import load_manifest
+    from imengine_core.backends import make_grasp_editor
     from imengine_core.edit.prompts import grasp_prompt
     from imengine_core.evaluation.functional import functional_check
+    from imengine_core.manifest.scene_manifest import load_manifest
     from imengine_core.perception.grasp import perceive_grasp
     from imengine_core.physics.grasp_pipeline import METHOD_VARIANTS, contact_counts, validate_grasp
     from imengine_core.physics.grasp_types import GraspSearchConfig
-    from imengine_core.simulated.depth import SimulatedDepth
-    from imengine_core.simulated.hand import SimulatedHandEstimator
     from imengine_core.physics.validated_grasp import validated_grasp_record
+    from imengine_core.robots.shadow_hand import load_shadow_hand
     from imengine_core.sim.layout import scene_layout
     from imengine_core.sim.render import SceneRenderer
     from imengine_core.sim.scene import build_spec, compile_scene
     from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
-    from imengine_core.robots.shadow_hand import load_shadow_hand
+    from imengine_core.simulated.depth import SimulatedDepth
+    from imengine_core.simulated.hand import SimulatedHandEstimator
 
     t_start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     scene = load_manifest(manifest).scene(scene_id)
-    summary = {"scene": scene_id, "category": scene.grasp_category, "lifted": False, "functional": False,
-               "lift_height_m": 0.0, "contacts": {}, "failed_stage": None, "reason": "", "candidates": 0,
-               "seconds": 0.0, "timings_s": {}, "methods": {}}
+    summary: dict[str, Any] = {"scene": scene_id, "category": scene.grasp_category, "lifted": False,
+                               "functional": False, "lift_height_m": 0.0, "contacts": {}, "failed_stage": None,
+                               "reason": "", "candidates": 0, "seconds": 0.0, "timings_s": {}, "methods": {}}
     if scene.task != "grasp":
         summary.update(failed_stage="render", reason=f"scene '{scene_id}' is a {scene.task} scene, not grasp")
         return summary
+    assert scene.grasp_category is not None  # a validated grasp scene has one
     rng = np.random.default_rng(scene.seed + seed)
     stage = "render"
     t = time.perf_counter()
@@ -203,12 +205,13 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
                 else:
                     best = res.best
                     fs = functional_check(scene.grasp_category, obj.asset, best)
+                    assert fs is not None  # None only without a grasp
                     row.update(lifted=bool(best.L), functional=bool(fs.functional),
                                lift_height_m=round(best.z_lift, 4),
                                contacts={names[f]: int(c) for f, c in enumerate(contact_counts(best)) if c},
                                reason=fs.reason, T_wr=best.T_wr.tolist(), q_pre=best.q_pre.tolist(),
                                q_post=best.q_post.tolist(), reward=round(best.reward, 4))
-            except Exception as e:  # this method's failure: a failed trial of it; the other methods still run
+            except Exception as e:  # noqa: BLE001 — this method's failure: a failed trial of it; the others still run
                 row.update(lifted=False, functional=False, failed_stage=stage, reason=f"{type(e).__name__}: {e}",
                            error=True)
             row["seconds"] = round(time.perf_counter() - tm, 3)
@@ -216,7 +219,7 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
             if k == 0:
                 summary.update({kk: vv for kk, vv in row.items() if kk != "seconds"})
         tick("search")
-    except Exception as e:  # a scene's failure is data: name the stage and go on
+    except Exception as e:  # noqa: BLE001 — a scene's failure is data: name the stage and go on
         summary.update(failed_stage=stage, reason=f"{type(e).__name__}: {e}")
     summary["seconds"] = round(time.perf_counter() - t_start, 2)
     atomic_write_json(out / TRIAL, summary)

@@ -31,7 +31,8 @@ class HOIMetrics:
         return asdict(self)
 
 
-def penetration_volume(sdf: ObjectSDF, capsules: tuple[np.ndarray, np.ndarray, np.ndarray], voxel: float = 0.001) -> float:
+def penetration_volume(sdf: ObjectSDF, capsules: tuple[np.ndarray, np.ndarray, np.ndarray],
+                       voxel: float = 0.001) -> float:
     """Volume [m³] of the capsules' union inside the object, on a ``voxel`` [m] grid over the capsules' bounds."""
     a, b, r = capsules
     lo = np.minimum(a, b).min(axis=0) - r.max()

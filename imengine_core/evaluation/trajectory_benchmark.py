@@ -111,14 +111,14 @@ def clean_arm_success(row: dict, max_penetration_mm: float = ARM_PENETRATION_MM)
     return bool(row.get("arm_ok")) and float(row.get("arm_penetration_mm", 0.0)) <= max_penetration_mm
 
 
-def summarize_trajectory(rows: list[dict]) -> dict[str, dict[str, list[int]]]:
+def summarize_trajectory(rows: list[dict]) -> dict[str, dict[str, list[float]]]:
     """``{task or 'overall': {column: [successes, trials]}}`` for the insertion (warm, cold) and arm columns
     (``arm_clean``: arm successes with the robot at most ``ARM_PENETRATION_MM`` inside anything)."""
-    out: dict[str, dict[str, list[int]]] = {}
+    out: dict[str, dict[str, list[float]]] = {}  # [successes, trials]; "seconds": [mean s, trials]
     tasks = list(dict.fromkeys(r["task"] for r in rows)) + ["overall"]
     for task in tasks:
         sel = [r for r in rows if task in ("overall", r["task"])]
-        cols = {}
+        cols: dict[str, list[float]] = {}
         for key, col in (("insertion_warm_ok", "insertion_warm"), ("insertion_cold_ok", "insertion_cold"),
                          ("arm_ok", "arm")):
             have = [r for r in sel if key in r]

@@ -20,11 +20,14 @@ from dataclasses import asdict, dataclass
 import mujoco
 import numpy as np
 
-from ..manifest.scene_manifest import Scene
 from ..geometry.se3 import pose_error
+from ..manifest.scene_manifest import Scene
 from ..physics.goal_validation import GoalValidationSettings, validate_goal
-from .goal_benchmark import judge, prepare_scene
 from ..sealed.record import read_record
+from .goal_benchmark import judge, prepare_scene
+
+# The validation settings a scene is benched with unless given others (frozen, so one shared instance).
+_DEFAULT_VALIDATION = GoalValidationSettings()
 
 
 @dataclass
@@ -73,11 +76,11 @@ def mj_step_rate(model: mujoco.MjModel, data: mujoco.MjData, steps: int = 2000) 
     return rate
 
 
-def bench_scene(scene: Scene, settings: GoalValidationSettings = GoalValidationSettings(),
+def bench_scene(scene: Scene, settings: GoalValidationSettings = _DEFAULT_VALIDATION,
                 cache_dir: str | None = None) -> ValidationBenchRow:
     """Depicts the scene's goal, validates the depicted pose, times it against raw stepping."""
-    from ..edit.prompts import goal_prompt
     from ..backends import make_editor
+    from ..edit.prompts import goal_prompt
     from ..sim.render import SceneRenderer
     from ..sim.view import objects_aabb, select_view
 

@@ -253,9 +253,9 @@ def _simulate(sc: SimScene, target: str, candidates: np.ndarray, st: GoalValidat
     n = len(candidates)
     mujoco.mj_resetData(m, d)
     penetration = np.zeros(n)
-    for i, T in enumerate(candidates):
+    for j, T in enumerate(candidates):
         sc.set_object_pose(target, T)
-        penetration[i] = max_penetration(sc, target)
+        penetration[j] = max_penetration(sc, target)
     shallow = np.flatnonzero((penetration > st.max_initial_penetration) & (penetration <= st.depenetrate_max))
     pushed = np.zeros(n, bool)
     if push_out and len(shallow):

@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -80,6 +81,8 @@ FOREARM_TILT_MAX = np.radians(70.0)
 # A forearm at most this deep in the table [m] is left to the pre-grasp's own tilt-up
 # (``collision_free_pregrasp``); a low cup grasp's forearm grazes the table by a few mm.
 FOREARM_DEPTH_MIN = 0.01
+# The search settings a validation runs with unless given others (frozen, so one shared instance).
+_DEFAULT_SEARCH = GraspSearchConfig()
 
 
 def forearm_clear_retarget(sim: GraspSimulator, ret: RetargetResult, tol: float) -> tuple[RetargetResult, float]:
@@ -148,15 +151,15 @@ def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray, categ
     Returns:
         ``(contacts_w (5, 3) [m], normals_w (5, 3))``.
     """
-    mesh = trimesh.util.concatenate([p.mesh for p in asset.visual])
+    mesh = cast(trimesh.Trimesh, trimesh.util.concatenate([p.mesh for p in asset.visual]))  # Trimeshes join into one
     pts, face = trimesh.sample.sample_surface(mesh, N_SURFACE, seed=0)
     nrm = mesh.face_normals[face]
     tips_o = (np.asarray(tips_w, float) - T_wo[:3, 3]) @ T_wo[:3, :3]
     _, idx = cKDTree(pts).query(tips_o)
     c_o, n_o = pts[idx].copy(), nrm[idx].copy()
     named = DESCRIBED_CONTACTS.get(category or "", {}) if described_contacts else {}
-    for f, regions in named.items():
-        regions = [r for r in regions if r in asset.annotations.regions]
+    for f, names in named.items():
+        regions = [r for r in names if r in asset.annotations.regions]
         if not regions:
             continue
         on = np.min([asset.annotations.regions[r].distance(pts) for r in regions], axis=0) <= REGION_TOL
@@ -226,7 +229,7 @@ def geometric_candidates(sim: GraspSimulator, asset: Asset, T_wo: np.ndarray, n:
     # Palm point in the palm frame that should face the object (front of the palm centre).
     palm_pt = np.array([0.0, -0.01, 0.07])
     X = []
-    for k in range(n):
+    for _ in range(n):
         if rng.random() < 0.25:  # from above: palm normal -y_r = -z_w
             phi = rng.uniform(0, 2 * np.pi)
             y_r = np.array([0.0, 0.0, 1.0])
@@ -250,7 +253,7 @@ def geometric_candidates(sim: GraspSimulator, asset: Asset, T_wo: np.ndarray, n:
 
 
 def validate_grasp(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, joints_w: np.ndarray | None,
-                   method: str = "ours", cfg: GraspSearchConfig = GraspSearchConfig(),
+                   method: str = "ours", cfg: GraspSearchConfig = _DEFAULT_SEARCH,
                    rng: np.random.Generator | None = None, sim: GraspSimulator | None = None,
                    category: str | None = None, described_contacts: bool = True) -> GraspValidation:
     """Validates a grasp of ``asset`` at ``T_wo`` with one of ``METHODS``.

@@ -13,19 +13,19 @@ import numpy as np
 from ..assets.asset import Asset
 from ..geometry.camera import Camera
 from ..geometry.se3 import quat_wxyz_from_R
+from ..robots.shadow_hand import ShadowHand
 from ..sim.render import SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, Table, build_spec, compile_scene
 from ..sim.view import ViewSettings, select_view
-from ..robots.shadow_hand import ShadowHand
 
 _PREFIX = "hand/"
 _OBJECT = "object"
+# The close-up view ``grasp_views`` renders unless given another.
+_CLOSE_VIEW = ViewSettings(yaw_deg=150.0, pitch_deg=30.0, width=480, height=360, fill=0.55)
 
 
 def grasp_views(hand: ShadowHand, asset: Asset, T_wo: np.ndarray, T_wr: np.ndarray, q: np.ndarray,
-                camera: Camera, close: ViewSettings = ViewSettings(yaw_deg=150.0, pitch_deg=30.0, width=480,
-                                                                    height=360, fill=0.55)
-                ) -> tuple[np.ndarray, np.ndarray]:
+                camera: Camera, close: ViewSettings = _CLOSE_VIEW) -> tuple[np.ndarray, np.ndarray]:
     """Renders the hand at wrist pose ``T_wr`` with joints ``q`` on the object at ``T_wo``.
 
     Args:

@@ -22,8 +22,11 @@ from .grasp_sim import GraspSimulator
 from .grasp_types import GraspSearchConfig, GraspSearchResult, GraspTarget
 from .pregrasp import initial_mean
 
+# The search settings used unless given others (frozen, so one shared instance).
+_DEFAULT_SEARCH = GraspSearchConfig()
 
-def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig = GraspSearchConfig(),
+
+def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfig = _DEFAULT_SEARCH,
                  rng: np.random.Generator | None = None, x0: np.ndarray | None = None) -> GraspSearchResult:
     """Runs the stochastic search and returns the best banked grasp.
 

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from typing import cast
 
 import mujoco
 import numpy as np
@@ -142,7 +143,7 @@ class GraspSimulator:
 
     def _visual_mesh(self) -> trimesh.Trimesh:
         if self._mesh is None:
-            self._mesh = trimesh.util.concatenate([p.mesh for p in self.asset.visual])
+            self._mesh = cast(trimesh.Trimesh, trimesh.util.concatenate([p.mesh for p in self.asset.visual]))
         return self._mesh
 
     def teleport(self, d: mujoco.MjData, T_w_root: np.ndarray) -> None:
@@ -213,7 +214,8 @@ class GraspSimulator:
         Fingertips within ``tol`` of the object without a listed contact add their closest point
         (``_near_tips``).
         """
-        pts, fing, tip_pts = [], [], {}
+        pts, fing = [], []
+        tip_pts: dict[int, list[np.ndarray]] = {}
         for c in d.contact[:d.ncon]:
             g1, g2 = c.geom1, c.geom2
             if self.geom_object[g1] and self.geom_hand[g2]:

@@ -146,7 +146,7 @@ def inward_thickness(sim: GraspSimulator, points_w: np.ndarray, normals_w: np.nd
     d_o = -np.asarray(normals_w, float) @ R
     out = np.full(len(p_o), np.inf)
     locs, rays, _ = mesh.ray.intersects_location(p_o + 1e-4 * d_o, d_o, multiple_hits=False)
-    for k, loc in zip(rays, locs):
+    for k, loc in zip(rays, locs, strict=True):
         out[k] = np.linalg.norm(loc - p_o[k])
     return out
 

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -88,7 +89,7 @@ def _compose(T0: np.ndarray, x6: np.ndarray) -> np.ndarray:
 def pregrasp_ik(sim: "GraspSimulator", T_wr0: np.ndarray, q0: np.ndarray, tips_w: np.ndarray,
                 tip_weights: np.ndarray, settings: PregraspIKSettings = PregraspIKSettings(),
                 close_tips_w: np.ndarray | None = None, close_joints: np.ndarray | None = None,
-                q_close0: np.ndarray | None = None, close_tip_weights: np.ndarray | None = None) -> PregraspIKResult:
+                q_close0: np.ndarray | None = None, close_tip_weights: ArrayLike | None = None) -> PregraspIKResult:
     """Wrist pose and joints with the fingertips at ``tips_w (5, 3)`` [m] and the hand clear.
 
     Args:

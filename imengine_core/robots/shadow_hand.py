@@ -159,9 +159,9 @@ class ShadowHand:
         return T_wr @ inv_T(self.T_root_r)
 
     # Filled by ``load_shadow_hand``.
-    _q_adr: np.ndarray = field(default=None, repr=False)
+    _q_adr: np.ndarray | None = field(default=None, repr=False)
     _palm_id: int = field(default=-1, repr=False)
-    _kp_site_ids: np.ndarray = field(default=None, repr=False)
+    _kp_site_ids: np.ndarray | None = field(default=None, repr=False)
 
 
 def menagerie_shadow_hand() -> Path | None:
@@ -182,9 +182,9 @@ def gym_shadow_hand() -> tuple[Path, str]:
     if not path.is_file():
         raise AssetError(f"gymnasium-robotics has no hand model at {path}")
     try:
-        from importlib.metadata import version
+        from importlib.metadata import PackageNotFoundError, version
         ver = version("gymnasium-robotics")
-    except Exception:  # metadata missing: still usable, version unknown
+    except PackageNotFoundError:  # metadata missing: still usable, version unknown
         ver = "unknown"
     return path, ver
 

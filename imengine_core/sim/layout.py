@@ -16,9 +16,9 @@ from ..assets.asset import Asset
 from ..assets.fixtures import Table, Wall
 from ..assets.registry import build_asset
 from ..assets.relations import get_relation
-from ..manifest.scene_manifest import Scene
 from ..errors import SimulationError
 from ..geometry.se3 import make_T, rot_z, transform_points
+from ..manifest.scene_manifest import Scene
 from .scene import SceneLayout, SceneObject, SimScene, compile_scene
 
 # Distance kept between the target's and the anchor's collision geometry at the start [m].
@@ -143,6 +143,7 @@ def scene_layout(scene: Scene, cache_dir: str | None = None) -> SceneLayout:
         T_wo = resting_pose(target, yaw, xy)
         return SceneLayout([SceneObject("object", target, T_wo)], table=Table())
 
+    assert scene.anchor is not None and scene.relation is not None  # a validated goal scene has both
     anchor = build_asset(scene.anchor.asset, scene.anchor.params, cache_dir=cache_dir)
     rel = get_relation(scene.relation)
     wall = Wall() if rel.needs_wall else None

@@ -17,7 +17,8 @@ from .view import select_view
 
 
 def render_layout(layout: SceneLayout, camera: Camera, shadowsize: int | None = None) -> np.ndarray:
-    """RGB ``(H, W, 3) uint8`` of ``layout`` from ``camera`` (``shadowsize``: shadow map side [px], else the scene's)."""
+    """RGB ``(H, W, 3) uint8`` of ``layout`` from ``camera`` (``shadowsize``: shadow map side [px],
+    else the scene's)."""
     spec = build_spec(layout, offscreen=(camera.width, camera.height))
     if shadowsize is not None:
         spec.visual.quality.shadowsize = shadowsize

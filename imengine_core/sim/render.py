@@ -169,7 +169,7 @@ class SceneRenderer:
     def __del__(self):
         try:
             self.close()
-        except Exception:  # interpreter shutdown: GL may already be gone
+        except Exception:  # noqa: BLE001 — __del__ must not raise; at interpreter shutdown GL may already be gone
             pass
 
     def render(self, camera: Camera, data: mujoco.MjData | None = None,
@@ -206,7 +206,8 @@ class SceneRenderer:
         )
 
     def _colour_over(self, rect: mujoco.MjrRect, background: np.ndarray) -> np.ndarray:
-        """The colour pass without the skybox, laid over ``background`` by its coverage: ``(H, W, 3) uint8``, top row first.
+        """The colour pass without the skybox, laid over ``background`` by its coverage:
+        ``(H, W, 3) uint8``, top row first.
 
         The skybox fills every pixel, multisampled, after the geometry: on the software rasteriser
         about a fifth of the time of a small view of one object. Without

@@ -130,7 +130,8 @@ def _add_object(spec: mujoco.MjSpec, obj: SceneObject) -> None:
         )
 
 
-def build_spec(layout: SceneLayout, offscreen: tuple[int, int] = (1200, 896), table_texture: bool = True) -> mujoco.MjSpec:
+def build_spec(layout: SceneLayout, offscreen: tuple[int, int] = (1200, 896),
+               table_texture: bool = True) -> mujoco.MjSpec:
     """States the scene as an ``MjSpec`` (not compiled), so callers may add cameras or robots.
 
     ``table_texture=False`` leaves the table's wood texture out (its material keeps the rest): for

@@ -9,9 +9,9 @@ from imengine_core.assets import primitives as P
 from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
 from imengine_core.assets.registry import AssetParams, register, registry
 from imengine_core.assets.relations import GoalRelation, register_relation, relations
-from imengine_core.manifest.scene_manifest import load_manifest, parse_manifest
 from imengine_core.errors import ManifestError
 from imengine_core.geometry.se3 import make_T
+from imengine_core.manifest.scene_manifest import load_manifest, parse_manifest
 
 
 class _BoxParams(AssetParams):

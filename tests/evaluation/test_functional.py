@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-import imengine_core  # noqa: F401
+import imengine_core
 import imengine_core.assets.grasp  # noqa: F401
 from imengine_core.assets.registry import build_asset
-from imengine_core.evaluation.functional import (INDEX, MIDDLE, RING, THUMB, GraspContacts, functional_score)
+from imengine_core.evaluation.functional import INDEX, MIDDLE, RING, THUMB, GraspContacts, functional_score
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from imengine_core.assets import primitives as P
 from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
 from imengine_core.assets.registry import AssetParams, build_asset, register, registry
 from imengine_core.evaluation import goal_benchmark as gb
-from imengine_core.evaluation.relations import RelationResult, register_predicate, _PREDICATES
+from imengine_core.evaluation.relations import _PREDICATES, RelationResult, register_predicate
 from imengine_core.geometry.se3 import make_T, rot_z
 from imengine_core.physics.goal_validation import GoalValidationSettings
 from imengine_core.sim.scene import SceneLayout, SceneObject, compile_scene
@@ -110,11 +110,11 @@ def test_lift2d_without_perception_fails_with_the_reason(ctx):
 
 
 def test_lift2d_lifts_the_mask_centroid_and_keeps_the_start_rotation(ctx):
+    import mujoco
+
     import imengine_core  # noqa: F401
     from imengine_core.sim.render import SceneRenderer
     from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
-
-    import mujoco
 
     mujoco.mj_resetData(ctx.sim.model, ctx.sim.data)  # the target back at its start pose
     mujoco.mj_forward(ctx.sim.model, ctx.sim.data)

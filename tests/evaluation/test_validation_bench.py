@@ -1,7 +1,7 @@
 """The validation benchmark validates the depicted goal and reports consistent counts."""
 
-from imengine_core.manifest.scene_manifest import load_manifest
 from imengine_core.evaluation.validation_bench import bench_scene
+from imengine_core.manifest.scene_manifest import load_manifest
 from imengine_core.physics.goal_validation import GoalValidationSettings
 
 

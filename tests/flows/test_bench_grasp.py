@@ -5,8 +5,8 @@ from imengine_core.evaluation.grasp_benchmark import summarize
 
 
 def _row(cat, **methods):
-    return {"category": cat, "methods": {m: {"lifted": l, "functional": f, "candidates_per_s": 10.0}
-                                         for m, (l, f) in methods.items()}}
+    return {"category": cat, "methods": {m: {"lifted": lifted, "functional": functional, "candidates_per_s": 10.0}
+                                         for m, (lifted, functional) in methods.items()}}
 
 
 def test_summary_counts_lift_and_functional_per_category():

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from tests.flows.toy_pipeline import PIPELINE
 from flows.build import run_build
 from flows.rerun import run_rerun
 from imengine_core.dataset.run_manifest import read_run_manifest
 from tests.flows.conftest import goal_scene, grasp_scene, write_manifest
+from tests.flows.toy_pipeline import PIPELINE
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from imengine_core.dataset.grasp_episodes import read_arm_hand_episodes
 from imengine_core.dataset.grasps import read_grasps
 from imengine_core.manifest.scene_manifest import load_manifest
 from tasks.common import evaluation_dir, scene_dir
-from imengine_core.dataset.grasp_episodes import read_arm_hand_episodes
 from tasks.grasp import (
     ARM_HAND,
     GRASP,

@@ -6,7 +6,12 @@ import pandas as pd
 import pytest
 
 from imengine_core.dataset.run_manifest import (
-    RunManifestError, failed_ids, manifest_path, query_run_manifest, read_run_manifest, upsert_rows,
+    RunManifestError,
+    failed_ids,
+    manifest_path,
+    query_run_manifest,
+    read_run_manifest,
+    upsert_rows,
 )
 
 

@@ -1,8 +1,8 @@
 """A two-stage pipeline for orchestration tests: fast, deterministic, and able to fail on demand.
 
 ``toy_render`` writes ``s0.txt`` and a picture ``s0.png`` from the scene seed; ``toy_edit``
-writes ``edited.txt`` and ``edited.png`` from them. A scene fails in ``toy_edit`` while the file ``<scene_dir>/../../poison-<id>``
-exists (the "cause" a test removes); ``toy_render`` raises a transient
+writes ``edited.txt`` and ``edited.png`` from them. A scene fails in ``toy_edit`` while the file
+``<scene_dir>/../../poison-<id>`` exists (the "cause" a test removes); ``toy_render`` raises a transient
 ``ConnectionError`` once while ``flaky-<id>`` exists; and each stage sleeps ``TOY_SLEEP`` seconds
 when that environment variable is set (so a test can kill a build mid-run).
 """

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import imengine_core  # noqa: F401
+import imengine_core
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
@@ -27,7 +27,10 @@ def sprayer(cache_dir):
 
 def test_switching_described_contacts_off_leaves_every_finger_at_its_nearest_surface_point(sprayer):
     asset, T_wo, tips_w = sprayer
-    to_o = lambda p: (p - T_wo[:3, 3]) @ T_wo[:3, :3]
+
+    def to_o(p):
+        return (p - T_wo[:3, 3]) @ T_wo[:3, :3]
+
     trig = asset.annotations.regions["trigger"]
     c_desc, n_desc = predicted_contacts(asset, T_wo, tips_w, "trigger_sprayer")
     c_off, n_off = predicted_contacts(asset, T_wo, tips_w, "trigger_sprayer", described_contacts=False)

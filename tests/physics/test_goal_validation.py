@@ -68,7 +68,8 @@ def test_tilted_goal_on_edge_is_unstable(scene):
     goal = make_T(rot_x(np.radians(40)), [0.0, 0.09, 0.13])  # tipped over the shelf edge
     res = solve_goal_validation(build_goal_validation(scene, "target", [goal],
                                 GoalValidationSettings(n_candidates=4, sigma_translation=1e-4, sigma_rotation_deg=0.1)))
-    assert res.rejections["unstable"] + res.rejections["fell_off"] + res.rejections["initial_collision"] == res.n_candidates
+    rejected = res.rejections["unstable"] + res.rejections["fell_off"] + res.rejections["initial_collision"]
+    assert rejected == res.n_candidates
     assert not res.ok
 
 

@@ -4,12 +4,17 @@ import numpy as np
 import pytest
 import trimesh
 
-import imengine_core  # noqa: F401
+import imengine_core
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
-from imengine_core.geometry.se3 import make_T
 from imengine_core.evaluation.functional import functional_check
-from imengine_core.physics.grasp_pipeline import contact_counts, geometric_candidates, predicted_contacts, validate_grasp
+from imengine_core.geometry.se3 import make_T
+from imengine_core.physics.grasp_pipeline import (
+    contact_counts,
+    geometric_candidates,
+    predicted_contacts,
+    validate_grasp,
+)
 from imengine_core.physics.grasp_sim import GraspSimulator
 from imengine_core.physics.grasp_types import GraspSearchConfig
 from imengine_core.physics.pregrasp import pregrasp_penetration
@@ -81,7 +86,10 @@ def test_predicted_contacts_lie_on_the_surface_and_on_the_described_region(cache
     tips_w = tips_o @ T_wo[:3, :3].T + T_wo[:3, 3]
     c_geo, _ = predicted_contacts(asset, T_wo, tips_w, None)
     c_fun, n_fun = predicted_contacts(asset, T_wo, tips_w, "trigger_sprayer")
-    to_o = lambda p: (p - T_wo[:3, 3]) @ T_wo[:3, :3]
+
+    def to_o(p):
+        return (p - T_wo[:3, 3]) @ T_wo[:3, :3]
+
     assert trig.distance(to_o(c_fun[1]))[0] <= 0.001  # the index is put on the trigger
     assert np.allclose(c_fun[[0, 2, 3, 4]], c_geo[[0, 2, 3, 4]])  # the other fingers: nearest surface point
     assert np.allclose(np.linalg.norm(n_fun, axis=1), 1.0)

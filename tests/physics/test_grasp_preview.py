@@ -3,11 +3,11 @@ import numpy as np
 from imengine_core.assets.registry import build_asset
 from imengine_core.geometry.se3 import make_T
 from imengine_core.physics.grasp_preview import grasp_views
+from imengine_core.robots.shadow_hand import load_shadow_hand
 from imengine_core.sim.layout import resting_pose
 from imengine_core.sim.preview import render_layout
 from imengine_core.sim.scene import SceneLayout, SceneObject, Table
 from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
-from imengine_core.robots.shadow_hand import load_shadow_hand
 
 
 def test_grasp_views_draw_the_robot_hand_over_the_object(cache_dir):

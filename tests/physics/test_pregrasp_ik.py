@@ -1,8 +1,8 @@
-import numpy as np
 import mujoco
+import numpy as np
 import pytest
 
-import imengine_core  # noqa: F401
+import imengine_core
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
 from imengine_core.physics.grasp_sim import GraspSimulator

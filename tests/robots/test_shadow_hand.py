@@ -24,7 +24,7 @@ def test_model_counts_and_limits(hand):
 
 
 def test_closing_directions_and_coupling(hand):
-    d = dict(zip([n[7:] for n in hand.finger_joints], hand.closing_dir))
+    d = dict(zip([n[7:] for n in hand.finger_joints], hand.closing_dir, strict=True))
     assert d["FFJ2"] == 1 and d["FFJ1"] == 1 and d["FFJ3"] == 0  # flexion closes, abduction does not
     assert hand.coupled.sum() == 4
     q = hand.couple(np.full(hand.nq, 0.5))

@@ -11,8 +11,8 @@ from imengine_core.assets import primitives as P
 from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
 from imengine_core.assets.registry import AssetParams, register, registry
 from imengine_core.assets.relations import GoalRelation, register_relation, relations
-from imengine_core.manifest.scene_manifest import Scene
 from imengine_core.geometry.se3 import make_T, rot_x, transform_points
+from imengine_core.manifest.scene_manifest import Scene
 from imengine_core.sim.layout import START_CLEARANCE, _min_distance, resting_pose, scene_layout
 from imengine_core.sim.scene import compile_scene
 from imengine_core.sim.settle import settle
@@ -44,7 +44,8 @@ for name, wall in ((REL, False), (REL_WALL, True)):
     if name not in relations():
         register_relation(GoalRelation(
             name=name, target_kinds=(BOX, LYING), anchor_kinds=(BOX,), needs_wall=wall,
-            place_anchor=(lambda a: make_T(t=[-0.3 + 0.05, 0.0, 0.25])) if wall else (lambda a: resting_pose(a, 0.2, np.zeros(2))),
+            place_anchor=((lambda a: make_T(t=[-0.3 + 0.05, 0.0, 0.25])) if wall
+                          else (lambda a: resting_pose(a, 0.2, np.zeros(2)))),
             sample_goal=lambda target, anchor, T_wa, rng: T_wa,
         ))
 

@@ -8,6 +8,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 import yaml
+from pydantic import Field, ValidationError
 from typer.testing import CliRunner
 
 import imengine_core  # noqa: F401  (MUJOCO_GL before mujoco)
@@ -22,7 +23,6 @@ from imengine_core.sim.layout import resting_pose
 from imengine_core.sim.render import SceneRenderer
 from imengine_core.sim.scene import SceneLayout, SceneObject, compile_scene
 from imengine_core.sim.view import ViewSettings, objects_aabb, select_view, view_axes
-from pydantic import Field
 
 KIND = "_test_box"
 RELATION = "_test_render_beside"
@@ -58,7 +58,8 @@ if RELATION not in relations():
 
 def _surface_distance(mesh, points: np.ndarray) -> np.ndarray:
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
+                        o3d.core.Tensor(mesh.faces.astype(np.uint32)))
     return scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
 
 
@@ -68,7 +69,7 @@ def _visual_only_asset(kind: str) -> Asset:
     gen = registry()[kind]
     try:
         params = gen.params_model()
-    except Exception:  # a kind without defaults for every field
+    except ValidationError:  # a kind without defaults for every field
         params = gen.params_model.sample(np.random.default_rng(0))
     design = gen.fn(params)
     return Asset(kind, params.model_dump(mode="json"), "", design.visual, [], design.mass,
@@ -155,13 +156,15 @@ def test_render_is_deterministic(two_object_scene):
 
 def test_render_many_cameras_and_empty_background(two_object_scene):
     layout, _, camera, _ = two_object_scene
-    empty = SceneLayout([SceneObject("anchor", layout.objects[0].asset, layout.objects[0].T_wo, fixed=True)], table=None)
+    empty = SceneLayout([SceneObject("anchor", layout.objects[0].asset, layout.objects[0].T_wo, fixed=True)],
+                        table=None)
     sim = compile_scene(empty)
     assert "table" not in sim.object_ids
     settings = ViewSettings(width=320, height=240)
     aabb = objects_aabb(empty)
     with SceneRenderer(sim) as r:
-        views = [r.render(select_view(aabb, ViewSettings(yaw_deg=yaw, width=320, height=240))) for yaw in (0, 90, 180, 270)]
+        views = [r.render(select_view(aabb, ViewSettings(yaw_deg=yaw, width=320, height=240)))
+                 for yaw in (0, 90, 180, 270)]
     for v in views:
         assert set(np.unique(v.seg)) == {0, 3}
         bg = v.seg == 0

@@ -10,8 +10,16 @@ from imengine_core.assets import primitives as P
 from imengine_core.assets.asset import Annotations, Asset, VisualPart
 from imengine_core.geometry.se3 import make_T
 from imengine_core.sim.scene import (
-    FIRST_OBJECT_ID, TABLE_ID, WALL_ID, WOOD_TILES_PER_M, SceneLayout, SceneObject, Wall, _wood_texture,
-    build_spec, compile_scene,
+    FIRST_OBJECT_ID,
+    TABLE_ID,
+    WALL_ID,
+    WOOD_TILES_PER_M,
+    SceneLayout,
+    SceneObject,
+    Wall,
+    _wood_texture,
+    build_spec,
+    compile_scene,
 )
 
 
@@ -21,7 +29,8 @@ def _asset() -> Asset:
 
 
 def test_ids_with_and_without_table_and_wall():
-    objs = [SceneObject("anchor", _asset(), make_T(), fixed=True), SceneObject("target", _asset(), make_T(t=[0.1, 0, 0]))]
+    objs = [SceneObject("anchor", _asset(), make_T(), fixed=True),
+            SceneObject("target", _asset(), make_T(t=[0.1, 0, 0]))]
     full = compile_scene(SceneLayout(objs, wall=Wall()))
     assert full.object_ids == {"background": 0, "table": TABLE_ID, "wall": WALL_ID, "anchor": 3, "target": 4}
     bare = compile_scene(SceneLayout(objs, table=None))

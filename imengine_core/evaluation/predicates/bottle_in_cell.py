@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ...assets.asset import Asset
@@ -28,7 +30,7 @@ def bottle_in_cell(target: Asset, anchor: Asset, state: RelationState) -> Relati
     height = p[2] - cells[:, 2]
     inside = (np.abs(lateral) < s / 2) & (height > 0) & (height < s)
     along = float(p @ c_ax)
-    details = {"axis_angle_deg": ang, "touching": sorted(state.touching), "along": along}
+    details: dict[str, Any] = {"axis_angle_deg": ang, "touching": sorted(state.touching), "along": along}
     if ang > MAX_AXIS_ANGLE_DEG:
         return RelationResult(False, f"bottle axis {ang:.0f} deg off the cell axis", details)
     if not inside.any() or not (aa.scalars["back_x"] < along < aa.scalars["front_x"]):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ...assets.asset import Asset
@@ -28,8 +30,8 @@ def bottle_on_rack(target: Asset, anchor: Asset, state: RelationState) -> Relati
     v -= np.outer(v @ c_ax, c_ax)
     d = np.linalg.norm(v, axis=1)
     k = int(np.argmin(d))
-    details = {"axis_angle_deg": ang, "cradle": k, "seat_offset": float(d[k]),
-               "along": float(p @ c_ax), "touching": sorted(state.touching)}
+    details: dict[str, Any] = {"axis_angle_deg": ang, "cradle": k, "seat_offset": float(d[k]),
+                               "along": float(p @ c_ax), "touching": sorted(state.touching)}
     if ang > MAX_AXIS_ANGLE_DEG:
         return RelationResult(False, f"bottle axis {ang:.0f} deg off the cradle axis", details)
     if d[k] > SEAT_TOL:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ...assets.asset import Asset
@@ -22,8 +24,8 @@ def scissors_on_bar(target: Asset, anchor: Asset, state: RelationState) -> Relat
     d = p1 - p0
     n = ta.axes["loop_normal"]
     cosang = abs(d @ n) / np.linalg.norm(d)
-    details = {"bar_loop_angle_deg": float(np.degrees(np.arccos(np.clip(cosang, 0, 1)))),
-               "touching": sorted(state.touching)}
+    details: dict[str, Any] = {"bar_loop_angle_deg": float(np.degrees(np.arccos(np.clip(cosang, 0, 1)))),
+                               "touching": sorted(state.touching)}
     if details["bar_loop_angle_deg"] > MAX_BAR_LOOP_ANGLE_DEG:
         return RelationResult(False, f"bar runs {details['bar_loop_angle_deg']:.0f} deg off the loop normal", details)
     r_in = ta.scalars["loop_inner_radius"]

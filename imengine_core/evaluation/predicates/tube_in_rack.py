@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ...assets.asset import Asset
@@ -28,14 +30,16 @@ def tube_in_rack(target: Asset, anchor: Asset, state: RelationState) -> Relation
     holes = np.array([aa.points[f"hole_{i}"] for i in range(int(aa.scalars["n_holes"]))])
     d = np.linalg.norm(holes[:, :2] - cross[:2], axis=1)
     k = int(np.argmin(d))
-    details = {"tilt_deg": tilt, "hole": k, "axis_offset": float(d[k]),
-               "bottom_height": float(bottom[2] - aa.scalars["floor_z"]), "touching": sorted(state.touching)}
+    details: dict[str, Any] = {"tilt_deg": tilt, "hole": k, "axis_offset": float(d[k]),
+                               "bottom_height": float(bottom[2] - aa.scalars["floor_z"]),
+                               "touching": sorted(state.touching)}
     if tilt > MAX_TILT_DEG:
         return RelationResult(False, f"tube tilted {tilt:.1f} deg from the hole axis", details)
     if d[k] > aa.scalars["hole_radius"] - ta.scalars["radius"] + AXIS_TOL:
         return RelationResult(False, f"tube axis {d[k] * 1000:.1f} mm from the nearest hole centre", details)
     if not (-FLOOR_TOL <= details["bottom_height"] <= FLOOR_TOL):
-        return RelationResult(False, f"tube bottom {details['bottom_height'] * 1000:.1f} mm from the floor plate", details)
+        return RelationResult(False, f"tube bottom {details['bottom_height'] * 1000:.1f} mm from the floor plate",
+                              details)
     if "anchor" not in state.touching:
         return RelationResult(False, "tube does not touch the rack", details)
     return RelationResult(True, f"tube in hole {k}", details)
