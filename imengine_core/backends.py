@@ -39,6 +39,7 @@ def make_editor(config: EditorConfig | None = None, *, layout=None, relation: st
     missing = [n for n, v in (("layout", layout), ("relation", relation), ("record_dir", record_dir)) if v is None]
     if missing:
         raise EditError(f"the simulated editor needs {', '.join(missing)}")
+    assert relation is not None and record_dir is not None  # ``missing`` is empty
     from .simulated.goal_editor import SimulatedGoalEditor
 
     return SimulatedGoalEditor(layout, relation, record_dir, config, fault_key=fault_key)

@@ -18,6 +18,7 @@ def _openblas_thread_controls() -> tuple[tuple[Callable[[], int], Callable[[int]
 
     out = []
     for pkg, suffix in ((np, "64_"), (scipy, "")):
+        assert pkg.__file__ is not None  # numpy and scipy are regular packages, loaded from files
         for path in sorted((Path(pkg.__file__).parent.parent / f"{pkg.__name__}.libs").glob("libscipy_openblas*.so*")):
             lib = ctypes.CDLL(str(path))  # the loaded library itself (dlopen of a loaded path)
             get = getattr(lib, f"scipy_openblas_get_num_threads{suffix}", None)
@@ -43,5 +44,5 @@ def blas_threads(n: int) -> Iterator[None]:
             set_(int(n))
         yield
     finally:
-        for (_, set_), k in zip(controls, before):
+        for (_, set_), k in zip(controls, before, strict=True):
             set_(k)

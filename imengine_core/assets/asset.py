@@ -13,6 +13,8 @@ from functools import cached_property
 import numpy as np
 import trimesh
 
+from .primitives import concatenate
+
 
 @dataclass(frozen=True)
 class Region:
@@ -157,7 +159,7 @@ class Asset:
     def mesh(self) -> trimesh.Trimesh:
         """All visual parts as one mesh (object frame), for sampling and templates."""
         meshes = [p.mesh for p in self.visual]
-        out = trimesh.util.concatenate([trimesh.Trimesh(m.vertices, m.faces, process=False) for m in meshes])
+        out = concatenate([trimesh.Trimesh(m.vertices, m.faces, process=False) for m in meshes])
         return out
 
     @cached_property

@@ -12,6 +12,7 @@ import os
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -56,7 +57,7 @@ def decompose(
     if path.exists():
         try:
             return _load(path)
-        except Exception:  # a corrupt entry is recomputed
+        except Exception:  # noqa: BLE001 — a corrupt cache entry, whatever the error, is recomputed
             path.unlink(missing_ok=True)
     import coacd
 
@@ -72,7 +73,7 @@ def decompose(
 
 def _save(path: Path, hulls: list[trimesh.Trimesh]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = {}
+    arrays: dict[str, Any] = {}  # Any: numpy's stub types ``**kwds`` against ``allow_pickle: bool`` too
     for i, h in enumerate(hulls):
         arrays[f"v{i}"] = np.asarray(h.vertices)
         arrays[f"f{i}"] = np.asarray(h.faces)

@@ -28,6 +28,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from ..geometry.se3 import make_T, rot_y, rot_z, transform_points
+from .primitives import concatenate
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 N_JOINTS = 21
@@ -204,9 +205,9 @@ def palm_segments(pose: HandPose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     knuckles = _BASE[1:] - np.array([0.006, 0.0, 0.0])
     a = [wrist_l, wrist_r] + [wrist_l, wrist_l, wrist_r, wrist_r] + list(knuckles[:-1])
     b = [wrist_r, wrist_r] + list(knuckles) + list(knuckles[1:])
-    a, b = np.array(a[: len(b)]), np.array(b)
-    r = np.full(len(a), PALM_HALF_THICKNESS)
-    return transform_points(T, a), transform_points(T, b), r
+    starts, ends = np.array(a[: len(b)]), np.array(b)
+    r = np.full(len(starts), PALM_HALF_THICKNESS)
+    return transform_points(T, starts), transform_points(T, ends), r
 
 
 def all_capsules(pose: HandPose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -254,7 +255,7 @@ def _unit_capsule(count: tuple[int, int]) -> trimesh.Trimesh:
 def _capsule_mesh(a: np.ndarray, b: np.ndarray, r: float, count: tuple[int, int]) -> trimesh.Trimesh:
     """A capsule mesh from ``a`` to ``b`` of radius ``r``, by placing a unit template (fixed topology)."""
     tpl = _unit_capsule(count)
-    v = tpl.vertices.copy()
+    v: np.ndarray = tpl.vertices.copy()
     L = float(np.linalg.norm(b - a))
     # Template: hemispheres of radius 1 around z = 0 and z = 1; stretch the cylinder part to L.
     z = v[:, 2]
@@ -283,7 +284,7 @@ def hand_surface(pose: HandPose, count: tuple[int, int] = (14, 8)) -> HandSurfac
         meshes.append(m)
         labels.append(np.full(len(m.vertices), 1 + i // 3 if i < 15 else PALM_LABEL))
         bone.append(np.full(len(m.vertices), i))
-    mesh = trimesh.util.concatenate(meshes)
+    mesh = concatenate(meshes)
     return HandSurface(mesh, np.concatenate(labels), np.concatenate(bone))
 
 

@@ -23,6 +23,7 @@ and ``scalars`` as ``Annotations.from_dict`` reads them, in the object frame
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -57,7 +58,7 @@ def region_from_points(points: np.ndarray, pad: float = 0.0) -> Region:
 
 
 def surface_region(
-    mesh: trimesh.Trimesh, occluders: list[trimesh.Trimesh] = (), pad: float = 0.002, n: int = 4000, seed: int = 0
+    mesh: trimesh.Trimesh, occluders: Sequence[trimesh.Trimesh] = (), pad: float = 0.002, n: int = 4000, seed: int = 0
 ) -> Region:
     """The oriented box around the exposed surface of one part of a multi-part object.
 
@@ -81,21 +82,22 @@ def surface_region(
     return region_from_points(pts[keep], pad=pad)
 
 
-def points_inside(meshes: list[trimesh.Trimesh], pts: np.ndarray) -> np.ndarray:
+def points_inside(meshes: Sequence[trimesh.Trimesh], pts: np.ndarray) -> np.ndarray:
     """``(N,)`` bool: which points lie inside any of the watertight ``meshes`` (Open3D ray casting)."""
     inside = np.zeros(len(pts), dtype=bool)
     if not meshes:
         return inside
     import open3d as o3d
 
-    q = o3d.core.Tensor(np.asarray(pts, dtype=np.float32))
+    # ``type: ignore``s on ``o3d.core.Tensor(array)``: open3d's stub makes its optional dtype and device required.
+    q = o3d.core.Tensor(np.asarray(pts, dtype=np.float32))  # type: ignore[call-overload]
     # One scene per mesh: occupancy over a scene of overlapping meshes counts
     # crossings of all of them together, which is wrong where they overlap.
     for m in meshes:
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(
-            o3d.core.Tensor(np.asarray(m.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(m.faces, dtype=np.uint32)),
+            o3d.core.Tensor(np.asarray(m.vertices, dtype=np.float32)),  # type: ignore[call-overload]
+            o3d.core.Tensor(np.asarray(m.faces, dtype=np.uint32)),  # type: ignore[call-overload]
         )
         inside |= scene.compute_occupancy(q).numpy() > 0.5
     return inside
@@ -149,7 +151,7 @@ def load_mesh_file(
         raise AssetError(f"mesh file {p} is empty")
     try:
         loaded = trimesh.load(str(p), force="mesh", process=True)
-    except Exception as e:  # trimesh raises many types for garbage input
+    except Exception as e:  # noqa: BLE001 — trimesh raises many types for garbage input; all become AssetError
         raise AssetError(f"mesh file {p} could not be read: {type(e).__name__}: {e}") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise AssetError(f"mesh file {p} contains no triangles")
@@ -171,6 +173,7 @@ def load_mesh_file(
         raise AssetError(f"mesh file {p} encloses no volume")
     solid.apply_scale(float(scale))
     if textured is not None:
+        assert texture is not None  # ``textured`` exists only with a texture
         textured.apply_scale(float(scale))
         return solid, (textured, texture)
     return solid, None
@@ -215,7 +218,8 @@ def load_sidecar(path: str | Path) -> Annotations:
         raise AssetError(f"annotation file {p}: expected a mapping, got {type(raw).__name__}")
     unknown = set(raw) - {"points", "axes", "regions", "scalars"}
     if unknown:
-        raise AssetError(f"annotation file {p}: unknown keys {sorted(unknown)}; allowed: points, axes, regions, scalars")
+        raise AssetError(f"annotation file {p}: unknown keys {sorted(unknown)}; "
+                         "allowed: points, axes, regions, scalars")
     try:
         return Annotations.from_dict(raw)
     except (KeyError, TypeError, ValueError) as e:

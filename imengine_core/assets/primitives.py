@@ -7,6 +7,9 @@ be passed to ``CollisionPart(convex=True)`` directly.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import cast
+
 import numpy as np
 import trimesh
 from trimesh.visual import TextureVisuals
@@ -72,6 +75,12 @@ def polyline_capsules(points, radius: float) -> list[trimesh.Trimesh]:
     """Convex capsules along a polyline: a bent rod (handle loop, hook, hanger wire)."""
     pts = np.asarray(points, dtype=float)
     return [capsule_between(pts[i], pts[i + 1], radius, count=(8, 8)) for i in range(len(pts) - 1)]
+
+
+def concatenate(meshes: Iterable[trimesh.Trimesh]) -> trimesh.Trimesh:
+    """``trimesh.util.concatenate`` of triangle meshes: one mesh (typed so; trimesh annotates the
+    result as any ``Geometry``)."""
+    return cast(trimesh.Trimesh, trimesh.util.concatenate(meshes))
 
 
 def union(meshes: list[trimesh.Trimesh]) -> trimesh.Trimesh:

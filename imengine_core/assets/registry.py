@@ -98,7 +98,9 @@ def validate_params(kind: str, params: dict | None) -> AssetParams:
 def asset_key(kind: str, params: AssetParams) -> str:
     """Hash of generator name, generator source and params: the asset's cache key."""
     gen = get_generator(kind)
-    src = inspect.getsource(inspect.getmodule(gen.fn))
+    module = inspect.getmodule(gen.fn)
+    assert module is not None  # a registered generator is defined in a module
+    src = inspect.getsource(module)
     blob = json.dumps({"kind": kind, "params": params.model_dump(mode="json"), "src": src}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

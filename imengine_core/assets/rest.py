@@ -6,6 +6,7 @@ import numpy as np
 import trimesh
 
 from ..errors import AssetError
+from .primitives import concatenate
 
 
 def pieces_com(pieces: list[trimesh.Trimesh]) -> np.ndarray:
@@ -35,7 +36,7 @@ def stable_rest_rotation(
             otherwise poses with ``axis`` pointing up.
         max_cos: tolerance on the axis' world z component.
     """
-    hull = trimesh.util.concatenate(pieces).convex_hull
+    hull = concatenate(pieces).convex_hull
     transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=pieces_com(pieces))
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     for T in transforms[np.argsort(probs)[::-1]]:

@@ -57,7 +57,8 @@ def sample_params(
         jpeg_quality: JPEG quality in ``[1, 100]``; 0 disables compression.
     """
     gain = float(rng.uniform(1.0 - exposure, 1.0 + exposure))
-    cast = tuple(float(c) for c in rng.uniform(1.0 - color_cast, 1.0 + color_cast, size=3))
+    c_r, c_g, c_b = (float(c) for c in rng.uniform(1.0 - color_cast, 1.0 + color_cast, size=3))
+    cast = (c_r, c_g, c_b)
     blur = float(rng.uniform(0.0, blur_sigma_max)) if blur_sigma_max > 0 else 0.0
     return PhotometricParams(gain, cast, blur, float(noise_sigma), int(jpeg_quality))
 
@@ -76,7 +77,8 @@ def apply(image: np.ndarray, params: PhotometricParams, rng: np.random.Generator
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ValueError(f"image must be (H, W, 3) uint8, got {img.shape} {img.dtype}")
-    x = img.astype(np.float32) * (params.exposure * np.asarray(params.cast, dtype=np.float32))[None, None, :]
+    gain = params.exposure * np.asarray(params.cast, dtype=np.float32)
+    x: np.ndarray = img.astype(np.float32) * gain[None, None, :]
     if params.blur_sigma > 1e-3:
         x = cv2.GaussianBlur(x, ksize=(0, 0), sigmaX=params.blur_sigma, sigmaY=params.blur_sigma,
                              borderType=cv2.BORDER_REFLECT)
@@ -95,7 +97,10 @@ def jpeg_roundtrip(image: np.ndarray, quality: int) -> np.ndarray:
     ok, enc = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise ValueError("JPEG encoding failed")
-    return cv2.cvtColor(cv2.imdecode(enc, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    dec = cv2.imdecode(enc, cv2.IMREAD_COLOR)
+    if dec is None:
+        raise ValueError("JPEG decoding failed")
+    return cv2.cvtColor(dec, cv2.COLOR_BGR2RGB)
 
 
 def corrupt(image: np.ndarray, rng: np.random.Generator, **ranges) -> tuple[np.ndarray, PhotometricParams]:

@@ -84,7 +84,8 @@ def fit_to_resolution(image: np.ndarray, width: int, height: int, policy: str = 
     if img.ndim == 2:
         img = np.repeat(img[..., None], 3, axis=2)
     if img.ndim != 3 or img.shape[2] not in (3, 4) or img.dtype != np.uint8:
-        raise EditError(f"editor returned an image of shape {img.shape} and dtype {img.dtype}; expected (H, W, 3) uint8")
+        raise EditError(f"editor returned an image of shape {img.shape} and dtype {img.dtype}; "
+                        "expected (H, W, 3) uint8")
     img = img[..., :3]
     h, w = img.shape[:2]
     info = {"resized": False, "returned_size": [int(w), int(h)]}

@@ -8,10 +8,11 @@ order MuJoCo uses.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 
-def make_T(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
+def make_T(R: ArrayLike | None = None, t: ArrayLike | None = None) -> np.ndarray:
     """Builds a 4x4 transform from a rotation ``(3, 3)`` and a translation ``(3,)`` in [m]."""
     T = np.eye(4)
     if R is not None:
@@ -58,11 +59,11 @@ def T_from_pos_quat(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
     return make_T(R_from_quat_wxyz(quat_wxyz), pos)
 
 
-def rot_axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+def rot_axis_angle(axis: ArrayLike, angle: float) -> np.ndarray:
     """Rotation matrix about ``axis`` (normalised here) by ``angle`` in [rad]."""
-    axis = np.asarray(axis, dtype=float)
-    axis = axis / np.linalg.norm(axis)
-    return Rotation.from_rotvec(axis * angle).as_matrix()
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    return Rotation.from_rotvec(a * angle).as_matrix()
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -89,6 +90,19 @@ def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
     dt = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
     dR = T_a[:3, :3].T @ T_b[:3, :3]
     return dt, float(np.degrees(rotation_angle(dR)))
+
+
+def pose_error_rotvec(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """``pose_error`` with the angle taken from the rotation vector: exact near zero, where the arccos
+    of the trace rounds angles below about 1e-6 deg to 0 (IK convergence tests and residuals)."""
+    dp = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+    dr = float(np.degrees(Rotation.from_matrix(T_a[:3, :3].T @ T_b[:3, :3]).magnitude()))
+    return dp, dr
+
+
+def pos_quat_from_T(T: np.ndarray) -> np.ndarray:
+    """``(7,)`` position [m] and ``(w, x, y, z)`` quaternion of a transform (inverse of ``T_from_pos_quat``)."""
+    return np.concatenate([T[:3, 3], quat_wxyz_from_R(T[:3, :3])])
 
 
 def _check_T(T: np.ndarray) -> np.ndarray:

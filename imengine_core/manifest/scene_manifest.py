@@ -170,6 +170,7 @@ def _check_assets(scene: Scene) -> None:
                 f"relation '{rel.name}' takes a target of kind {list(rel.target_kinds)}, got '{scene.target.asset}'",
                 scene=scene.id, field="target.asset",
             )
+        assert scene.anchor is not None  # ``Scene._task_fields``: a goal scene has an anchor
         if scene.anchor.asset not in rel.anchor_kinds and scene.anchor.asset != "mesh":
             raise ManifestError(
                 f"relation '{rel.name}' takes an anchor of kind {list(rel.anchor_kinds)}, got '{scene.anchor.asset}'",

@@ -312,7 +312,8 @@ def silhouette_blurred_depth(d_render: np.ndarray, mask: np.ndarray, blur_px: in
     y0, y1 = max(0, ys.min() - pad), min(d.shape[0], ys.max() + pad + 1)
     x0, x1 = max(0, xs.min() - pad), min(d.shape[1], xs.max() + pad + 1)
     crop = d[y0:y1, x0:x1]
-    crop = np.where(np.isfinite(crop), crop, float(np.nanmax(crop[np.isfinite(crop)])) if np.isfinite(crop).any() else 0.0)
+    crop = np.where(np.isfinite(crop), crop,
+                    float(np.nanmax(crop[np.isfinite(crop)])) if np.isfinite(crop).any() else 0.0)
     out[y0:y1, x0:x1] = bleed_edges(crop.astype(np.float32), blur_px, edge_threshold)
     return out
 

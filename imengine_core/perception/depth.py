@@ -188,8 +188,8 @@ class DepthAnythingDepth:
         inputs = self.processor(images=img, return_tensors="pt").to(self.config.device)
         with torch.no_grad():
             pred = self.model(**inputs).predicted_depth  # (1, h, w)
-        d = torch.nn.functional.interpolate(pred[:, None], size=img.shape[:2], mode="bicubic", align_corners=False)
-        d = d[0, 0].float().cpu().numpy()
+        d_t = torch.nn.functional.interpolate(pred[:, None], size=img.shape[:2], mode="bicubic", align_corners=False)
+        d = d_t[0, 0].float().cpu().numpy()
         if self.config.output == "disparity":
             # Relative models predict affine-ambiguous disparity; inverting it leaves a
             # scale the anchor alignment absorbs (a disparity shift it cannot).

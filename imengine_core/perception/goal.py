@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import cv2
 import numpy as np
 
 from ..assets.asset import Asset
 from ..blas import blas_threads
-from ..errors import EditRejected, ImEngineError
+from ..errors import EditRejected
 from ..geometry.hopf import hopf_grid
 from ..sim.render import RenderedScene
 from .alignment import AlignmentResult, FieldAlignmentResult, align_depth, align_depth_field, visible_anchor_mask
@@ -54,7 +55,7 @@ class GoalPerceptionConfig:
         blas_threads: OpenBLAS threads while perceiving (``blas_threads``).
     """
 
-    alignment: str = "field"
+    alignment: Literal["field", "ransac", "huber", "lstsq"] = "field"
     field_cells: int = 5
     field_stride: int = 8
     field_min_inlier_ratio: float = 0.9
@@ -104,7 +105,8 @@ def target_appearance(s0: RenderedScene, target: Asset, config: GoalPerceptionCo
 
 
 def segment_goal_target(edited_image: np.ndarray, s0: RenderedScene, target: Asset,
-                        config: GoalPerceptionConfig = GoalPerceptionConfig(), target_name: str = "target") -> np.ndarray:
+                        config: GoalPerceptionConfig = GoalPerceptionConfig(),
+                        target_name: str = "target") -> np.ndarray:
     """``(H, W)`` bool mask of the moved target (classic segmenter, pixels only)."""
     appearance = target_appearance(s0, target, config, target_name)
     return segment_target_classic(edited_image, s0.rgb, s0.mask(target_name), appearance, config.segmentation)
@@ -151,7 +153,9 @@ def _perceive_goal(edited_image: np.ndarray, sidecar: dict | None, s0: RenderedS
     mask = segment_goal_target(edited_image, s0, target, config, target_name)
     tim["segmentation"] = time.perf_counter() - t
     if mask.sum() < 30:
-        raise PerceptionRejected("no_target", f"the moved target was not found in the edited image ({int(mask.sum())} px)")
+        raise PerceptionRejected(
+            "no_target", f"the moved target was not found in the edited image ({int(mask.sum())} px)"
+        )
 
     t = time.perf_counter()
     d_mono = depth.estimate(edited_image, sidecar, rng)
@@ -159,6 +163,7 @@ def _perceive_goal(edited_image: np.ndarray, sidecar: dict | None, s0: RenderedS
 
     t = time.perf_counter()
     omega = visible_anchor_mask(s0.mask(anchor_name), mask)
+    al: AlignmentResult | FieldAlignmentResult
     if config.alignment == "field":
         # Everything the edit left unchanged is a depth reference (see align_depth_field).
         moved = change_mask(edited_image, s0.rgb, config.segmentation) | s0.mask(target_name) | mask
@@ -172,7 +177,8 @@ def _perceive_goal(edited_image: np.ndarray, sidecar: dict | None, s0: RenderedS
     if not al.accepted:
         raise PerceptionRejected(
             al.reason or "anchor_changed",
-            f"anchor depth alignment rejected (inlier ratio {al.inlier_ratio:.2f}, residual {al.residual_rms * 1000:.1f} mm)",
+            f"anchor depth alignment rejected (inlier ratio {al.inlier_ratio:.2f}, "
+            f"residual {al.residual_rms * 1000:.1f} mm)",
         )
     d_aligned = al.apply(d_mono)
 
@@ -182,4 +188,5 @@ def _perceive_goal(edited_image: np.ndarray, sidecar: dict | None, s0: RenderedS
     tim["pose"] = time.perf_counter() - t
     tim.update({f"pose_{k}": v for k, v in pose.timings.items() if k != "total"})
     tim["total"] = sum(v for k, v in tim.items() if not k.startswith("pose_"))
+    assert pose.cloud_w is not None  # ``estimate_pose`` returns the goal cloud it fitted to
     return GoalPerception(mask, d_mono, d_aligned, al, pose, pose.cloud_w, tim)

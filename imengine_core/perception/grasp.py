@@ -10,21 +10,24 @@ is the hand cloud that ``refine_hand`` grounds the hand estimate on.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..assets.asset import Asset
 from ..assets import hand as H
+from ..assets.asset import Asset
 from ..geometry.camera import backproject_world
 from ..geometry.se3 import make_T, transform_points
 from .alignment import AlignmentResult, align_depth, visible_anchor_mask
 from .hand import HandEstimate, HandEstimator
 from .hand_mask import HandMaskConfig, hand_mask, in_front_mask
 from .hand_refine import ObjectSDF, RefineConfig, RefineResult, initial_translation, refine_hand
+
+# Shared default settings (frozen dataclasses, so one instance serves every call).
+_DEFAULT_MASK_CONFIG = HandMaskConfig()
+_DEFAULT_REFINE_CONFIG = RefineConfig()
 
 
 @dataclass
@@ -108,7 +111,7 @@ def _slid(est: HandEstimate, factor: float) -> HandEstimate:
 
 
 def ground_hand(est: HandEstimate, hand_mask_: np.ndarray, cloud_w: np.ndarray, camera, sdf: ObjectSDF,
-                config: RefineConfig = RefineConfig(), starts: GroundingStarts = GroundingStarts()
+                config: RefineConfig = _DEFAULT_REFINE_CONFIG, starts: GroundingStarts = GroundingStarts()
                 ) -> RefineResult:
     """``T_Δ`` (estimate camera frame → world) from several starts, the least full loss winning.
 
@@ -147,6 +150,7 @@ def ground_hand(est: HandEstimate, hand_mask_: np.ndarray, cloud_w: np.ndarray, 
         r.T_delta = r.T_delta @ make_T(np.eye(3), e.joints_c[0] - est.joints_c[0])
         if best is None or r.losses["total"] < best.losses["total"]:
             best = r
+    assert best is not None  # ``ranked`` is not empty and ``starts.finalists`` >= 1
     return best
 
 
@@ -160,8 +164,8 @@ def perceive_grasp(
     depth_estimator,
     object_name: str = "object",
     rng: np.random.Generator | None = None,
-    mask_config: HandMaskConfig = HandMaskConfig(),
-    refine_config: RefineConfig = RefineConfig(),
+    mask_config: HandMaskConfig = _DEFAULT_MASK_CONFIG,
+    refine_config: RefineConfig = _DEFAULT_REFINE_CONFIG,
     sdf: ObjectSDF | None = None,
     starts: GroundingStarts = GroundingStarts(),
 ) -> GraspPerception:

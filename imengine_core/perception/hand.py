@@ -63,7 +63,7 @@ class HamerHandEstimator:
 
     def __init__(self, checkpoint: str | Path, device: str = "cpu"):
         try:
-            from hamer.models import load_hamer  # type: ignore
+            from hamer.models import load_hamer
         except ImportError:
             raise ImEngineError(
                 "hand estimator 'hamer' needs the hamer package and the MANO model files: install HaMeR "

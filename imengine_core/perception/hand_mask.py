@@ -90,7 +90,7 @@ def hand_mask(edited: np.ndarray, s0: np.ndarray, config: HandMaskConfig = HandM
         shadow &= ~np.asarray(in_front, bool)
     seed = changed & ~shadow & skin_likelihood_mask(edited, config)
     seed = cv2.morphologyEx(seed.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(seed.astype(np.uint8), 8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(seed.astype(np.uint8), connectivity=8)
     if n <= 1 or stats[1:, cv2.CC_STAT_AREA].max() < config.min_pixels:
         return np.zeros(seed.shape, dtype=bool)
     # Keep the components of at least 10 % of the largest (the hand may be split by the object).
@@ -109,5 +109,6 @@ def hand_mask(edited: np.ndarray, s0: np.ndarray, config: HandMaskConfig = HandM
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     img = cv2.cvtColor(edited, cv2.COLOR_RGB2BGR)
     cv2.setRNGSeed(0)  # GrabCut's GMM init draws from OpenCV's global RNG: fix it, or masks vary per call
-    cv2.grabCut(img, gc, None, bgd, fgd, config.grabcut_iters, cv2.GC_INIT_WITH_MASK)
+    # cv2's stub does not allow ``rect=None`` (unused with GC_INIT_WITH_MASK).
+    cv2.grabCut(img, gc, None, bgd, fgd, config.grabcut_iters, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
     return (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)

@@ -26,6 +26,7 @@ import torch
 import trimesh
 
 from ..assets.asset import Asset
+from ..assets.primitives import concatenate
 from ..geometry.se3 import make_T, transform_points
 
 
@@ -60,12 +61,13 @@ class ObjectSDF:
         if not hulls:
             raise ValueError(f"asset '{asset.kind}' has no collision pieces to define its surface")
         self._planes = [_hull_planes(h) for h in hulls]
-        mesh = trimesh.util.concatenate(hulls)
+        mesh = concatenate(hulls)
         self.surface_mesh = mesh
         scene = o3d.t.geometry.RaycastingScene()
+        # ``type: ignore``s on ``o3d.core.Tensor(array)``: open3d's stub makes its optional dtype and device required.
         scene.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+            o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),  # type: ignore[call-overload]
+            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),  # type: ignore[call-overload]
         )
         self._scene = scene
         # Pieces with many facets (smooth hulls): their inside depth from a raycasting scene of
@@ -74,8 +76,10 @@ class ObjectSDF:
         for i, h in enumerate(hulls):
             if len(self._planes[i]) > MANY_PLANES:
                 ps = o3d.t.geometry.RaycastingScene()
-                ps.add_triangles(o3d.core.Tensor(np.asarray(h.vertices, dtype=np.float32)),
-                                 o3d.core.Tensor(np.asarray(h.faces, dtype=np.uint32)))
+                ps.add_triangles(
+                    o3d.core.Tensor(np.asarray(h.vertices, dtype=np.float32)),  # type: ignore[call-overload]
+                    o3d.core.Tensor(np.asarray(h.faces, dtype=np.uint32)),  # type: ignore[call-overload]
+                )
                 self._piece_scenes[i] = ps
         lo, hi = mesh.bounds[0] - pad, mesh.bounds[1] + pad
         n = np.ceil((hi - lo) / grid_res).astype(int) + 1
@@ -97,7 +101,7 @@ class ObjectSDF:
         out = []
         for i, P in enumerate(self._planes):
             if i in self._piece_scenes:
-                pt = o3d.core.Tensor(p.astype(np.float32)) if pt is None else pt
+                pt = o3d.core.Tensor(p.astype(np.float32)) if pt is None else pt  # type: ignore[call-overload]
                 out.append(self._piece_scenes[i].compute_signed_distance(pt).numpy().astype(float))
             else:
                 out.append(np.max(ph @ P.T, axis=1))
@@ -107,7 +111,8 @@ class ObjectSDF:
         """Exact signed distance ``(N,)`` [m] of world points ``(N, 3)``."""
         p = np.asarray(points, dtype=float)
         sd_in = self.inside_depth(p)
-        dist = self._scene.compute_distance(o3d.core.Tensor(p.astype(np.float32))).numpy().astype(float)
+        q = o3d.core.Tensor(p.astype(np.float32))  # type: ignore[call-overload]
+        dist = self._scene.compute_distance(q).numpy().astype(float)
         return np.where(sd_in < 0, sd_in, dist)
 
     def torch_query(self, points: torch.Tensor) -> torch.Tensor:

@@ -32,7 +32,7 @@ import traceback
 import types
 import warnings
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator, Protocol
+from typing import Any, Callable, Generic, Iterator, Protocol, TypeVar
 
 from ..errors import ImEngineError
 
@@ -46,10 +46,14 @@ class SearchState(Protocol):
     def close(self) -> None: ...
 
 
-class SearchInputs(Protocol):
+S = TypeVar("S", bound=SearchState)
+S_co = TypeVar("S_co", bound=SearchState, covariant=True)
+
+
+class SearchInputs(Protocol[S_co]):
     """A scene's search inputs: picklable, opened once in every process that searches."""
 
-    def open(self) -> SearchState: ...
+    def open(self) -> S_co: ...
 
 
 def available_cores() -> int:
@@ -161,14 +165,14 @@ class SearchPool:
         self.processes = 1 + len(self._helpers)
         self._jobs = itertools.count(1)
         self._keys = itertools.count(1)
-        self._key = None
+        self._key: int | None = None
         self.busy = threading.Lock()  # one scene at a time; a second thread searches alone
 
     @property
     def alive(self) -> bool:
         return bool(self._helpers) and all(p.is_alive() for p, _ in self._helpers)
 
-    def bind(self, inputs: SearchInputs | None) -> None:
+    def bind(self, inputs: SearchInputs[SearchState] | None) -> None:
         """Sends the scene to the helpers (they open it at once, in the background); ``None`` closes it there."""
         self._key = next(self._keys) if inputs is not None else None
         for _, inbox in self._helpers:
@@ -216,10 +220,10 @@ class SearchPool:
         return out
 
     def close(self) -> None:
-        for p, inbox in self._helpers:
+        for _p, inbox in self._helpers:
             try:
                 inbox.put(None)
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 — a dead helper or closed queue: nothing left to stop
                 pass
         for p, _ in self._helpers:
             p.join(timeout=2.0)
@@ -253,10 +257,10 @@ def start_helpers(processes: int | None = None) -> SearchPool | None:
         return _POOL
 
 
-class SceneMap:
+class SceneMap(Generic[S]):
     """``map(fn, items)`` over one opened scene: on this process alone, or shared with a pool's helpers."""
 
-    def __init__(self, state: SearchState, pool: SearchPool | None = None):
+    def __init__(self, state: S, pool: SearchPool | None = None):
         self.state = state
         self.pool = pool
 
@@ -273,7 +277,7 @@ class SceneMap:
 
 
 @contextmanager
-def scene_map(inputs: SearchInputs, processes: int | None = None) -> Iterator[SceneMap]:
+def scene_map(inputs: SearchInputs[S], processes: int | None = None) -> Iterator[SceneMap[S]]:
     """Opens ``inputs`` here (and in the pool's helpers, for ``processes`` > 1) for the block's maps."""
     state = inputs.open()
     pool = start_helpers(processes)

@@ -97,7 +97,8 @@ def photometric_gain(edited: np.ndarray, s0: np.ndarray, ignore: np.ndarray | No
     return np.median(e[ok] / s[ok], axis=0)
 
 
-def matched_reference(edited: np.ndarray, s0: np.ndarray, sigmas: tuple[float, ...] = (0.0, 0.5, 0.8, 1.1)) -> np.ndarray:
+def matched_reference(edited: np.ndarray, s0: np.ndarray,
+                      sigmas: tuple[float, ...] = (0.0, 0.5, 0.8, 1.1)) -> np.ndarray:
     """``s0`` as the edit would show it unchanged: gain-corrected and blurred like the edit ``(H, W, 3) float32``.
 
     The edit's blur is unknown (up to 1 px); without matching it every sharp edge
@@ -111,7 +112,8 @@ def matched_reference(edited: np.ndarray, s0: np.ndarray, sigmas: tuple[float, .
     edges = np.hypot(gx, gy) > 8.0  # blur shows only at edges
     if edges.sum() < 100:
         return ref
-    best, best_err = ref, np.inf
+    best: np.ndarray = ref
+    best_err = np.inf
     for sg in sigmas:
         r = cv2.GaussianBlur(ref, (0, 0), sg) if sg > 0 else ref
         err = float(np.median(np.abs(r - e)[edges]))
@@ -125,7 +127,7 @@ def _remove_small(mask: np.ndarray, min_area: int) -> np.ndarray:
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
-    return keep[lab]
+    return keep[lab]  # type: ignore[index]  # cv2 stub: labels typed as any Mat
 
 
 def shadow_mask(edited: np.ndarray, reference: np.ndarray, config: "SegmentationConfig") -> np.ndarray:
@@ -172,7 +174,8 @@ def change_mask(edited: np.ndarray, s0: np.ndarray, config: SegmentationConfig =
     b = cv2.GaussianBlur(ref, (0, 0), config.blur_px)
     d = a - b
     diff = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2])  # colour distance
-    thr = min(config.change_threshold, max(config.min_change_threshold, config.noise_factor * float(np.percentile(diff, 95))))
+    thr = min(config.change_threshold,
+              max(config.min_change_threshold, config.noise_factor * float(np.percentile(diff, 95))))
     m = diff > thr
     if drop_shadows:
         m &= ~shadow_mask(a, b, config)
@@ -243,7 +246,7 @@ def thin_structure_mask(edited: np.ndarray, s0: np.ndarray, seed: np.ndarray,
     drop = ((comp_mean(bright) < config.thin_dark_ratio) & (comp_mean(spread) < 2.0 * config.shadow_chroma)
             & (comp_mean(likely) < 0.5))
     drop[0] = True
-    return ~drop[lab] & m
+    return ~drop[lab] & m  # type: ignore[index]  # cv2 stub: labels typed as any Mat
 
 
 class AppearanceModel:
@@ -256,8 +259,8 @@ class AppearanceModel:
         self.h_b = self._hist([background], [background_mask])
 
     def _hist(self, images, masks) -> np.ndarray:
-        h = np.zeros(self.bins, np.float32)
-        for img, m in zip(images, masks):
+        h: np.ndarray = np.zeros(self.bins, np.float32)
+        for img, m in zip(images, masks, strict=False):
             hsv = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2HSV)
             h += cv2.calcHist([hsv], [0, 1], m.astype(np.uint8), list(self.bins), [0, 180, 0, 256])
         h = cv2.GaussianBlur(h, (0, 0), 1.0)
@@ -362,7 +365,8 @@ def segment_target_classic(
     gc[unchanged & ~sd] = cv2.GC_BGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(0)  # GrabCut's GMM init draws from OpenCV's global RNG: fix it, or masks vary per call
-    cv2.grabCut(crop, gc, None, bgd, fgd, config.grabcut_iters, cv2.GC_INIT_WITH_MASK)
+    # cv2's stub does not allow ``rect=None`` (unused with GC_INIT_WITH_MASK).
+    cv2.grabCut(crop, gc, None, bgd, fgd, config.grabcut_iters, cv2.GC_INIT_WITH_MASK)  # type: ignore[call-overload]
     fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     out = np.zeros_like(seed)
     out[y0:y1, x0:x1] = fg

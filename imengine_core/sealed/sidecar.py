@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +26,9 @@ SIDECAR_DEPTH_KEY = "depth"
 def write_sidecar(folder: str | Path, sidecar: Mapping[str, np.ndarray]) -> Path:
     """Writes ``sidecar`` (name -> array) atomically to ``folder/edit_sidecar.npz``; returns the path."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in sidecar.items()})
+    # ``Any`` values: numpy's stub types ``**kwds`` against ``allow_pickle: bool`` too.
+    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in sidecar.items()}
+    np.savez_compressed(buf, **arrays)
     return atomic_write_bytes(Path(folder) / SIDECAR_FILE, buf.getvalue())
 
 

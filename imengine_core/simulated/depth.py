@@ -67,7 +67,7 @@ def object_segments(depth: np.ndarray, edge_threshold: float, crease: float, clo
     keep[0] = False  # label 0: the boundaries
     if not keep.any():
         return np.zeros(d.shape, np.int32)
-    own = keep[lab]
+    own = keep[lab]  # type: ignore[index]  # cv2 stub: labels typed as any Mat
     _, (iy, ix) = ndimage.distance_transform_edt(~own, return_indices=True)
     lab = lab[iy, ix]
     _, out = np.unique(lab, return_inverse=True)

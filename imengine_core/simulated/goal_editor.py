@@ -42,12 +42,12 @@ from ..assets.relations import get_relation
 from ..edit import photometric
 from ..edit.config import FAULTS, EditorConfig, FaultConfig
 from ..edit.protocol import EditedImage, EditError
-from ..sealed.record import EvaluationRecord, write_record
 from ..geometry.se3 import make_T, rot_axis_angle, transform_points
+from ..sealed.record import EvaluationRecord, write_record
+from ..sealed.sidecar import SIDECAR_DEPTH_KEY, write_sidecar
 from ..sim.contacts import max_penetration, touching
 from ..sim.render import RenderedScene, SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
-from ..sealed.sidecar import SIDECAR_DEPTH_KEY, write_sidecar
 
 # How far the "penetrate" fault pushes the target towards the anchor at most [m],
 # and the step of that search [m] (also the step of raising an "unstable" goal clear).
@@ -110,7 +110,7 @@ def fault_stream(rng: np.random.Generator, fault_key: int | None = None) -> np.r
 def draw_faults(faults: FaultConfig, rng: np.random.Generator) -> list[str]:
     """The fault modes one edit gets: each drawn independently with its probability (``FAULTS`` order)."""
     draws = rng.random(len(FAULTS))
-    return [k for k, u in zip(FAULTS, draws) if u < getattr(faults, k)]
+    return [k for k, u in zip(FAULTS, draws, strict=True) if u < getattr(faults, k)]
 
 
 def _random_axis(rng: np.random.Generator) -> np.ndarray:

@@ -23,12 +23,12 @@ from ..assets.asset import Annotations, Asset, VisualPart
 from ..edit import photometric
 from ..edit.config import EditorConfig
 from ..edit.protocol import EditedImage, EditError
-from ..sealed.grasp_record import GraspRecord, write_grasp_record
 from ..geometry.se3 import inv_T, transform_points
+from ..sealed.grasp_record import GraspRecord, write_grasp_record
+from ..sealed.sidecar import SIDECAR_DEPTH_KEY, write_sidecar
 from ..sim.render import RenderedScene, SceneRenderer
 from ..sim.scene import SceneLayout, SceneObject, build_spec, compile_scene
 from .grasp_fit import CONTACT_TOL, GRASP_SPECS, MAX_PENETRATION, fit_grasp, fit_sdf
-from ..sealed.sidecar import SIDECAR_DEPTH_KEY, write_sidecar
 
 # Skin tones [0, 1] RGB the editor draws from (light to dark), all inside the usual YCrCb skin locus.
 SKIN_TONES = np.array([[0.92, 0.74, 0.63], [0.87, 0.66, 0.54], [0.76, 0.55, 0.42], [0.60, 0.42, 0.31]])

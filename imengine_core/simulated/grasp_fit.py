@@ -17,12 +17,12 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..assets import hand as H
 from ..assets.asset import Annotations, Asset
+from ..assets.primitives import concatenate
 from ..edit.protocol import EditError
 from ..geometry.se3 import make_T
 from ..perception.hand_refine import ObjectSDF
@@ -244,7 +244,7 @@ def fit_sdf(asset: Asset, category: str) -> ObjectSDF:
     pieces, or their convex hull for a ``solid`` spec."""
     spec = GRASP_SPECS.get(category)
     if spec is not None and spec.solid:
-        hull = trimesh.util.concatenate(list(asset.collision)).convex_hull
+        hull = concatenate(list(asset.collision)).convex_hull
         return ObjectSDF(dataclasses.replace(asset, collision=[hull]), np.eye(4))
     return ObjectSDF(asset, np.eye(4))
 
@@ -367,7 +367,7 @@ def _fit_from_start(spec: GraspSpec, ann: Annotations, sdf: ObjectSDF, approach_
             sd_all = sdf.query(np.concatenate([pads[fidx], q]))
             pad_sd, sd_q = sd_all[: len(fidx)], sd_all[len(fidx):]
             res = []
-            for (t, f), psd in zip(targets, pad_sd):
+            for (t, f), psd in zip(targets, pad_sd, strict=True):
                 if t.point is not None:
                     e = pads[f] - tgt_pts[t.finger]
                     nrm = np.linalg.norm(e)
@@ -398,7 +398,7 @@ def _fit_from_start(spec: GraspSpec, ann: Annotations, sdf: ObjectSDF, approach_
     penetration = float(max(0.0, -sdf.query(model.surface.mesh.vertices).min()))
     pads = H.fingertip_pads(model.pose)
     errs = {t.finger: float(ann.regions[t.region].distance(pads[f])[0]) for t, f in targets}
-    gaps = {t.finger: float(g) for (t, _), g in zip(targets, sdf.query(pads[fidx]))}
+    gaps = {t.finger: float(g) for (t, _), g in zip(targets, sdf.query(pads[fidx]), strict=True)}
     bear = {t.finger: bearing_error(t, pads[f]) for t, f in targets if t.bearing_deg is not None}
     required = tuple(t.finger for t in spec.targets if t.required)
     return GraspFit(th, T, penetration, errs, float(sol.cost), 1, bear, gaps, required=required,

@@ -22,10 +22,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..assets import hand as H
-from ..sealed.grasp_record import read_grasp_record
 from ..geometry.camera import Camera
 from ..geometry.se3 import make_T
 from ..perception.hand import HandEstimate
+from ..sealed.grasp_record import read_grasp_record
 
 
 class SimulatedHandEstimator:

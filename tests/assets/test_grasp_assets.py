@@ -80,7 +80,7 @@ def designs():
         for p in params:
             d = gen.fn(p)
             assert len(d.visual) == len(parts)
-            rows.append((p, d, {n: _solid(v.mesh) for n, v in zip(parts, d.visual)}))
+            rows.append((p, d, {n: _solid(v.mesh) for n, v in zip(parts, d.visual, strict=True)}))
         out[kind] = rows
     return out
 
@@ -112,7 +112,7 @@ def test_sampling_gives_varied_shapes(designs, kind):
 @pytest.mark.parametrize("kind", KINDS)
 def test_geometry_watertight_and_realistic(designs, kind):
     (h_lo, h_hi), (m_lo, m_hi) = SIZE_MASS[kind]
-    for p, d, meshes in designs[kind]:
+    for _p, d, meshes in designs[kind]:
         for name, m in meshes.items():
             assert m.is_watertight, (kind, name)
             assert m.volume > 0, (kind, name)
@@ -138,7 +138,7 @@ def test_mix_of_textured_and_plain_objects(designs):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_regions_cover_their_parts(designs, kind):
-    for p, d, meshes in designs[kind][:4]:
+    for _p, d, meshes in designs[kind][:4]:
         regions = d.annotations.regions
         exposed = _exposed_samples(meshes)
         for rname, parts in COVER[kind].items():
@@ -168,7 +168,7 @@ def test_regions_cover_their_parts(designs, kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_regions_of_different_parts_are_distinct(designs, kind):
-    for p, d, meshes in designs[kind][:4]:
+    for _p, d, meshes in designs[kind][:4]:
         regions = d.annotations.regions
         allpts = np.vstack(list(_exposed_samples(meshes, n=3000).values()))
         for a, b in DISTINCT[kind]:
@@ -182,7 +182,7 @@ def test_regions_of_different_parts_are_distinct(designs, kind):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_annotated_points_and_axes(designs, kind):
-    for p, d, meshes in designs[kind][:4]:
+    for _p, d, meshes in designs[kind][:4]:
         ann = d.annotations
         for v in ann.axes.values():
             assert np.isclose(np.linalg.norm(v), 1.0)

@@ -18,7 +18,8 @@ def test_hand_bone_lengths_do_not_change_with_pose():
     th = rng.uniform(H.LIMITS[:, 0], H.LIMITS[:, 1])
     a = H.bone_lengths(H.forward_kinematics(np.zeros(H.N_DOF)).joints)
     b = H.bone_lengths(H.forward_kinematics(th).joints)
-    np.testing.assert_allclose(a[np.r_[1:4, 5:8, 9:12, 13:16, 17:20]], b[np.r_[1:4, 5:8, 9:12, 13:16, 17:20]], atol=1e-9)
+    bones = np.r_[1:4, 5:8, 9:12, 13:16, 17:20]
+    np.testing.assert_allclose(a[bones], b[bones], atol=1e-9)
 
 
 def test_hand_joint_limits_enforced():

@@ -4,11 +4,11 @@ import pytest
 import imengine_core  # noqa: F401
 from imengine_core.assets.registry import build_asset
 from imengine_core.edit.prompts import grasp_prompt
-from imengine_core.sealed.grasp_record import read_grasp_record
 from imengine_core.evaluation.hoi_metrics import hoi_metrics
 from imengine_core.perception.grasp import perceive_grasp
 from imengine_core.perception.hand_refine import ObjectSDF
 from imengine_core.perception.segmentation import change_mask, mask_iou
+from imengine_core.sealed.grasp_record import read_grasp_record
 from imengine_core.sim.layout import resting_pose
 from imengine_core.sim.render import SceneRenderer
 from imengine_core.sim.scene import SceneLayout, SceneObject, Table, build_spec, compile_scene
@@ -17,7 +17,6 @@ from imengine_core.simulated.depth import SimulatedDepth
 from imengine_core.simulated.grasp_editor import SimulatedGraspEditor
 from imengine_core.simulated.grasp_fit import MAX_PENETRATION
 from imengine_core.simulated.hand import SimulatedHandEstimator
-
 
 # Category → (finger, region its pad must touch) of the paper's grasp descriptions.
 FUNCTIONAL_PADS = {
@@ -38,8 +37,11 @@ def test_required_pads_are_the_paper_descriptions():
 
 
 @pytest.mark.parametrize("category", [
-    pytest.param("power_drill", marks=pytest.mark.slow), pytest.param("trigger_sprayer", marks=pytest.mark.slow),
-    pytest.param("spray_bottle", marks=pytest.mark.slow), "wine_glass", pytest.param("paper_cup", marks=pytest.mark.slow),
+    pytest.param("power_drill", marks=pytest.mark.slow),
+    pytest.param("trigger_sprayer", marks=pytest.mark.slow),
+    pytest.param("spray_bottle", marks=pytest.mark.slow),
+    "wine_glass",
+    pytest.param("paper_cup", marks=pytest.mark.slow),
 ])
 def test_fit_grasp_meets_its_acceptance_criterion(cache_dir, category):
     """The fit is accepted: at most MAX_PENETRATION deep, each required pad on its region (the
@@ -163,8 +165,8 @@ def test_cup_fit_thumb_opposes_fingers(cache_dir, seed):
     """The drawn cup wrap passes the paper's cup rule itself: thumb and fingers on the body, the
     thumb's contact at least 90 deg about the cup axis from the fingers' mean contact."""
     from imengine_core.assets import hand as H
-    from imengine_core.simulated.grasp_fit import fit_grasp
     from imengine_core.evaluation.functional import GraspContacts, functional_score
+    from imengine_core.simulated.grasp_fit import fit_grasp
 
     asset = build_asset("paper_cup", {"bottom_radius": 0.03, "top_radius": 0.04, "height": 0.1}, cache_dir=cache_dir)
     fit = fit_grasp(asset, "paper_cup", np.random.default_rng(seed), approach_o=np.array([1.0, 0.0, 0.0]))

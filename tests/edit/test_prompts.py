@@ -8,11 +8,15 @@ from pathlib import Path
 import pytest
 import yaml
 
-from imengine_core.manifest.scene_manifest import GRASP_CATEGORIES
 from imengine_core.edit import prompts
 from imengine_core.edit.config import (
-    EditorConfig, EditorConfigError, dump_editor_config, load_editor_config, parse_editor_config,
+    EditorConfig,
+    EditorConfigError,
+    dump_editor_config,
+    load_editor_config,
+    parse_editor_config,
 )
+from imengine_core.manifest.scene_manifest import GRASP_CATEGORIES
 
 # The paper's text (Appendix, goal-generation and functional-grasp editing prompts).
 PAPER_GOAL = {

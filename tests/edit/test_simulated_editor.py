@@ -11,15 +11,15 @@ from imengine_core.assets.primitives import box, checker_texture, with_box_uv
 from imengine_core.assets.registry import AssetParams, build_asset, register, registry
 from imengine_core.assets.relations import GoalRelation, register_relation, relations
 from imengine_core.edit.config import EditorConfig, FaultConfig, PhotometricConfig
-from imengine_core.edit.protocol import EditedImage
 from imengine_core.edit.prompts import goal_prompt
-from imengine_core.simulated.goal_editor import SimulatedGoalEditor, scaled_asset
-from imengine_core.sealed.record import read_record
+from imengine_core.edit.protocol import EditedImage
 from imengine_core.geometry.se3 import make_T, pose_error, rot_z
+from imengine_core.sealed.record import read_record
 from imengine_core.sim.contacts import max_penetration, touching
 from imengine_core.sim.render import SceneRenderer
 from imengine_core.sim.scene import SceneLayout, SceneObject, compile_scene
 from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
+from imengine_core.simulated.goal_editor import SimulatedGoalEditor, scaled_asset
 
 TARGET, ANCHOR, RELATION = "_edit_test_box", "_edit_test_block", "_edit_test_on_block"
 BOX = 0.06  # target cube edge [m]

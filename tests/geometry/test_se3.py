@@ -3,7 +3,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from imengine_core.geometry.se3 import (
-    R_from_quat_wxyz, inv_T, make_T, pose_error, quat_wxyz_from_R, rot_z, transform_points,
+    R_from_quat_wxyz,
+    inv_T,
+    make_T,
+    pose_error,
+    quat_wxyz_from_R,
+    rot_z,
+    transform_points,
 )
 
 
@@ -33,7 +39,8 @@ def test_quaternion_round_trip_is_wxyz_with_positive_w():
         q = quat_wxyz_from_R(R)
         assert q[0] >= 0
         np.testing.assert_allclose(R_from_quat_wxyz(q), R, atol=1e-12)
-    np.testing.assert_allclose(quat_wxyz_from_R(rot_z(np.pi / 2)), [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)], atol=1e-12)
+    np.testing.assert_allclose(quat_wxyz_from_R(rot_z(np.pi / 2)), [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)],
+                               atol=1e-12)
 
 
 def test_pose_error_units():

@@ -42,7 +42,8 @@ def test_sam_adapter(tmp_path):
                                  iou_head_hidden_dim=16),
     )
     SamModel(cfg).save_pretrained(tmp_path)
-    SamProcessor(SamImageProcessor(size={"longest_edge": 64}, pad_size={"height": 64, "width": 64})).save_pretrained(tmp_path)
+    processor = SamProcessor(SamImageProcessor(size={"longest_edge": 64}, pad_size={"height": 64, "width": 64}))
+    processor.save_pretrained(tmp_path)
     seg = SamSegmenter(tmp_path)
     img = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
     m = seg.segment(img, (10, 10, 40, 30))

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from imengine_core.backends import make_depth_estimator, make_editor
-from imengine_core.manifest.scene_manifest import load_manifest
 from imengine_core.edit.config import EditorConfig, FaultConfig
 from imengine_core.edit.prompts import goal_prompt
+from imengine_core.manifest.scene_manifest import load_manifest
 from imengine_core.perception import goal as goal_perception
 from imengine_core.sim.layout import scene_layout
 from imengine_core.sim.render import SceneRenderer

@@ -13,8 +13,8 @@ from imengine_core.perception.alignment import (
     visible_anchor_mask,
 )
 from imengine_core.perception.depth import bleed_edges
-from imengine_core.simulated.depth import SimulatedDepth
 from imengine_core.perception.segmentation import change_mask
+from imengine_core.simulated.depth import SimulatedDepth
 
 H, W = 120, 160
 

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from imengine_core.backends import make_depth_estimator
 from imengine_core.errors import ImEngineError
 from imengine_core.perception.alignment import align_depth, visible_anchor_mask
-from imengine_core.backends import make_depth_estimator
 from imengine_core.perception.depth import DepthConfig
 from imengine_core.simulated.depth import SimulatedDepth
 

@@ -118,7 +118,10 @@ def test_nonlinear_is_monotone_in_true_depth_per_object():
             assert np.all(np.diff(o)[np.diff(t) > 1e-6] > 0), f"seed {seed} segment {k}"
     # With all stages the rank order within a segment of a wide depth range (the table) still follows it.
     est = SimulatedDepth(_nonlinear())
-    rank = lambda v: np.argsort(np.argsort(v)).astype(np.float64)  # noqa: E731
+
+    def rank(v):
+        return np.argsort(np.argsort(v)).astype(np.float64)
+
     for seed in range(4):
         out = est.estimate(img, {"depth": d}, np.random.default_rng(seed))
         lab = est.last_draws["labels"]
@@ -143,7 +146,6 @@ def test_holes_at_the_configured_fraction(fraction):
 
 def test_holes_favour_low_texture_pixels():
     d, img = synthetic_scene(textured=True)
-    valid = d > 0
     flat = np.all(img == 200, axis=2)  # the box is flat grey, the rest random texture
     flat_inner = cv2.erode(flat.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
     share = []

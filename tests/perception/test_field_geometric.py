@@ -8,9 +8,9 @@ import pytest
 from imengine_core.evaluation.goal_metrics import symmetric_rotation_error_deg
 from imengine_core.geometry.se3 import make_T, rot_x, rot_z
 from imengine_core.perception.alignment import align_depth_field, control_grid_field, visible_anchor_mask
-from imengine_core.simulated.depth import SimulatedDepth
 from imengine_core.perception.pose import silhouette_iou
 from imengine_core.perception.segmentation import SegmentationConfig, change_mask
+from imengine_core.simulated.depth import SimulatedDepth
 
 
 def _static(g):
@@ -110,7 +110,8 @@ def test_render_score_prefers_true_pose_over_flip(goal_scene):
         assert bad.silhouette > 0.85  # the geometry hardly tells them apart …
         assert good.total > bad.total + 0.3  # … the texture does
         T_off = make_T(t=[0.0, 0.0, 0.0])
-        T_off[:3, 3] = 0.02 * (g.T_wo_goal[:3, 3] - g.camera.T_wc[:3, 3]) / np.linalg.norm(g.T_wo_goal[:3, 3] - g.camera.T_wc[:3, 3])
+        ray = g.T_wo_goal[:3, 3] - g.camera.T_wc[:3, 3]
+        T_off[:3, 3] = 0.02 * ray / np.linalg.norm(ray)
         T_ref, _ = hr.refine_translation(T_off @ g.T_wo_goal)
         assert np.linalg.norm(T_ref[:3, 3] - g.T_wo_goal[:3, 3]) < 0.004
 

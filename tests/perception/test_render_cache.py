@@ -135,7 +135,7 @@ def test_templates_without_the_table_texture_are_the_same(goal_scene):
         textured = templates.render_templates(*args, R_wc=g.camera.T_wc[:3, :3])
     finally:
         templates.build_spec = build
-    for a, b in zip(plain, textured):
+    for a, b in zip(plain, textured, strict=True):
         assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth) and np.array_equal(a.mask, b.mask)
 
 

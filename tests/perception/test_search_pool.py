@@ -158,6 +158,6 @@ def test_pose_does_not_depend_on_the_number_of_processes(goal_scene):
     one = estimate_pose(*args, PoseConfig(processes=1), scene_depth=g.s0.depth, scene_rgb=g.s0.rgb)
     two = estimate_pose(*args, PoseConfig(processes=2), scene_depth=g.s0.depth, scene_rgb=g.s0.rgb)
     assert [h.provider for h in one.hypotheses] == [h.provider for h in two.hypotheses]
-    for a, b in zip(one.hypotheses, two.hypotheses):
+    for a, b in zip(one.hypotheses, two.hypotheses, strict=True):
         np.testing.assert_array_equal(a.T_wo, b.T_wo)
         assert a.score == b.score

@@ -7,9 +7,9 @@ from imengine_core.edit.photometric import corrupt
 from imengine_core.geometry.hopf import hopf_grid
 from imengine_core.geometry.se3 import pose_error
 from imengine_core.perception.alignment import align_depth, visible_anchor_mask
-from imengine_core.simulated.depth import SimulatedDepth
 from imengine_core.perception.pose import PoseConfig, RenderCompareConfig, estimate_pose, render_templates
 from imengine_core.perception.segmentation import AppearanceModel, mask_iou, segment_target_classic
+from imengine_core.simulated.depth import SimulatedDepth
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,8 @@ def test_templates_have_known_pose(templates, goal_scene):
 
     mesh = goal_scene.target.mesh
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
+                        o3d.core.Tensor(mesh.faces.astype(np.uint32)))
     d = scene.compute_distance(o3d.core.Tensor(p_o.astype(np.float32))).numpy()
     assert np.percentile(d, 90) < 0.001
 
@@ -63,7 +64,7 @@ def test_pose_from_simulated_aligned_depth(goal_scene, edited):
     print(f"pose: {elapsed:.2f} s {res.timings}")
     assert res.provider == "render_compare"  # SIFT poses start the search; render-and-compare ranks
     assert 1 <= len(res.hypotheses) <= 3
-    assert all(a.score >= b.score for a, b in zip(res.hypotheses, res.hypotheses[1:]))
+    assert all(a.score >= b.score for a, b in zip(res.hypotheses, res.hypotheses[1:], strict=False))
     dt, dr = pose_error(res.best.T_wo, g.T_wo_goal)
     print(f"pose error: {dt * 1000:.2f} mm, {dr:.2f} deg")
     assert dt < 0.003 and dr < 2.0, (dt, dr)
@@ -99,7 +100,8 @@ def test_auto_renders_templates_only_where_features_can_match(goal_scene, edited
     estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, cfg)
     assert calls == list(range(0, 48, 4))
     calls.clear()
-    auto = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, dataclasses.replace(cfg, templates=dataclasses.replace(cfg.templates, min_matches=3)))
+    few = dataclasses.replace(cfg, templates=dataclasses.replace(cfg.templates, min_matches=3))
+    auto = estimate_pose(edited, fg, g.goal.depth, g.camera, g.target, few)
     assert calls[:12] == list(range(0, 48, 4)) and sorted(calls) == list(range(48))
     assert auto.timings["templates"] > 0 and auto.timings["matching"] > 0
     calls.clear()
@@ -128,8 +130,8 @@ def hanger_scene(tmp_path_factory):
 
 def test_hanger_mask_iou(hanger_scene):
     """The wire is segmented at about its own width, without its cast shadow (IoU was 0.30 before)."""
-    from imengine_core.sealed.record import read_record
     from imengine_core.perception.goal import segment_goal_target
+    from imengine_core.sealed.record import read_record
     from tasks.scene_state import edited_of, layout_of, s0_of
 
     scene, folder, out = hanger_scene

@@ -31,11 +31,11 @@ def test_shared_context_renders_bit_identical(goal_scene):
         other = b.render(cam)
         again = _views(a, cam)
     assert (other.seg > 0).sum() > 100 and (ref[2] > 0).sum() > 100
-    for x, y, z in zip(ref, first, again):
+    for x, y, z in zip(ref, first, again, strict=True):
         assert np.array_equal(x, y) and np.array_equal(x, z)
     # Closing a sharing renderer leaves the context usable for the next one.
     with SceneRenderer(sim_a) as a2:
-        for x, y in zip(ref, _views(a2, cam)):
+        for x, y in zip(ref, _views(a2, cam), strict=True):
             assert np.array_equal(x, y)
 
 
@@ -65,5 +65,5 @@ def test_flat_pass_in_its_own_buffer_is_bit_identical(goal_scene):
         finally:
             r._ctx_flat = flat
     assert (new[2] > 0).sum() > 100
-    for x, y in zip(new, old):
+    for x, y in zip(new, old, strict=True):
         assert np.array_equal(x, y)

@@ -12,11 +12,10 @@ capsules annotated as regions ``rail{k}_{j}`` (a segment with a radius), slot
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 from pydantic import Field
 
 from ..asset import Annotations, AssetDesign, CollisionPart, Region, VisualPart
-from ..primitives import box, capsule_between, noise_texture, with_box_uv
+from ..primitives import box, capsule_between, concatenate, noise_texture, with_box_uv
 from ..registry import AssetParams, register
 
 
@@ -77,7 +76,7 @@ def make_dish_rack_1(p: DishRack1Params) -> AssetDesign:
         rails.append(segs)
     wood = noise_texture((0.70, 0.55, 0.36), amplitude=0.18, seed=p.grain_seed)
     visual = [VisualPart(with_box_uv(board, scale=4.0), texture=wood),
-              VisualPart(trimesh.util.concatenate(pegs), rgba=(0.62, 0.46, 0.30, 1.0))]
+              VisualPart(concatenate(pegs), rgba=(0.62, 0.46, 0.30, 1.0))]
     return AssetDesign(
         visual=visual,
         collision=[CollisionPart(m, convex=True) for m in [board, *pegs]],
@@ -117,8 +116,8 @@ def make_dish_rack_2(p: DishRack2Params) -> AssetDesign:
         segs = [*legs, top]
         rails.append(segs)
         wires += [capsule_between(a, b, r) for a, b in segs]
-    visual = [VisualPart(trimesh.util.concatenate(tray), rgba=(0.45, 0.47, 0.50, 1.0)),
-              VisualPart(trimesh.util.concatenate(wires), rgba=(0.96, 0.96, 0.95, 1.0))]
+    visual = [VisualPart(concatenate(tray), rgba=(0.45, 0.47, 0.50, 1.0)),
+              VisualPart(concatenate(wires), rgba=(0.96, 0.96, 0.95, 1.0))]
     return AssetDesign(
         visual=visual,
         collision=[CollisionPart(m, convex=True) for m in [*tray, *wires]],

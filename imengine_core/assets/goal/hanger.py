@@ -7,12 +7,11 @@ runs along x at z = 0 and the neck is at x = 0; the hook curls over towards +x.
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 from pydantic import Field
 
 from ...geometry.se3 import rot_x
 from ..asset import Annotations, AssetDesign, CollisionPart, VisualPart
-from ..primitives import arc_points, polyline_capsules
+from ..primitives import arc_points, concatenate, polyline_capsules
 from ..registry import AssetParams, register
 from ..rest import pieces_com
 
@@ -47,7 +46,7 @@ def make_hanger(p: HangerParams) -> AssetDesign:
         scalars={"hook_radius": p.hook_radius, "wire_radius": r, "width": W},
     )
     return AssetDesign(
-        visual=[VisualPart(trimesh.util.concatenate(pieces), rgba=(p.r, p.g, p.b, 1.0))],
+        visual=[VisualPart(concatenate(pieces), rgba=(p.r, p.g, p.b, 1.0))],
         collision=[CollisionPart(m, convex=True) for m in pieces],
         mass=p.mass,
         annotations=ann,

@@ -8,7 +8,6 @@ camera, and ends in a stop knob, so scissors hung by a loop face the camera.
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 from pydantic import Field
 
 from .. import primitives as P
@@ -49,7 +48,7 @@ def holder_bar(p: HolderBarParams) -> AssetDesign:
     wood = P.noise_texture((0.45, 0.30, 0.18), amplitude=0.2, seed=11)
     visual = [
         VisualPart(P.with_box_uv(base, scale=6.0), rgba=(0.45, 0.30, 0.18, 1.0), texture=wood),
-        VisualPart(trimesh.util.concatenate([post, bar, knob]), rgba=(0.12, 0.12, 0.13, 1.0)),
+        VisualPart(P.concatenate([post, bar, knob]), rgba=(0.12, 0.12, 0.13, 1.0)),
     ]
     ann = Annotations(
         points={"bar_start": np.array([x0, 0.0, zb]), "bar_end": np.array([x1, 0.0, zb])},

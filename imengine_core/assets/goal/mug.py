@@ -7,13 +7,13 @@ handle sticks out along +x and its loop lies in the xz plane (opening along y).
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 from pydantic import Field
 
 from ..asset import Annotations, AssetDesign, CollisionPart, VisualPart
 from ..primitives import (
     arc_points,
     box,
+    concatenate,
     cylinder,
     difference,
     polyline_capsules,
@@ -70,7 +70,7 @@ def make_mug(p: MugParams) -> AssetDesign:
     tex = stripes_texture((0.93, 0.92, 0.88), (0.15, 0.35, 0.65), n=p.stripes, vertical=True)
     visual = [
         VisualPart(with_cylindrical_uv(cup), texture=tex),
-        VisualPart(trimesh.util.concatenate(handle), rgba=(0.93, 0.92, 0.88, 1.0)),
+        VisualPart(concatenate(handle), rgba=(0.93, 0.92, 0.88, 1.0)),
     ]
 
     # Collision: the cup wall as a ring of convex boxes, a floor disc, the handle as capsules.

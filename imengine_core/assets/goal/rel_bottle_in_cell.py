@@ -31,7 +31,8 @@ def sample_bottle_in_cell(target: Asset, anchor: Asset, T_wa: np.ndarray, rng: n
         raise AssetError("bottle_in_cell: cell too shallow to hold the bottle's centre of mass")
     cell = aa.points[f"cell_{int(rng.integers(int(aa.scalars['n_cells'])))}"]
     axis_a = aa.axes["cell_axis"]
-    R_ao = T_wa[:3, :3].T @ lying_rotation(target, T_wa[:3, :3] @ axis_a, int(rng.integers(ta.scalars["sections"])))
+    turn = int(rng.integers(int(ta.scalars["sections"])))
+    R_ao = T_wa[:3, :3].T @ lying_rotation(target, T_wa[:3, :3] @ axis_a, turn)
     side = np.cross([0.0, 0.0, 1.0], axis_a)
     base_a = cell.copy()
     base_a += (aa.scalars["back_x"] + BACK_GAP + rng.uniform(0.0, 0.01) - cell @ axis_a) * axis_a

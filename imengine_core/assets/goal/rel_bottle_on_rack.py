@@ -45,7 +45,7 @@ def sample_bottle_on_rack(target: Asset, anchor: Asset, T_wa: np.ndarray, rng: n
     k = int(rng.integers(int(aa.scalars["n_cradles"])))
     sign = float(rng.choice([-1.0, 1.0]))
     axis_a = aa.axes["cradle_axis"]
-    R_ao = lying_rotation(target, sign * (T_wa[:3, :3] @ axis_a), int(rng.integers(ta.scalars["sections"])))
+    R_ao = lying_rotation(target, sign * (T_wa[:3, :3] @ axis_a), int(rng.integers(int(ta.scalars["sections"]))))
     R_ao = T_wa[:3, :3].T @ R_ao
     h = np.sqrt((R_b + r_r) ** 2 - (g / 2) ** 2) + DROP_GAP
     y_off = rng.uniform(-0.5, 0.5) * (W - L) / 2

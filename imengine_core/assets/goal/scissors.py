@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
+from numpy.typing import ArrayLike
 from pydantic import Field
 
 from .. import primitives as P
@@ -34,10 +35,10 @@ class ScissorsParams(AssetParams):
     mass: float = Field(0.08, ge=0.05, le=0.12, description="[kg]")
 
 
-def _prism(xy: np.ndarray, z0: float, z1: float) -> trimesh.Trimesh:
+def _prism(xy: ArrayLike, z0: float, z1: float) -> trimesh.Trimesh:
     """Convex prism over the hull of 2D points ``(N, 2)`` between heights ``z0`` and ``z1``."""
-    xy = np.asarray(xy, float)
-    v = np.vstack([np.c_[xy, np.full(len(xy), z0)], np.c_[xy, np.full(len(xy), z1)]])
+    pts = np.asarray(xy, float)
+    v = np.vstack([np.c_[pts, np.full(len(pts), z0)], np.c_[pts, np.full(len(pts), z1)]])
     return trimesh.convex.convex_hull(v)
 
 
@@ -81,8 +82,8 @@ def scissors(p: ScissorsParams) -> AssetDesign:
 
     plastic = P.stripes_texture((0.85, 0.30, 0.10), (0.75, 0.22, 0.08), n=12)
     visual = [
-        VisualPart(trimesh.util.concatenate(blades), rgba=(0.78, 0.79, 0.81, 1.0)),
-        VisualPart(P.with_box_uv(trimesh.util.concatenate(handles), scale=20.0),
+        VisualPart(P.concatenate(blades), rgba=(0.78, 0.79, 0.81, 1.0)),
+        VisualPart(P.with_box_uv(P.concatenate(handles), scale=20.0),
                    rgba=(0.85, 0.30, 0.10, 1.0), texture=plastic),
         VisualPart(P.cylinder(0.0025, h + 0.001, center=(0.0, 0.0, h / 2 + 0.0005), sections=16),
                    rgba=(0.3, 0.3, 0.32, 1.0)),

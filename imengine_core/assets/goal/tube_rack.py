@@ -60,7 +60,7 @@ def holed_cell_pieces(
         a0, a1 = 2 * np.pi * k / sectors, 2 * np.pi * (k + 1) / sectors
         pts = [r * np.array([np.cos(a0), np.sin(a0)]), r * np.array([np.cos(a1), np.sin(a1)]),
                _ray_to_rect(a0, hx, hy), _ray_to_rect(a1, hx, hy)]
-        pts += [c for c, ca in zip(corners, corner_ang) if a0 < ca < a1]
+        pts += [c for c, ca in zip(corners, corner_ang, strict=True) if a0 < ca < a1]
         xy = np.asarray(pts) + center_xy
         v = np.vstack([np.c_[xy, np.full(len(xy), z0)], np.c_[xy, np.full(len(xy), z1)]])
         out.append(trimesh.convex.convex_hull(v))
@@ -89,7 +89,7 @@ def tube_rack(p: TubeRackParams) -> AssetDesign:
     plastic = P.noise_texture((0.15, 0.45, 0.75), amplitude=0.12, seed=3)
     visual = [
         VisualPart(P.with_box_uv(top_vis, scale=8.0), rgba=(0.15, 0.45, 0.75, 1.0), texture=plastic),
-        VisualPart(P.with_box_uv(trimesh.util.concatenate([bottom, *sides]), scale=8.0),
+        VisualPart(P.with_box_uv(P.concatenate([bottom, *sides]), scale=8.0),
                    rgba=(0.15, 0.45, 0.75, 1.0), texture=plastic),
     ]
     # The inscribed polygon of a hole is what a tube meets: its apothem is the usable radius.

@@ -8,11 +8,10 @@ hook arms are horizontal at z = 0 and end in an upturned tip.
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 from pydantic import Field
 
 from ..asset import Annotations, AssetDesign, CollisionPart, VisualPart
-from ..primitives import box, capsule_between, noise_texture, with_box_uv
+from ..primitives import box, capsule_between, concatenate, noise_texture, with_box_uv
 from ..registry import AssetParams, register
 
 
@@ -50,7 +49,7 @@ def make_wall_hooks(p: WallHooksParams) -> AssetDesign:
         ann.points[f"hook{k}_tip"] = tip
     wood = noise_texture((0.50, 0.33, 0.20), amplitude=0.2, seed=p.grain_seed)
     visual = [VisualPart(with_box_uv(plate, scale=6.0), texture=wood),
-              VisualPart(trimesh.util.concatenate(hooks), rgba=(0.25, 0.25, 0.27, 1.0))]
+              VisualPart(concatenate(hooks), rgba=(0.25, 0.25, 0.27, 1.0))]
     return AssetDesign(
         visual=visual,
         collision=[CollisionPart(m, convex=True) for m in [plate, *hooks]],

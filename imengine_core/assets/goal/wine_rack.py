@@ -52,7 +52,7 @@ class WineRack2Params(AssetParams):
 
 def _wood_visual(meshes: list[trimesh.Trimesh], seed: int) -> VisualPart:
     tex = P.noise_texture(WOOD, amplitude=0.18, seed=seed)
-    return VisualPart(P.with_box_uv(trimesh.util.concatenate(meshes), scale=5.0), rgba=(*WOOD, 1.0), texture=tex)
+    return VisualPart(P.with_box_uv(P.concatenate(meshes), scale=5.0), rgba=(*WOOD, 1.0), texture=tex)
 
 
 @register("wine_rack_1", WineRack1Params, role="goal_anchor")
@@ -63,16 +63,16 @@ def wine_rack_1(p: WineRack1Params) -> AssetDesign:
     zs = p.base_height + np.arange(n) * p.tier_rise
     y_out = p.inner_width / 2 + t
     rails, boards = [], []
-    for x, z in zip(xs, zs):
+    for x, z in zip(xs, zs, strict=True):
         for dx in (-g / 2, g / 2):
             rails.append(P.cylinder_between([x + dx, -y_out, z], [x + dx, y_out, z], p.rail_radius,
                                              sections=RAIL_SECTIONS))
         h = z + 0.015
         for s in (-1.0, 1.0):
             boards.append(P.box((g + 0.04, t, h), center=(x, s * (p.inner_width / 2 + t / 2), h / 2)))
-    visual = [_wood_visual(boards, seed=5), VisualPart(trimesh.util.concatenate(rails), rgba=(0.72, 0.72, 0.74, 1.0))]
+    visual = [_wood_visual(boards, seed=5), VisualPart(P.concatenate(rails), rgba=(0.72, 0.72, 0.74, 1.0))]
     ann = Annotations(
-        points={f"cradle_{k}": np.array([x, 0.0, z]) for k, (x, z) in enumerate(zip(xs, zs))},
+        points={f"cradle_{k}": np.array([x, 0.0, z]) for k, (x, z) in enumerate(zip(xs, zs, strict=True))},
         axes={"cradle_axis": np.array([0.0, 1.0, 0.0])},
         scalars={"n_cradles": float(n), "rail_radius": p.rail_radius, "rail_gap": g, "inner_width": p.inner_width},
     )

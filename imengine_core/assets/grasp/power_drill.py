@@ -113,7 +113,7 @@ def power_drill(p: PowerDrillParams) -> AssetDesign:
     ]
     regions = {
         name: surface_region(m, [o for o in meshes if o is not m], pad=REGION_PAD)
-        for name, m in zip(("body", "chuck", "handle", "trigger", "battery"), meshes)
+        for name, m in zip(("body", "chuck", "handle", "trigger", "battery"), meshes, strict=True)
     }
     # The trigger's region is its exposed block, known exactly: no sampling needed.
     regions["trigger"] = Region(t_center, np.array([p.trigger_depth, tw, p.trigger_length]) / 2, R_grip, REGION_PAD)

@@ -79,7 +79,10 @@ def spray_bottle(p: SprayBottleParams) -> AssetDesign:
         VisualPart(nozzle, rgba=(*c_pump, 1.0)),
     ]
     mass = p.fill * LIQUID_DENSITY * body.volume + PET_DENSITY * p.wall * body.area + p.pump_mass
-    regions = {name: surface_region(m, [o for o in meshes if o is not m], pad=REGION_PAD) for name, m in zip(PARTS, meshes)}
+    regions = {
+        name: surface_region(m, [o for o in meshes if o is not m], pad=REGION_PAD)
+        for name, m in zip(PARTS, meshes, strict=True)
+    }
     regions["pump_button"] = regions.pop("pump_head")
     regions["neck"] = regions.pop("collar")
     del regions["stem"]  # hidden between collar and head; not a grasp target
@@ -94,4 +97,5 @@ def spray_bottle(p: SprayBottleParams) -> AssetDesign:
         regions=regions,
         scalars={"body_radius": R, "height": float(z2 + p.head_height)},
     )
-    return AssetDesign(visual=visual, collision=[CollisionPart(m, convex=True) for m in meshes], mass=mass, annotations=ann)
+    collision = [CollisionPart(m, convex=True) for m in meshes]
+    return AssetDesign(visual=visual, collision=collision, mass=mass, annotations=ann)

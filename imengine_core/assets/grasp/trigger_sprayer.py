@@ -53,7 +53,8 @@ class TriggerSprayerParams(AssetParams):
     palette: int = Field(0, ge=0, le=len(_PALETTES) - 1)
 
 
-@register("trigger_sprayer", TriggerSprayerParams, role="grasp_object", description="Oval bottle with a trigger spray head.")
+@register("trigger_sprayer", TriggerSprayerParams, role="grasp_object",
+          description="Oval bottle with a trigger spray head.")
 def trigger_sprayer(p: TriggerSprayerParams) -> AssetDesign:
     """A trigger sprayer assembled from convex pieces (each a visual part and a collision piece)."""
     a, H, sh, rn = p.body_half_width, p.body_height, p.shoulder_height, p.neck_radius
@@ -72,7 +73,8 @@ def trigger_sprayer(p: TriggerSprayerParams) -> AssetDesign:
     hh = p.head_height
     # Head: a shroud tapering towards the nozzle (hull of a tall rear and a low front section).
     rear = box([0.002, p.head_width, hh], center=[x_rear + 0.001, 0, zt - 0.002 + hh / 2]).vertices
-    front = box([0.002, 0.8 * p.head_width, 0.65 * hh], center=[x_front - 0.001, 0, zt - 0.002 + 0.65 * hh / 2]).vertices
+    front = box([0.002, 0.8 * p.head_width, 0.65 * hh],
+                center=[x_front - 0.001, 0, zt - 0.002 + 0.65 * hh / 2]).vertices
     head = trimesh.convex.convex_hull(np.vstack([rear, front]))
     z_noz = zt - 0.002 + 0.33 * hh
     nozzle = cylinder(0.0065, 0.012, center=[x_front + 0.004, 0, z_noz], R=rot_y(np.pi / 2), sections=20)
@@ -93,7 +95,10 @@ def trigger_sprayer(p: TriggerSprayerParams) -> AssetDesign:
         VisualPart(trigger, rgba=(*c_spray, 1.0)),
     ]
     mass = p.fill * LIQUID_DENSITY * body.volume + HDPE_DENSITY * p.wall * body.area + p.sprayer_mass
-    regions = {name: surface_region(m, [o for o in meshes if o is not m], pad=REGION_PAD) for name, m in zip(PARTS, meshes)}
+    regions = {
+        name: surface_region(m, [o for o in meshes if o is not m], pad=REGION_PAD)
+        for name, m in zip(PARTS, meshes, strict=True)
+    }
     # The exposed lever is the whole box below the head; its region is exact.
     exposed = tl - 0.003 - 0.002
     regions["trigger"] = Region(
@@ -116,4 +121,5 @@ def trigger_sprayer(p: TriggerSprayerParams) -> AssetDesign:
         regions=regions,
         scalars={"neck_radius": rn, "trigger_gap": p.trigger_gap},
     )
-    return AssetDesign(visual=visual, collision=[CollisionPart(m, convex=True) for m in meshes], mass=mass, annotations=ann)
+    collision = [CollisionPart(m, convex=True) for m in meshes]
+    return AssetDesign(visual=visual, collision=collision, mass=mass, annotations=ann)

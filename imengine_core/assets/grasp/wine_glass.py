@@ -73,7 +73,10 @@ def wine_glass(p: WineGlassParams) -> AssetDesign:
     meshes = [base, stem, bowl]
     visual = [VisualPart(m, rgba=rgba) for m in meshes]
     mass = GLASS_DENSITY * sum(m.volume for m in meshes)
-    regions = {name: surface_region(m, [o for o in meshes if o is not m], pad=REGION_PAD) for name, m in zip(PARTS, meshes)}
+    regions = {
+        name: surface_region(m, [o for o in meshes if o is not m], pad=REGION_PAD)
+        for name, m in zip(PARTS, meshes, strict=True)
+    }
     zm = z_bowl + p.widest_at * p.bowl_height
     lower = (z_bowl, zm)
     regions["lower_bowl"] = Region(
@@ -93,5 +96,9 @@ def wine_glass(p: WineGlassParams) -> AssetDesign:
         regions=regions,
         scalars={"stem_radius": rs, "bowl_radius": p.bowl_radius, "height": z_bowl + p.bowl_height},
     )
-    collision = [CollisionPart(base, convex=True), CollisionPart(stem, convex=True), CollisionPart(bowl_col, convex=False)]
+    collision = [
+        CollisionPart(base, convex=True),
+        CollisionPart(stem, convex=True),
+        CollisionPart(bowl_col, convex=False),
+    ]
     return AssetDesign(visual=visual, collision=collision, mass=mass, annotations=ann)

@@ -62,7 +62,7 @@ class SiftProvider:
 
     def __init__(self, ratio: float = 0.8):
         self.ratio = ratio
-        self.sift = cv2.SIFT_create()
+        self.sift = cv2.SIFT_create()  # type: ignore[attr-defined]  # cv2 stub lacks SIFT_create
         self.matcher = cv2.BFMatcher(cv2.NORM_L2)
         self.n_goal = 0
 
@@ -125,7 +125,8 @@ class DinoProvider:
         f, g, sx, sy = self.features(rgb)
         ii, jj = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
         uv = np.stack([(jj.ravel() + 0.5) * self.patch * sx, (ii.ravel() + 0.5) * self.patch * sy], axis=1)
-        inside = mask[np.clip(uv[:, 1].astype(int), 0, mask.shape[0] - 1), np.clip(uv[:, 0].astype(int), 0, mask.shape[1] - 1)]
+        inside = mask[np.clip(uv[:, 1].astype(int), 0, mask.shape[0] - 1),
+                      np.clip(uv[:, 0].astype(int), 0, mask.shape[1] - 1)]
         return f[inside], uv[inside]
 
     def prepare(self, goal: GoalView) -> None:
@@ -145,7 +146,8 @@ class DinoProvider:
 
 def _fpfh(pc: o3d.geometry.PointCloud, voxel: float):
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 3, max_nn=30))
-    return REG.compute_fpfh_feature(pc, o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 6, max_nn=100))
+    search = o3d.geometry.KDTreeSearchParamHybrid(radius=voxel * 6, max_nn=100)
+    return REG.compute_fpfh_feature(pc, search)  # type: ignore[call-arg]  # open3d stub: ``indices`` is optional
 
 
 def fpfh_pairs(template: Template, goal: GoalView, voxel: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

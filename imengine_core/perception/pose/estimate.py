@@ -21,6 +21,8 @@ from .registration import icp, ransac_kabsch
 from .state import PoseSearchInputs, PoseSearchState
 from .templates import Template, render_templates
 
+_DEFAULT_CONFIG = PoseConfig()  # frozen: one instance serves every call
+
 
 def estimate_pose(
     image: np.ndarray,
@@ -28,7 +30,7 @@ def estimate_pose(
     depth: np.ndarray,
     camera: Camera,
     asset: Asset,
-    config: PoseConfig = PoseConfig(),
+    config: PoseConfig = _DEFAULT_CONFIG,
     seed: int = 0,
     scene_depth: np.ndarray | None = None,
     scene_rgb: np.ndarray | None = None,
@@ -74,7 +76,7 @@ def _sift_template(st: PoseSearchState, m: int) -> tuple[np.ndarray, np.ndarray]
     return lifted_pairs(st.sift, st.template(m), st.goal_view, st.ok_goal, st.config.edge_threshold, st.camera)
 
 
-def _estimate_pose(pmap: SceneMap, rng: np.random.Generator, tim: dict, t0: float) -> PoseResult:
+def _estimate_pose(pmap: SceneMap[PoseSearchState], rng: np.random.Generator, tim: dict, t0: float) -> PoseResult:
     st: PoseSearchState = pmap.state
     inp, config, camera, asset, cloud = st.inputs, st.config, st.camera, st.inputs.asset, st.inputs.cloud_w
     tc = config.templates
@@ -97,7 +99,7 @@ def _estimate_pose(pmap: SceneMap, rng: np.random.Generator, tim: dict, t0: floa
         n_goal = max(st.sift.n_goal, 1)
 
         def match(idx: np.ndarray) -> None:
-            for m, (A, B) in zip(idx.tolist(), pmap.map(_sift_template, idx.tolist())):
+            for m, (A, B) in zip(idx.tolist(), pmap.map(_sift_template, idx.tolist()), strict=True):
                 found[m] = (m, A, B, n_goal)
 
         match(first)
@@ -133,7 +135,7 @@ def _estimate_pose(pmap: SceneMap, rng: np.random.Generator, tim: dict, t0: floa
     if config.provider == "auto":
         # Feature poses become extra starts of the geometric search; one score ranks all.
         inits = []
-        for m, A, B, n_goal in cands:
+        for _m, A, B, _n_goal in cands:
             if len(A) < tc.min_matches:
                 continue
             fit, inl = ransac_kabsch(A, B, tc.inlier_threshold, tc.ransac_iters, rng)
@@ -167,7 +169,8 @@ def _estimate_pose(pmap: SceneMap, rng: np.random.Generator, tim: dict, t0: floa
         vis = visible_points(mesh_pts, T, cam_pos)
         r2 = icp(vis, cloud, T, 0.5 * config.icp_distance)
         T = r2.transformation
-        hyps.append(PoseHypothesis(np.asarray(T).copy(), float(r2.fitness * (0.5 + 0.5 * min(score / scored[0][0], 1.0))),
+        hyps.append(PoseHypothesis(np.asarray(T).copy(),
+                                   float(r2.fitness * (0.5 + 0.5 * min(score / scored[0][0], 1.0))),
                                    float(r2.inlier_rmse), float(r2.fitness), provider_name, m, n_in, fit.rmse))
     hyps.sort(key=lambda h: -h.score)
     tim["icp"] = time.perf_counter() - t
@@ -175,7 +178,7 @@ def _estimate_pose(pmap: SceneMap, rng: np.random.Generator, tim: dict, t0: floa
     return PoseResult(hyps, provider_name, tim, len(cloud), cloud)
 
 
-def _geometric_result(pmap: SceneMap, initial: list[np.ndarray], tim: dict, t0: float) -> PoseResult:
+def _geometric_result(pmap: SceneMap[PoseSearchState], initial: list[np.ndarray], tim: dict, t0: float) -> PoseResult:
     """The geometric search from the Hopf grid and ``initial``, then render-and-compare (given an image)."""
     st: PoseSearchState = pmap.state
     inp, config = st.inputs, st.config

@@ -19,6 +19,8 @@ from .hypothesis import Hypothesis
 from .registration import icp_to
 from .state import PoseSearchInputs, PoseSearchState
 
+_DEFAULT_CONFIG = PoseConfig()  # frozen: one instance serves every call
+
 
 def silhouette_iou(points_o: np.ndarray, T_wo: np.ndarray, camera: Camera, mask: np.ndarray,
                    scene_depth: np.ndarray | None = None, radius_px: int = 1, tolerance: float = 0.01) -> float:
@@ -71,7 +73,7 @@ def geometric_hypotheses(
     mask: np.ndarray,
     camera: Camera,
     asset: Asset,
-    config: PoseConfig = PoseConfig(),
+    config: PoseConfig = _DEFAULT_CONFIG,
     scene_depth: np.ndarray | None = None,
     seed: int = 0,
     initial: list[np.ndarray] | None = None,
@@ -105,7 +107,7 @@ def geometric_hypotheses(
         return geometric_search(pmap, initial)
 
 
-def geometric_search(pmap: SceneMap, initial: list[np.ndarray] | None) -> list[Hypothesis]:
+def geometric_search(pmap: SceneMap[PoseSearchState], initial: list[np.ndarray] | None) -> list[Hypothesis]:
     """``geometric_hypotheses`` on an opened scene: the ICP starts mapped over its processes."""
     geo = pmap.state.config.geometric
     starts = [(i, "grid", R_co) for i, R_co in enumerate(hopf_grid(geo.n_sphere, geo.n_inplane))]

@@ -70,14 +70,14 @@ def render_compare_search(
 class _PoolScorer:
     """Scores a sweep's poses at the final resolution on all of the scene's processes (a ``BatchScorer``)."""
 
-    def __init__(self, pmap: SceneMap):
+    def __init__(self, pmap: SceneMap[PoseSearchState]):
         self.pmap = pmap
 
     def score_many(self, poses: list[np.ndarray]) -> list[RenderScore]:
         return self.pmap.map(_rc_final_render_score, poses)
 
 
-def search(pmap: SceneMap, hyps: list[Hypothesis]) -> list[Hypothesis]:
+def search(pmap: SceneMap[PoseSearchState], hyps: list[Hypothesis]) -> list[Hypothesis]:
     """``render_compare_search`` on an opened scene, each stage's independent poses mapped over its processes."""
     st: PoseSearchState = pmap.state
     rc = st.config.render_compare
@@ -91,7 +91,7 @@ def search(pmap: SceneMap, hyps: list[Hypothesis]) -> list[Hypothesis]:
         sils = [-sil for _, sil in turned[b * n_turns:(b + 1) * n_turns]]
         # The silhouette (a depth render) ranks the turns; the best are scored in full (colour).
         chosen += [turned[b * n_turns + i][0] for i in np.argsort(sils, kind="stable")[:n_colour]]
-    cands = [Hypothesis(T, sc) for sc, T in zip(pmap.map(_rc_score, chosen), chosen)]
+    cands = [Hypothesis(T, sc) for sc, T in zip(pmap.map(_rc_score, chosen), chosen, strict=True)]
     cands.sort(key=lambda h: -h.score)
     # 2. Each distinct basin on the goal cloud (ICP), centred on the mask and slid along its long axis.
     slid = pmap.map(_rc_basin, [h.T_wo for h in distinct(cands)[: rc.icp]])
@@ -100,7 +100,7 @@ def search(pmap: SceneMap, hyps: list[Hypothesis]) -> list[Hypothesis]:
     # others stay as they are, as fallback hypotheses.
     searched = [i for i, h in enumerate(slid) if i < rc.refine and h.score >= rc.keep_ratio * slid[0].score]
     local = list(slid)
-    for i, h in zip(searched, pmap.map(_rc_local, [slid[i].T_wo for i in searched])):
+    for i, h in zip(searched, pmap.map(_rc_local, [slid[i].T_wo for i in searched]), strict=True):
         local[i] = h
     local.sort(key=lambda h: -h.score)
     # Symmetric alternatives of the best: its half turns about the turn axes, each
@@ -123,7 +123,7 @@ def search(pmap: SceneMap, hyps: list[Hypothesis]) -> list[Hypothesis]:
         out += [_rc_final(st, T, scorer) for T in finalists[n_each:]]
     out.sort(key=lambda h: -h.score)
     rest = [h.T_wo for h in local[len(finalists):]]
-    for T, (total, sil) in zip(rest, pmap.map(_rc_final_score, rest)):
+    for T, (total, sil) in zip(rest, pmap.map(_rc_final_score, rest), strict=True):
         out.append(Hypothesis(T, min(total, out[-1].score - 1e-6) if out else total, silhouette=sil))
     return out
 

@@ -8,7 +8,7 @@ are kept by pose (``_view``), so a search that revisits a pose does not render i
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING, Any, Self
 
 import cv2
 import mujoco
@@ -50,6 +50,12 @@ class CropRenderer:
     """
 
     view_cache_size = 32  # renders kept by pose (a few MB at the final resolution)
+    # Full-resolution bounds of the compared window [px]: fractional once ``set_resolution``
+    # narrows it to a block of the resampled crop.
+    y0: float
+    y1: float
+    x0: float
+    x1: float
 
     def __init__(self, asset: Asset, camera: Camera, image: np.ndarray, mask: np.ndarray, depth: np.ndarray,
                  scene_depth: np.ndarray | None = None, pad: float = 0.6, depth_tolerance: float = 0.01,
@@ -63,9 +69,10 @@ class CropRenderer:
         self._crop = self._window(pad)
         self.y0, self.y1, self.x0, self.x1 = self._crop
         self._full_camera = camera
-        self._inputs = dict(image=np.asarray(image), mask=np.asarray(mask, bool), depth=np.asarray(depth, np.float32),
-                            scene_depth=None if scene_depth is None else np.asarray(scene_depth, np.float32),
-                            scene_rgb=None if scene_rgb is None else np.asarray(scene_rgb))
+        self._inputs: dict[str, Any] = dict(
+            image=np.asarray(image), mask=np.asarray(mask, bool), depth=np.asarray(depth, np.float32),
+            scene_depth=None if scene_depth is None else np.asarray(scene_depth, np.float32),
+            scene_rgb=None if scene_rgb is None else np.asarray(scene_rgb))
         self.composite_weight = composite_weight
         self.composite_cap = composite_cap
         self.depth_tolerance = depth_tolerance
@@ -98,14 +105,16 @@ class CropRenderer:
         # Renders and scores by pose: the searches revisit poses (a sweep that found nothing
         # repeats the previous sweep's moves, a ray scan's zero offset is its start). Keys are
         # the exact pose bytes, so a hit returns what rendering that pose again would.
-        self._views: OrderedDict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
+        # ``(rgb, depth, mask)``; ``rgb`` is ``None`` for a geometry-only render.
+        self._views: OrderedDict[bytes, tuple[np.ndarray | None, np.ndarray, np.ndarray]] = OrderedDict()
         self._scores_by_key: dict[tuple, RenderScore] = {}  # by ``RenderScorer._score_key``
         self.renders = 0  # colour renders
         self.geometry_renders = 0  # depth and segmentation only
         self.set_resolution(max_side)
 
     def _window(self, pad: float) -> tuple[int, int, int, int]:
-        """``(y0, y1, x0, x1)`` [full-resolution px]: the mask's bounding box grown by ``pad`` of its larger side + 8 px."""
+        """``(y0, y1, x0, x1)`` [full-resolution px]: the mask's bounding box grown by ``pad`` of its
+        larger side + 8 px."""
         r0, r1, c0, c1, side, H, W = self._mask_box
         p = int(np.ceil(pad * side)) + 8
         return max(r0 - p, 0), min(r1 + p + 1, H), max(c0 - p, 0), min(c1 + p + 1, W)
@@ -170,6 +179,7 @@ class CropRenderer:
         self.bg = None
         self._backdrop = None
         if inp["scene_rgb"] is not None:
+            assert self.gain is not None  # fitted in the constructor with ``scene_rgb``
             obs = crop(inp["image"], cv2.INTER_AREA).astype(np.float32) / self.gain[None, None]
             self.obs_rgb = np.ascontiguousarray(cv2.GaussianBlur(obs, (0, 0), self.blur)[win])
             self.bg = np.ascontiguousarray(crop(inp["scene_rgb"], cv2.INTER_AREA).astype(np.float32)[win])
@@ -218,6 +228,7 @@ class CropRenderer:
         mujoco.mju_mat2Quat(self._quat, np.ascontiguousarray(T_wo[:3, :3]).ravel())
         qpos[self._qadr + 3:self._qadr + 7] = self._quat
         mujoco.mj_forward(self.sim.model, self.sim.data)
+        out: tuple[np.ndarray | None, np.ndarray, np.ndarray]
         if colour:
             v = self.renderer.render(self.camera, background=self._backdrop)
             out = (v.rgb, v.depth, v.seg == self.tid)
@@ -240,7 +251,8 @@ class CropRenderer:
         return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32), d, m
 
     def seen_mask(self, d_r: np.ndarray, m_r: np.ndarray, tolerance: float | None = None) -> np.ndarray:
-        """``(h, w)`` bool: rendered target pixels in front of the static scene (all of ``m_r`` without ``scene_depth``)."""
+        """``(h, w)`` bool: rendered target pixels in front of the static scene (all of ``m_r``
+        without ``scene_depth``)."""
         if self.scene_depth is None:
             return m_r
         tol = self.occlusion_tolerance if tolerance is None else tolerance

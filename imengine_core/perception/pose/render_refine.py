@@ -61,7 +61,8 @@ class HypothesisRenderer(RenderScorer):
         return self.camera.T_wc @ T_co, float(scales[k]), float((res[k] < self.depth_tolerance).mean())
 
     def centre_on_mask(self, T_wo: np.ndarray, iterations: int = 1) -> np.ndarray:
-        """Shifts ``T_wo`` parallel to the image plane so that its seen silhouette's centroid falls on the observed mask's.
+        """Shifts ``T_wo`` parallel to the image plane so that its seen silhouette's centroid falls on
+        the observed mask's.
 
         A coarse hypothesis centred on the goal cloud in 3D inherits the cloud's bias (depth
         bleeding at the silhouette of thin parts); the texture and silhouette cues are so
@@ -153,7 +154,7 @@ class HypothesisRenderer(RenderScorer):
                 T = T_best.copy()
                 T[:3, 3] = T_best[:3, 3] + s * ray
                 scan.append(T)
-            for T, sc in zip(scan, self._scores(scan, scorer)):
+            for T, sc in zip(scan, self._scores(scan, scorer), strict=True):
                 if sc.total > s_ray.total + 1e-6:
                     T_ray, s_ray = T, sc
             T_best, s_best = T_ray, s_ray
@@ -210,7 +211,7 @@ class HypothesisRenderer(RenderScorer):
         if scorer is None:
             return [self.score(T) for T in poses]
         out = scorer.score_many(poses)
-        for T, sc in zip(poses, out):
+        for T, sc in zip(poses, out, strict=True):
             self._scores_by_key.setdefault(self._score_key(T), sc)
         return out
 

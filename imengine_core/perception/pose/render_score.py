@@ -89,7 +89,8 @@ class RenderScorer(CropRenderer):
         comp = 0.0
         if self.bg is not None:
             # In front of the static scene (no tolerance: a target resting on a surface is seen).
-            front = m_r if self.scene_depth is None else m_r & ((self.scene_depth <= 0) | (d_r < self.scene_depth + 0.002))
+            front = (m_r if self.scene_depth is None
+                     else m_r & ((self.scene_depth <= 0) | (d_r < self.scene_depth + 0.002)))
             comp = self.composite_score(rgb, front)
             total *= 1.0 + self.composite_weight * max(comp, 0.0)
         return RenderScore(sil, dep, app, float(total), comp)
@@ -129,6 +130,7 @@ class RenderScorer(CropRenderer):
         composite is then of that window.
         """
         r = rgb.astype(np.float32)
+        assert self.bg is not None  # a composite needs ``scene_rgb``
         bg = self.bg[window]
         if self.transmission > 0 and seen.any():
             # How much of the scene shows through: least squares on the seen pixels, within [0, 1].
@@ -156,7 +158,8 @@ class RenderScorer(CropRenderer):
 
 
 def _bbox_window(m: np.ndarray, margin: int) -> tuple[slice, slice]:
-    """``(rows, cols)`` slices of the bounding box of ``m`` grown by ``margin`` [px] (the whole array when ``m`` is empty)."""
+    """``(rows, cols)`` slices of the bounding box of ``m`` grown by ``margin`` [px] (the whole array
+    when ``m`` is empty)."""
     rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
     if not len(rows):
         return slice(None), slice(None)

@@ -87,6 +87,7 @@ class PoseSearchState:
     def _view(self) -> tuple[GoalView, np.ndarray]:
         if self._goal_view is None:
             inp = self.inputs
+            assert inp.image is not None and inp.depth is not None  # render-and-compare inputs
             self._goal_view = crop_goal_view(inp.image, inp.mask, inp.depth, inp.camera, inp.cloud_w,
                                              self.config.edge_threshold)
         return self._goal_view
@@ -124,13 +125,15 @@ class PoseSearchState:
         return self._hr
 
     def at(self, side: int, pad: float | None = None) -> None:
-        """Renders and compares at ``side`` [px] in the window ``pad`` from now on (``HypothesisRenderer.set_resolution``)."""
+        """Renders and compares at ``side`` [px] in the window ``pad`` from now on
+        (``HypothesisRenderer.set_resolution``)."""
         if (side, pad) != self._resolution:
             self.hr.set_resolution(side, pad=pad)
             self._resolution = (side, pad)
 
     def icp_refine(self, T: np.ndarray) -> np.ndarray:
-        """The pose registered to the goal cloud: its unoccluded points, point-to-point ICP at twice, then once the ICP distance."""
+        """The pose registered to the goal cloud: its unoccluded points, point-to-point ICP at twice,
+        then once the ICP distance."""
         config = self.config
         for dist in (2 * config.icp_distance, config.icp_distance):
             vis = unoccluded_points(self.pts, T, self.camera, self.scene_depth)

@@ -36,7 +36,7 @@ def turn_axes(asset: Asset, min_deg: float = 10.0, min_offset: float = 0.005) ->
     for k in range(3):
         a = v[:, k]
         repeats = [abs(float(a @ b)) >= np.cos(np.radians(min_deg))
-                   and np.linalg.norm(np.cross(c - o, b)) < min_offset for b, o in zip(axes, centres)]
+                   and np.linalg.norm(np.cross(c - o, b)) < min_offset for b, o in zip(axes, centres, strict=True)]
         if not any(repeats):
             axes.append(a)
             centres.append(c)
