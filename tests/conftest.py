@@ -18,7 +18,7 @@ os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "90")
 # kept between local runs) is always correct and saves CoACD time.
 os.environ.setdefault("IMENGINE_CACHE", str(Path(__file__).resolve().parents[1] / ".cache" / "imengine"))
 
-import pytest  # noqa: E402
+import pytest
 
 
 @pytest.fixture(scope="session")
