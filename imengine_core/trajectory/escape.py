@@ -48,12 +48,12 @@ class EscapeSettings:
             jams once the contacts push back in simulation.
         direction: optional world direction (unit vector) the path is drawn towards ...
         w_direction: ... with this reward per metre of displacement along it (``held_gripper_path`` sends a
-            held gripper away from the anchor: on wine2-1 the undirected search slid the bottle out of the
-            back of its cell until the gripper on its neck met the rack's front).
+            held gripper away from the anchor: undirected, the search may slide a bottle out of the back of
+            its cell until the gripper on its neck meets the rack's front).
         max_check_step: each action is checked at intermediate poses this far apart [m] (and
             ``max_check_rot_deg`` apart): with only its end pose checked, a 2 cm action (the clipped
-            warm-started size) carried the scissors' 5 mm loop through the 9 mm bar (scissor-0) and the
-            arm then had to follow a path that no real motion can.
+            warm-started size) can carry a thin part through a thinner bar, a path that no real motion
+            can follow.
         max_check_rot_deg: the same for rotation [deg].
         seed: sampling seed.
     """
@@ -231,7 +231,8 @@ def plan_escape(
             travelled = float(np.linalg.norm(seqs[k, :n_free, :3], axis=1).sum())
             turned = float(Rotation.from_matrix(T_goal[:3, :3].T @ Tk[:3, :3]).magnitude())
             score = np.linalg.norm(Tk[:3, 3] - T_goal[:3, 3]) + st.w_up * (Tk[2, 3] - T_goal[2, 3]) \
-                - st.w_length * travelled - st.w_rotation * turned + st.w_direction * float(u @ (Tk[:3, 3] - T_goal[:3, 3]))
+                - st.w_length * travelled - st.w_rotation * turned \
+                + st.w_direction * float(u @ (Tk[:3, 3] - T_goal[:3, 3]))
             if score > best_score:
                 best, best_score = k, score
         if best is None:
@@ -256,7 +257,7 @@ def path_collision_free(scene: SimScene, target: str, poses: np.ndarray, max_pen
     if chk.collides(poses[0]):
         return False
     for T_a, T_b in itertools.pairwise(poses):
-        fracs = [1.0]
+        fracs: list[float] | np.ndarray = [1.0]
         if max_step is not None:
             w = Rotation.from_matrix(T_b[:3, :3] @ T_a[:3, :3].T).as_rotvec()
             fracs = _substeps(T_b[:3, 3] - T_a[:3, 3], w, max_step, np.radians(max_rot_deg))
@@ -270,10 +271,10 @@ def scene_with_held_gripper(layout: SceneLayout, T_og: np.ndarray, boxes: np.nda
     """The scene with a gripper's collision boxes fixed to ``target`` at grasp ``T_og``.
 
     Planned in this scene, the escape path is collision-free for the object *and* the gripper that
-    holds it. The plain escape path only keeps the object clear, and on the benchmark the arm then
-    could not follow it: the palm of a loop grasp is 0.3 mm from the scissors' bar at the goal, and
-    along the bar it would have to pass through it (scissor-0); the wrist dips into the table where
-    a bottle's path wobbles 1-2 cm in height (wine2-1).
+    holds it. The plain escape path only keeps the object clear, and the arm may not be able to
+    follow it: a palm that is a fraction of a millimetre from a bar at the goal would have to pass
+    through the bar along it, and the wrist dips into the table where the object's path wobbles a
+    centimetre or two in height.
 
     Args:
         layout: the scene.

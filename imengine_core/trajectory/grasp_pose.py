@@ -71,7 +71,7 @@ class GripperProxy:
     def boxes(self, opening: float) -> np.ndarray:
         """``(B, 2, 3)`` centres and half extents of the proxy's boxes (pads, links, palm) in the TCP frame."""
         ph, lh = np.array(self.pad_half), np.array(self.link_half)
-        out = [([0, s * (opening / 2 + ph[1]), self.pad_z], ph) for s in (-1, 1)]
+        out: list = [([0, s * (opening / 2 + ph[1]), self.pad_z], ph) for s in (-1, 1)]
         out += [([0, s * (opening / 2 + self.link_y), self.link_z], lh) for s in (-1, 1)]
         out.append(([0, 0, self.palm_z], self.palm_half))
         return np.array(out, float)
@@ -182,7 +182,7 @@ class _Pieces:
         """Per piece, the largest plane distance (< 0 inside) [m] of the points within ``reach`` [m] of
         its bounding box (the others are farther than ``reach`` from it)."""
         out = []
-        for (n, off), (lo, hi) in zip(self.planes, self.boxes):
+        for (n, off), (lo, hi) in zip(self.planes, self.boxes, strict=True):
             sel = np.all((pts > lo - reach) & (pts < hi + reach), axis=1)
             if sel.any():
                 out.append((pts[sel] @ n.T - off).max(axis=1))
@@ -334,7 +334,7 @@ def sample_grasps(
     out: list[GraspCandidate] = []
     # When nothing keeps ``anchor_clearance`` from the anchor at the goal, grazing grasps (proxy outside the
     # anchor's pieces, closer than the margin) are tried: scissors hanging by one loop on a thin bar leave the
-    # other loop under 1 mm from the bar (scissor-0: the best had 0.7 mm), and the replay judges the contact.
+    # other loop under 1 mm from the bar, and the replay judges the contact.
     pinch = None
     if parts and rim_pinch and target.kind == "plate":
         pinch = rim_pinch_pairs(target, gripper.pad_z + gripper.pad_half[2])
@@ -393,7 +393,7 @@ def _score_pairs(centres, d, bonus, part, target, T_wo_start, T_wo_goal, anchor,
     size = float(np.linalg.norm(np.ptp(target.mesh.bounds, axis=0)))
     # A horizontal closing axis at the start first, then near the centre; 5 mm grid dedup. The preferred
     # parts' best pairs are added on top, not instead: a bottle's neck may be blocked by the rack at the goal,
-    # and its body must still be tried (wine1-0 kept a single candidate when the neck took the whole budget).
+    # and its body must still be tried (the neck alone may take the whole budget).
     tilt = np.abs((y @ T_wo_start[:3, :3].T)[:, 2])
     prio = tilt + np.linalg.norm(centres - com, axis=1) / max(size, 1e-6)
     idx: list[int] = []
@@ -437,7 +437,7 @@ def _score_pairs(centres, d, bonus, part, target, T_wo_start, T_wo_goal, anchor,
                                        v_g, boxes) for sweep in (0.0,) + tuple(approach_sweep)):
                         continue
                     c_anchor = cap
-                    if anc_hs:
+                    if anc_hs and T_ao_goal is not None:
                         p_a = transform_points(T_ao_goal, p_o)
                         if _inside_any(p_a, anc_hs, -anchor_clearance):
                             continue
@@ -467,10 +467,9 @@ def path_anchor_clearance(
     ``path`` (``(K, 4, 4)``, e.g. the insertion path).
 
     ``sample_grasps`` checks the proxy at the goal only. Where the object leaves the goal along a thin part
-    of the anchor, a grasp can be clear at the goal and still have to pass through the anchor on the way: on
-    scissor-0 the loops slide off the bar's free end while every loop grasp holds them from behind the bar's
-    post (the scissors lie with that side up at the start), palm 1 mm from it, so the palm would have to
-    cross the post (-12 mm along the path).
+    of the anchor, a grasp can be clear at the goal and still have to pass through the anchor on the way:
+    scissors' loops slide off a bar's free end, while a loop grasp that holds them from behind the bar's post
+    (the side that is up at the start), palm 1 mm from it, would have the palm cross the post.
     """
     pieces = _Pieces(anchor.collision)
     if not pieces:

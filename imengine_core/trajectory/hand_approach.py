@@ -3,10 +3,9 @@
 The grasp search validates a pre-grasp as a *state*: the hand is put at ``T_wr`` with joints
 ``q_pre`` clear of the object, then closes. A robot has to get there. The collision-aware
 pre-grasp (``physics.pregrasp_ik``) leaves the fingertips about 1 mm from the surface with the
-fingers already wrapped around it, so the fixed approach the arm used before (straight in along
-the palm normal with every finger opened by 0.3 rad, then the fingers to ``q_pre``) swept the
-thumb's distal phalanx through the object on trigger sprayers and drills (measured: the object
-knocked 17-39 mm before the close).
+fingers already wrapped around it, so a fixed approach (straight in along the palm normal with
+every finger opened by 0.3 rad, then the fingers to ``q_pre``) sweeps the thumb's distal phalanx
+through the object on trigger sprayers and drills, knocking it before the close.
 
 Here the approach is chosen by kinematic sweeps of the floating hand against the object and
 the table (MuJoCo's collision detection on a copy of the model whose hand geoms have a wide
@@ -25,8 +24,9 @@ The first direction in preference order that passes all three is returned first;
 follow, the passing ones before the failing ones (by their worst shortfall), so a planner can
 fall back when the arm cannot follow a direction. Known limit: a thumb hooked round a drill's
 pistol grip, with the palm within millimetres of it, has no straight way in (its pre-grasp
-can only be reached on a curved path); the planner then returns the smallest shortfall. The paper hands this to cuRobo's collision-aware motion
-generation (CUDA only); this is the deliberate CPU substitute for the last 12 cm.
+can only be reached on a curved path); the planner then returns the smallest shortfall. The paper
+hands this to cuRobo's collision-aware motion generation (CUDA only); this is the deliberate CPU
+substitute for the last 12 cm.
 """
 
 from __future__ import annotations
@@ -40,8 +40,8 @@ from scipy.spatial.transform import Rotation
 
 from ..assets.asset import Asset
 from ..geometry.se3 import quat_wxyz_from_R
-from ..sim.scene import SceneLayout, SceneObject, Table, build_spec
 from ..robots.shadow_hand import ShadowHand
+from ..sim.scene import SceneLayout, SceneObject, Table, build_spec
 
 _PREFIX = "approach/"
 _OBJECT = "object"
@@ -143,7 +143,7 @@ class HandClearance:
         fmap = {"th": 0, "ff": 1, "mf": 2, "rf": 3, "lf": 4}
         # Geom -> group (GROUPS: the fingers thumb..little, then palm/wrist/forearm), -1 off the hand.
         self.geom_group = np.array([fmap.get(n[len(hp):len(hp) + 2], 5) if n.startswith(_PREFIX) and c else -1
-                                    for n, c in zip(names, collides)])
+                                    for n, c in zip(names, collides, strict=True)])
         self.geom_env = np.array([n == _OBJECT or m.geom(g).name == "table" for g, n in enumerate(names)]) & collides
         m = copy.copy(m)
         hand_g = self.geom_group >= 0
@@ -278,7 +278,7 @@ def plan_hand_approach(clearance: HandClearance, T_wr: np.ndarray, q_pre: np.nda
     def candidate(k, label, v):
         trans = [translation_of(q, v, st.standoffs[0]).min(axis=0) for q in shapes]
         short = np.stack([np.maximum(np.maximum(need_sweep - sw, 0.0), np.maximum(need_app(end) - tr, 0.0))
-                          for sw, tr, end in zip(sweeps, trans, ends)])  # (n_openings, 6)
+                          for sw, tr, end in zip(sweeps, trans, ends, strict=True)])  # (n_openings, 6)
         pick = [int(np.flatnonzero(short[:, f] <= 0)[0]) if np.any(short[:, f] <= 0) else int(np.argmin(short[:, f]))
                 for f in range(5)]
         q_app = q_pre.copy()

@@ -174,7 +174,7 @@ def resample_path(poses: np.ndarray, max_step: float, max_step_rotation_deg: flo
     """
     poses = np.asarray(poses, float)
     out = [poses[0]]
-    for a, b in zip(poses[:-1], poses[1:]):
+    for a, b in zip(poses[:-1], poses[1:], strict=True):
         dt, dr = pose_error(a, b)
         n = max(1, int(np.ceil(max(dt / max_step, dr / max_step_rotation_deg))))
         slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]])))
@@ -350,7 +350,7 @@ def solve_insertion(problem: InsertionProblem, accept: AcceptFn | None = None) -
     path_pen = 0.0
     stalled = 0
     t_roll = 0.0
-    for steps in range(1, K + st.max_extra_steps + 1):
+    for steps in range(1, K + st.max_extra_steps + 1):  # noqa: B007 (the count is reported after the loop)
         idx = np.minimum(progress + 1 + np.arange(st.horizon), K - 1)
         # Blocked by contact: explore wider around the reference until progress resumes.
         widen = min(st.max_widen, 1.0 + st.stall_widen * stalled)

@@ -129,8 +129,7 @@ def rim_pinch_pairs(
     if len(tilts) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)), depth
     phi = np.linspace(0.0, 2 * np.pi, n_azimuth, endpoint=False)
-    P, B = np.meshgrid(phi, tilts, indexing="ij")
-    P, B = P.ravel(), B.ravel()
+    P, B = (a.ravel() for a in np.meshgrid(phi, tilts, indexing="ij"))
     u = np.stack([np.cos(P), np.sin(P), np.zeros_like(P)], axis=1)
     y = -np.sin(B)[:, None] * u + np.cos(B)[:, None] * np.array([0.0, 0.0, 1.0])
     c1 = g.radius * u + np.array([0.0, 0.0, g.edge_z])

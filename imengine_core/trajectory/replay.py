@@ -7,8 +7,9 @@ the object rests within ``pos_tol`` / ``rot_tol_deg`` of the goal.
 
 Deliberate simplification (``attach="weld"``, the default): while the gripper is
 closed a weld between the last link and the object, created at the relative pose of
-the moment both fingers touch it (no touch, no weld: a missed grasp fails), holds the object, so the result does not hinge on tuning
-finger friction on capsule/box stand-in geometry. ``attach="friction"`` replays with
+the moment both fingers touch it (no touch, no weld: a missed grasp fails), holds the
+object, so the result does not hinge on tuning finger friction on capsule/box stand-in
+geometry. ``attach="friction"`` replays with
 the fingers' friction alone.
 """
 
@@ -20,8 +21,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..geometry.se3 import inv_T, make_T, quat_wxyz_from_R
-from .arm import ArmScene, pose_errors, set_arm
+from ..geometry.se3 import inv_T, make_T, pos_quat_from_T, pose_error_rotvec, quat_wxyz_from_R
+from .arm_scene import ArmScene, set_arm
 from .timing import TimedTrajectory
 
 
@@ -92,10 +93,6 @@ class ReplayResult:
     T_final: np.ndarray | None = None
     touching: frozenset[str] = frozenset()
     grasped: bool = True
-
-
-def _pose7(T: np.ndarray) -> np.ndarray:
-    return np.concatenate([T[:3, 3], quat_wxyz_from_R(T[:3, :3])])
 
 
 def _set_weld(arm: ArmScene, d: mujoco.MjData, target_body: int) -> None:
@@ -222,7 +219,7 @@ def replay(
         rec_qd[k] = d.qvel[arm.dofadr]
         rec_a[k, :7] = d.ctrl[arm.act]
         rec_a[k, 7] = d.ctrl[arm.gripper_act]
-        rec_ee[k] = _pose7(arm.tcp_pose(d))
+        rec_ee[k] = pos_quat_from_T(arm.tcp_pose(d))
         rec_obj[k] = np.concatenate([d.qpos[qadr:qadr + 3], d.qpos[qadr + 3:qadr + 7]])
         rec_g[k] = sum(d.qpos[a] for a in finger_qadr) if finger_qadr else d.ctrl[arm.gripper_act]
         for c in d.contact[: d.ncon]:
@@ -240,7 +237,7 @@ def replay(
     T_final = make_T(d.xmat[bid].reshape(3, 3), d.xpos[bid])
     mujoco.mj_forward(m, d)
     touch = _touching(arm, d, bid, is_robot)
-    dp, dr = pose_errors(T_final, T_goal)
+    dp, dr = pose_error_rotvec(T_final, T_goal)
     ok = dp <= st.pos_tol and dr <= st.rot_tol_deg
     reason = "" if ok else f"object ended {dp * 1e3:.1f} mm / {dr:.1f} deg from the goal"
     if st.attach == "weld" and not grasped:

@@ -70,7 +70,7 @@ def time_parameterize(
         raise ImEngineError(f"waypoints must be (N, n) with N >= 1, got {W.shape}")
     N, n = W.shape
     lim = [np.broadcast_to(np.asarray(x, float), (n,)) for x in (max_velocity, max_acceleration, max_jerk)]
-    for name, x in zip(("max_velocity", "max_acceleration", "max_jerk"), lim):
+    for name, x in zip(("max_velocity", "max_acceleration", "max_jerk"), lim, strict=True):
         if not np.all(x > 0):
             raise ImEngineError(f"{name} must be positive, got {x}")
     dwell = np.zeros(N) if dwell is None else np.asarray(dwell, float)
@@ -122,7 +122,7 @@ def time_parameterize(
     q = np.empty((len(ts), n))
     qd = np.zeros((len(ts), n))
     qdd = np.zeros((len(ts), n))
-    for k, (tk, i) in enumerate(zip(ts, idx)):
+    for k, (tk, i) in enumerate(zip(ts, idx, strict=True)):
         tau = tk - move_start[i]
         seg = segments[i]
         if seg is None or tau >= durations[i]:

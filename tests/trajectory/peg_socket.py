@@ -22,7 +22,8 @@ if SOCKET not in registry():
     def _socket(p) -> AssetDesign:
         w, h, t = 0.03, 0.06, 0.01
         parts = [P.box([0.07, 0.07, 0.01], center=(0, 0, 0.005))]
-        for sx, sy, ex in [(1, 0, (t, w + 2 * t, h)), (-1, 0, (t, w + 2 * t, h)), (0, 1, (w, t, h)), (0, -1, (w, t, h))]:
+        walls = [(1, 0, (t, w + 2 * t, h)), (-1, 0, (t, w + 2 * t, h)), (0, 1, (w, t, h)), (0, -1, (w, t, h))]
+        for sx, sy, ex in walls:
             parts.append(P.box(ex, center=(sx * (w + t) / 2, sy * (w + t) / 2, 0.01 + h / 2)))
         return AssetDesign([VisualPart(m) for m in parts], [CollisionPart(m, convex=True) for m in parts], mass=1.0)
 

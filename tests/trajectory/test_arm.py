@@ -8,20 +8,14 @@ import pytest
 from imengine_core.assets import primitives as P
 from imengine_core.assets.asset import AssetDesign, CollisionPart, VisualPart
 from imengine_core.assets.registry import AssetParams, build_asset, register, registry
-from imengine_core.geometry.se3 import make_T, rot_z
-from imengine_core.sim.scene import SceneLayout, SceneObject
-from imengine_core.trajectory.arm import (
-    PHASES,
-    IKSettings,
-    IKSolver,
-    PlanSettings,
-    build_arm_scene,
-    plan_pick_and_place,
-    pose_errors,
-    set_arm,
-)
-from imengine_core.trajectory.grasp_pose import sample_grasps
+from imengine_core.geometry.se3 import make_T, pose_error_rotvec, rot_z
 from imengine_core.robots.xarm7 import fallback_xarm7
+from imengine_core.sim.scene import SceneLayout, SceneObject
+from imengine_core.trajectory.arm_ik import ArmIKSettings, arm_ik, set_opening
+from imengine_core.trajectory.arm_plan import PHASES, PlanSettings
+from imengine_core.trajectory.arm_scene import build_arm_scene, set_arm
+from imengine_core.trajectory.grasp_pose import sample_grasps
+from imengine_core.trajectory.pick_and_place import plan_pick_and_place
 
 
 class _Empty(AssetParams):
@@ -68,7 +62,7 @@ def test_base_is_beside_the_scene_at_plus_y(arm):
 
 
 def test_ik_reaches_targets_within_1mm_1deg(arm):
-    ik = IKSolver(arm)
+    ik = arm_ik(arm)
     rng = np.random.default_rng(0)
     d = arm.scene.data
     set_arm(arm, d, arm.robot.home)
@@ -81,7 +75,7 @@ def test_ik_reaches_targets_within_1mm_1deg(arm):
         times.append(time.perf_counter() - t0)
         assert res.ok, res.reason
         set_arm(arm, d, res.q)
-        dp, dr = pose_errors(arm.tcp_pose(d), T)  # checked by forward kinematics, not the solver's word
+        dp, dr = pose_error_rotvec(arm.tcp_pose(d), T)  # checked by forward kinematics, not the solver's word
         assert dp <= 1e-3 and dr <= 1.0
         lo, hi = arm.model.jnt_range[[arm.model.jnt_qposadr.tolist().index(a) for a in arm.qadr]].T
         assert np.all(res.q >= lo - 1e-6) and np.all(res.q <= hi + 1e-6)
@@ -89,7 +83,7 @@ def test_ik_reaches_targets_within_1mm_1deg(arm):
 
 
 def test_unreachable_target_is_an_ik_failure(arm):
-    ik = IKSolver(arm)
+    ik = arm_ik(arm)
     far = make_T(np.diag([1.0, -1.0, -1.0]), arm.T_wb[:3, 3] + [0.0, -1.3, 0.3])  # 1.3 m away; reach 0.7 m
     res = ik.solve(far, arm.robot.home)
     assert not res.ok and res.pos_err > 0.3 and "not reached" in res.reason
@@ -97,7 +91,7 @@ def test_unreachable_target_is_an_ik_failure(arm):
 
 def test_collision_limit_keeps_the_gripper_out_of_the_shelf(arm):
     # Asking the TCP to go 3 cm into the shelf top: IK stops short instead of penetrating.
-    ik = IKSolver(arm)
+    ik = arm_ik(arm)
     T = make_T(np.diag([1.0, -1.0, -1.0]), T_WA[:3, 3] + [0.0, 0.0, 0.09])
     res = ik.solve(T, arm.robot.home)
     assert not res.ok
@@ -133,7 +127,7 @@ def test_unreachable_goal_reports_the_failing_phase(arm):
 
 
 def test_candidate_bases_start_with_the_default_and_cover_both_sides(arm):
-    from imengine_core.trajectory.arm import candidate_base_poses, default_base_pose
+    from imengine_core.trajectory.base_placement import candidate_base_poses, default_base_pose
 
     layout = arm.scene.layout
     bases = candidate_base_poses(layout)
@@ -146,7 +140,7 @@ def test_candidate_bases_start_with_the_default_and_cover_both_sides(arm):
 
 
 def test_loose_tolerance_still_converges_tightly_when_reachable(arm):
-    ik = IKSolver(arm)
+    ik = arm_ik(arm)
     d = arm.scene.data
     set_arm(arm, d, arm.robot.home)
     T = arm.tcp_pose(d) @ make_T(t=[0.05, 0.0, 0.03])
@@ -155,11 +149,8 @@ def test_loose_tolerance_still_converges_tightly_when_reachable(arm):
 
 
 def test_carry_goes_over_the_anchor_unless_told_otherwise(arm):
-    from imengine_core.trajectory.arm import (
-        PlanSettings,
-        cartesian_targets,
-        over_the_top_height,
-    )
+    from imengine_core.trajectory.arm_plan import cartesian_targets
+    from imengine_core.trajectory.free_path import over_the_top_height
 
     T_og = make_T(np.diag([1.0, -1.0, -1.0]), [0, 0, 0.03])
     path = vertical_insertion(T_GOAL, height=0.02, n=3)
@@ -169,12 +160,12 @@ def test_carry_goes_over_the_anchor_unless_told_otherwise(arm):
     carry = PHASES.index("carry")
     for over, expect_above in ((True, True), (False, False)):
         tg, ph = cartesian_targets(T_START, path, T_og, PlanSettings(over_the_top=over), z_over if over else None)
-        zs = [T[2, 3] for T, p in zip(tg, ph) if p == carry]
+        zs = [T[2, 3] for T, p in zip(tg, ph, strict=True) if p == carry]
         assert (max(zs) >= z_over - 1e-9) == expect_above
 
 
 def test_midpoint_bases_face_the_points_to_reach(arm):
-    from imengine_core.trajectory.arm import candidate_base_poses
+    from imengine_core.trajectory.base_placement import candidate_base_poses
 
     layout = arm.scene.layout
     reach = np.array([[0.8, 0.0, 0.0], [0.8, 0.4, 0.1]])  # both bases clear of the shelf and the box
@@ -187,7 +178,7 @@ def test_midpoint_bases_face_the_points_to_reach(arm):
 
 
 def test_grasp_bases_reach_every_pose_and_stand_clear(arm):
-    from imengine_core.trajectory.arm import (
+    from imengine_core.trajectory.base_placement import (
         COMFORT_REACH,
         SHOULDER_Z,
         TCP_OFFSET,
@@ -211,11 +202,11 @@ def test_grasp_bases_reach_every_pose_and_stand_clear(arm):
 
 
 def test_collision_checker_sees_the_gripper_in_the_shelf(arm):
-    from imengine_core.trajectory.arm import ArmCollisionChecker
+    from imengine_core.trajectory.arm_collision import ArmCollisionChecker
 
     chk = ArmCollisionChecker(arm)
     assert not chk.collides(arm.robot.home)
-    ik = IKSolver(arm, IKSettings(collision=False))
+    ik = arm_ik(arm, ArmIKSettings(collision=False))
     T_in = make_T(np.diag([1.0, -1.0, -1.0]), T_WA[:3, 3] + [0.0, 0.0, 0.09])  # TCP 3 cm inside the shelf top
     res = ik.solve(T_in, arm.robot.home)
     assert res.ok and chk.collides(res.q)
@@ -223,10 +214,10 @@ def test_collision_checker_sees_the_gripper_in_the_shelf(arm):
 
 
 def test_collision_checker_sees_the_object_at_rest_until_it_is_held(arm):
-    from imengine_core.trajectory.arm import ArmCollisionChecker
+    from imengine_core.trajectory.arm_collision import ArmCollisionChecker
 
     chk = ArmCollisionChecker(arm)
-    ik = IKSolver(arm, IKSettings(collision=False))
+    ik = arm_ik(arm, ArmIKSettings(collision=False))
     T_in = make_T(np.diag([1.0, -1.0, -1.0]), T_START[:3, 3] + [0.0, 0.0, 0.05])  # palm in the box's top
     res = ik.solve(T_in, arm.robot.home)
     assert res.ok and not chk.collides(res.q)  # the object is ignored without a rest pose
@@ -238,8 +229,8 @@ def test_collision_checker_sees_the_object_at_rest_until_it_is_held(arm):
 
 def test_ik_moves_only_the_arm(arm):
     # The collision limit must be met by the arm joints: the fingers (and objects) stay where they are.
-    ik = IKSolver(arm)
-    ik.set_opening(0.05)
+    ik = arm_ik(arm)
+    set_opening(ik, arm, 0.05)
     T = make_T(np.diag([1.0, -1.0, -1.0]), T_WA[:3, 3] + [0.0, 0.0, 0.14])
     ik.solve(T, arm.robot.home)
     q = ik.config.q
@@ -262,9 +253,9 @@ def test_replanning_the_place_keeps_the_pick_and_uses_the_in_hand_pose(arm):
     np.testing.assert_array_equal(again.phase[:k + 1], plan.phase[:k + 1])
     # At the release the TCP is where the measured grasp puts the object at its goal.
     T_rel = again.T_wg[again.release_index]
-    dp, dr = pose_errors(T_rel, T_GOAL @ T_meas)
+    dp, dr = pose_error_rotvec(T_rel, T_GOAL @ T_meas)
     assert dp <= PlanSettings().insert_pos_tol and dr <= PlanSettings().insert_rot_tol_deg
-    assert pose_errors(plan.T_wg[plan.release_index], T_GOAL @ T_meas)[0] > 0.002
+    assert pose_error_rotvec(plan.T_wg[plan.release_index], T_GOAL @ T_meas)[0] > 0.002
 
 
 def _weld_sag(arm, solref, seconds=0.5):
@@ -295,13 +286,13 @@ def _weld_sag(arm, solref, seconds=0.5):
         T0 = rel()
         while d.time < seconds:
             mujoco.mj_step(m, d)
-        return pose_errors(rel(), T0)[0]
+        return pose_error_rotvec(rel(), T0)[0]
     finally:
         m.eq_solref[arm.weld] = saved
 
 
 def test_grasp_weld_holds_the_object_firmly(arm):
-    from imengine_core.trajectory.arm import WELD_SOLREF
+    from imengine_core.trajectory.arm_scene import WELD_SOLREF
 
     np.testing.assert_allclose(arm.model.eq_solref[arm.weld], WELD_SOLREF)
     # Under its own weight the 100 g box sags 0.37 mm on MuJoCo's default weld, 20 times less on the grasp weld.
@@ -310,7 +301,7 @@ def test_grasp_weld_holds_the_object_firmly(arm):
 
 
 def test_start_posture_turns_the_home_posture_out_of_an_obstacle(arm, cache_dir):
-    from imengine_core.trajectory.arm import ArmCollisionChecker, start_posture
+    from imengine_core.trajectory.arm_collision import ArmCollisionChecker, start_posture
 
     assert np.array_equal(start_posture(arm, T_START), arm.robot.home)  # nothing in the way: home itself
     d = arm.scene.data

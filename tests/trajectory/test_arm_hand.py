@@ -14,28 +14,18 @@ from imengine_core.dataset.grasp_episodes import (
     write_arm_hand_episodes,
 )
 from imengine_core.errors import ImEngineError
-from imengine_core.geometry.se3 import make_T
-from imengine_core.physics.grasp_search import (
-    GraspSearchConfig,
-    GraspSimulator,
-    GraspTarget,
-    initial_mean,
-)
-from imengine_core.trajectory.arm_hand import (
-    ARM_HAND_HOME,
-    PHASES,
-    T_FLANGE_ROOT,
-    ArmHandSettings,
-    HandGrasp,
-    build_arm_hand_scene,
-    candidate_bases,
-    plan_arm_hand_grasp,
-    pose_errors,
-    standoff_pose,
-)
+from imengine_core.geometry.se3 import make_T, pose_error_rotvec
+from imengine_core.physics.grasp_sim import GraspSimulator
+from imengine_core.physics.grasp_types import GraspSearchConfig, GraspTarget
+from imengine_core.physics.pregrasp import initial_mean
 from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, retarget
-from imengine_core.robots.xarm7 import load_xarm7
 from imengine_core.robots.shadow_hand import load_shadow_hand
+from imengine_core.robots.xarm7 import load_xarm7
+from imengine_core.trajectory.arm_hand import plan_arm_hand_grasp
+from imengine_core.trajectory.arm_hand_plan import PHASES, HandGrasp, standoff_pose
+from imengine_core.trajectory.arm_hand_scene import ARM_HAND_HOME, T_FLANGE_ROOT, build_arm_hand_scene
+from imengine_core.trajectory.arm_hand_settings import ArmHandSettings
+from imengine_core.trajectory.base_placement import candidate_bases
 
 
 def side_grasp(hand, c_w, r, gap=0.005):
@@ -89,7 +79,7 @@ def test_hand_is_attached_at_the_flange_without_gripper_or_mocap(setup):
     assert m.njnt == 7 + len(hand.joint_names) + 1  # arm, hand, the object's free joint
     flange = m.body("robot/link7").id
     T_wf = make_T(d.xmat[flange].reshape(3, 3), d.xpos[flange])
-    dp, dr = pose_errors(sc.palm_pose(d), T_wf @ T_FLANGE_ROOT @ hand.T_root_r)
+    dp, dr = pose_error_rotvec(sc.palm_pose(d), T_wf @ T_FLANGE_ROOT @ hand.T_root_r)
     assert dp < 1e-6 and dr < 1e-4
     # at home nothing of the robot touches the table or the object
     robot_geoms = set(sc.geoms["arm"] + sc.geoms["hand"])
@@ -113,12 +103,12 @@ def test_plan_goes_home_standoff_pregrasp_lift(setup):
         sc.set_state(d, q, g.q_pre, T_wo)
         return sc.palm_pose(d)
 
-    dp, dr = pose_errors(palm(plan.q[plan.grasp_index]), g.T_wr)
+    dp, dr = pose_error_rotvec(palm(plan.q[plan.grasp_index]), g.T_wr)
     assert dp <= st.pos_tol and dr <= st.rot_tol_deg
     T_stand = palm(plan.q[phases.index("approach") - 1])
     app = res.approach
     assert app is not None and app.clear  # a plain side grasp of a bottle has a clear way in
-    dp, _ = pose_errors(T_stand, standoff_pose(g.T_wr, app.standoff, app.direction))
+    dp, _ = pose_error_rotvec(T_stand, standoff_pose(g.T_wr, app.standoff, app.direction))
     assert dp <= 2 * st.pos_tol
     assert np.linalg.norm(T_stand[:3, 3] - g.T_wr[:3, 3]) == pytest.approx(app.standoff, abs=3e-3)
     assert np.allclose(plan.q_approach, app.q_approach)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from imengine_core.assets.relations import get_relation
-from imengine_core.dataset.scene_manifest import load_manifest
+from imengine_core.manifest.scene_manifest import load_manifest
 from imengine_core.physics.goal_validation import validate_goal
 from imengine_core.sim.layout import scene_layout
 from imengine_core.sim.scene import compile_scene
@@ -62,7 +62,7 @@ def test_held_gripper_path_keeps_object_and_gripper_clear(cache_dir):
         path_collision_free,
         scene_with_held_gripper,
     )
-    from imengine_core.trajectory.goal_trajectory import held_gripper_path
+    from imengine_core.trajectory.goal_escape import held_gripper_path
     from imengine_core.trajectory.grasp_pose import GripperProxy
     from tests.trajectory.peg_socket import GOAL, PEG, SOCKET
 
@@ -86,9 +86,10 @@ def test_held_gripper_path_keeps_object_and_gripper_clear(cache_dir):
 
 
 def test_up_face_towards_wall_flags_goals_that_need_the_object_turned_over():
+    from imengine_core.assets.fixtures import Wall
     from imengine_core.geometry.se3 import make_T, rot_y
-    from imengine_core.sim.scene import SceneLayout, Wall
-    from imengine_core.trajectory.goal_trajectory import up_face_towards_wall
+    from imengine_core.sim.scene import SceneLayout
+    from imengine_core.trajectory.grasp_at_goal import up_face_towards_wall
 
     walled, open_ = SceneLayout([], wall=Wall(x=-0.3)), SceneLayout([])
     T_start = make_T(t=[0.1, 0.2, 0.0])  # lying flat, object z up
@@ -123,7 +124,7 @@ def test_symmetric_goal_roll_puts_the_start_up_side_up_at_the_goal(cache_dir):
     from imengine_core.assets.goal.rel_bottle_on_rack import lying_rotation
     from imengine_core.assets.registry import build_asset
     from imengine_core.geometry.se3 import make_T, rot_axis_angle
-    from imengine_core.trajectory.goal_trajectory import symmetric_goal_roll
+    from imengine_core.trajectory.goal_roll import symmetric_goal_roll
     from tests.trajectory.peg_socket import SOCKET
 
     bottle = build_asset("wine_bottle", {}, cache_dir)
@@ -145,7 +146,7 @@ def test_symmetric_goal_roll_puts_the_start_up_side_up_at_the_goal(cache_dir):
 
 def test_rolled_goal_is_checked_in_physics():
     from imengine_core.geometry.se3 import make_T, pose_error
-    from imengine_core.trajectory.goal_trajectory import rolled_goal
+    from imengine_core.trajectory.goal_roll import rolled_goal
 
     scene = load_manifest("assets/manifests/goal_benchmark.yaml").scene("wine1-0")
     layout = scene_layout(scene)
@@ -168,11 +169,9 @@ def test_wine_bottle_goal_turned_about_its_axis_is_reached_from_above():
     """wine1-0: the goal lies rolled 180 deg from the start, so every grasp from above reaches it from below,
     through the rails; planned for the turned goal, the neck is held from above and the replay lands it."""
     from imengine_core.evaluation.relations import RelationState, check_relation
-    from imengine_core.trajectory.goal_trajectory import (
-        GoalTrajectorySettings,
-        escape_and_insert,
-        plan_arm_trajectory,
-    )
+    from imengine_core.trajectory.goal_escape import escape_and_insert
+    from imengine_core.trajectory.goal_settings import GoalTrajectorySettings
+    from imengine_core.trajectory.goal_trajectory import plan_arm_trajectory
 
     scene, layout, T_goal = _validated("wine1-0")
     esc, _, _ = escape_and_insert(layout, T_goal)
@@ -192,7 +191,7 @@ def test_up_face_towards_sees_the_start_up_side_face_the_anchor(cache_dir):
     from imengine_core.assets.registry import build_asset
     from imengine_core.geometry.se3 import make_T, rot_y
     from imengine_core.sim.scene import SceneLayout, SceneObject
-    from imengine_core.trajectory.goal_trajectory import up_face_towards
+    from imengine_core.trajectory.grasp_at_goal import up_face_towards
     from tests.trajectory.peg_socket import PEG, SOCKET
 
     # The socket 12 cm behind (-x) the goal; the peg lying at the start with its object z up.
@@ -216,10 +215,8 @@ def test_up_face_towards_sees_the_start_up_side_face_the_anchor(cache_dir):
 @pytest.mark.slow
 def test_flipped_scissors_fail_early_with_the_regrasp_reason():
     """scissor-0: every grasp from above holds the loops on the side that faces the post at the goal."""
-    from imengine_core.trajectory.goal_trajectory import (
-        escape_and_insert,
-        plan_arm_trajectory,
-    )
+    from imengine_core.trajectory.goal_escape import escape_and_insert
+    from imengine_core.trajectory.goal_trajectory import plan_arm_trajectory
 
     _, layout, T_goal = _validated("scissor-0")
     esc, _, _ = escape_and_insert(layout, T_goal)

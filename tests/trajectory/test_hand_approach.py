@@ -4,13 +4,11 @@ import pytest
 import imengine_core
 import imengine_core.assets.grasp  # noqa: F401  (registers the grasp objects)
 from imengine_core.assets.registry import build_asset
-from imengine_core.physics.grasp_search import (
-    GraspSearchConfig,
-    GraspSimulator,
-    GraspTarget,
-    initial_mean,
-    pregrasp_penetration,
-)
+from imengine_core.physics.grasp_sim import GraspSimulator
+from imengine_core.physics.grasp_types import GraspSearchConfig, GraspTarget
+from imengine_core.physics.pregrasp import initial_mean, pregrasp_penetration
+from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, retarget
+from imengine_core.robots.shadow_hand import load_shadow_hand
 from imengine_core.trajectory.hand_approach import (
     GROUPS,
     ApproachSettings,
@@ -18,8 +16,6 @@ from imengine_core.trajectory.hand_approach import (
     plan_hand_approach,
     standoff_direction,
 )
-from imengine_core.robots.retarget import TIP_IDX, HandKeypoints, retarget
-from imengine_core.robots.shadow_hand import load_shadow_hand
 
 from .test_arm_hand import side_grasp
 

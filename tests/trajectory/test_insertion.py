@@ -7,13 +7,16 @@ from imengine_core.assets.registry import build_asset
 from imengine_core.errors import SimulationError
 from imengine_core.geometry.se3 import make_T, pose_error
 from imengine_core.sim.scene import SceneLayout, SceneObject
-from tests.trajectory.peg_socket import GOAL, PEG, SOCKET
 from imengine_core.trajectory.escape import EscapeSettings, plan_escape
 from imengine_core.trajectory.insertion import (
-    GRASP_BODY, InsertionSettings, build_insertion, resample_path, solve_insertion, straight_reference,
+    GRASP_BODY,
+    InsertionSettings,
+    build_insertion,
+    resample_path,
+    solve_insertion,
+    straight_reference,
 )
-
-
+from tests.trajectory.peg_socket import GOAL, PEG, SOCKET
 
 
 @pytest.fixture(scope="module")

@@ -3,10 +3,12 @@
 import numpy as np
 import pytest
 
-from imengine_core.trajectory.arm import PHASES, build_arm_scene, plan_pick_and_place
-from imengine_core.trajectory.grasp_pose import best_grasp
-from imengine_core.trajectory.replay import ReplaySettings, replay
 from imengine_core.robots.xarm7 import fallback_xarm7
+from imengine_core.trajectory.arm_plan import PHASES
+from imengine_core.trajectory.arm_scene import build_arm_scene
+from imengine_core.trajectory.grasp_pose import best_grasp
+from imengine_core.trajectory.pick_and_place import plan_pick_and_place
+from imengine_core.trajectory.replay import ReplaySettings, replay
 from imengine_core.trajectory.timing import time_parameterize
 from tests.trajectory.test_arm import (
     T_GOAL,
@@ -76,7 +78,7 @@ def test_weld_holds_the_object_where_it_was_grasped(planned):
     import mujoco
 
     from imengine_core.geometry.se3 import inv_T, make_T
-    from imengine_core.trajectory.arm import set_arm
+    from imengine_core.trajectory.arm_scene import set_arm
     from imengine_core.trajectory.replay import _set_weld
 
     arm, plan, _ = planned
@@ -87,7 +89,8 @@ def test_weld_holds_the_object_where_it_was_grasped(planned):
     link7 = m.eq_obj1id[arm.weld]
 
     def rel():
-        return inv_T(make_T(d.xmat[link7].reshape(3, 3), d.xpos[link7])) @ make_T(d.xmat[bid].reshape(3, 3), d.xpos[bid])
+        T_w7 = make_T(d.xmat[link7].reshape(3, 3), d.xpos[link7])
+        return inv_T(T_w7) @ make_T(d.xmat[bid].reshape(3, 3), d.xpos[bid])
 
     # An asymmetric relative pose (a top-down grasp's is its own inverse), clear of the fingers.
     from imengine_core.geometry.se3 import quat_wxyz_from_R, rot_x, rot_z
