@@ -106,8 +106,8 @@ ARM_PENETRATION_MM = 5.0  # deepest robot contact with table, wall or anchor of 
 
 def clean_arm_success(row: dict, max_penetration_mm: float = ARM_PENETRATION_MM) -> bool:
     """An arm success whose replay never pushed the robot deeper than ``max_penetration_mm`` into the table,
-    wall or anchor. The replay's position servos can force a link through a thin fixed part (scissor-3 at
-    23eccfc: 31 mm into the bar holder) and still leave the object at the goal, which no real arm could."""
+    wall or anchor. The replay's position servos can force a link through a thin fixed part (a few centimetres
+    into a bar holder) and still leave the object at the goal, which no real arm could."""
     return bool(row.get("arm_ok")) and float(row.get("arm_penetration_mm", 0.0)) <= max_penetration_mm
 
 

@@ -32,7 +32,7 @@ def grasp_search(sim: GraspSimulator, target: GraspTarget, cfg: GraspSearchConfi
 
     With ``cfg.reach_aware`` and predicted contacts, a search that banks nothing is run once
     more from the plain pre-grasp (``reach_aware`` off): the thumb-first wrist placement can
-    also cost a grasp (a paper cup it no longer lifts), and the two starts fail on different
+    also cost a grasp (a paper cup it cannot lift from there), and the two starts fail on different
     objects. This restart is not in the paper; the counts cover both runs.
 
     Args:
