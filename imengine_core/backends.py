@@ -14,6 +14,7 @@ from .edit.config import EditorConfig
 from .edit.protocol import EditError, Editor
 from .errors import ImEngineError
 from .perception.depth import DepthAnythingDepth, DepthConfig, DepthEstimator
+from .perception.hand import HandEstimator
 from .simulated.depth import SimulatedDepth
 
 
@@ -83,3 +84,12 @@ def make_depth_estimator(config: DepthConfig | None = None, *,
     if config.backend == "depth_anything":
         return DepthAnythingDepth(config)
     raise ImEngineError(f"unknown depth backend '{config.backend}'")
+
+
+def make_hand_estimator(record_dir: str | Path) -> HandEstimator:
+    """The hand estimator of grasp perception: HaMeR's offline stand-in, which reads the sealed grasp
+    record in ``record_dir`` as its network output (``perception.hand.HamerHandEstimator`` loads the
+    real model from a local path and is built by its callers)."""
+    from .simulated.hand import SimulatedHandEstimator
+
+    return SimulatedHandEstimator(record_dir)

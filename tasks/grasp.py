@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from imengine_core.atomic import atomic_save_npy, atomic_write_json
-from imengine_core.backends import make_depth_estimator, make_grasp_editor
+from imengine_core.backends import make_depth_estimator, make_grasp_editor, make_hand_estimator
 from imengine_core.dataset.grasps import GraspRow, write_grasp
 from imengine_core.dataset.lock import dataset_lock
 from imengine_core.dataset.scene_files import load_camera, save_image
@@ -32,7 +32,6 @@ from imengine_core.physics.grasp_preview import grasp_views
 from imengine_core.physics.grasp_types import GraspSearchConfig
 from imengine_core.physics.validated_grasp import rollout_from_record, validated_grasp_record
 from imengine_core.robots.shadow_hand import load_shadow_hand
-from imengine_core.simulated.hand import SimulatedHandEstimator
 
 from .common import StageResult, Timer, evaluation_dir, stage_task
 from .scene_state import edited_of, layout_of, s0_of, save_edit
@@ -83,7 +82,7 @@ def grasp_perceive(scene: dict, scene_dir: str, upstream: dict, depth_config: di
         # The simulated depth reads the editor's sealed sidecar itself; perception gets none.
         depth = make_depth_estimator(DepthConfig.model_validate(depth_config or {}), record_dir=evaluation_dir(folder))
         gp = perceive_grasp(image, None, s0_of(folder), obj.asset, obj.T_wo,
-                            SimulatedHandEstimator(evaluation_dir(folder)), depth,
+                            make_hand_estimator(evaluation_dir(folder)), depth,
                             rng=np.random.default_rng([int(scene["seed"]), 2]))
         if gp.hand_mask.sum() == 0:
             raise ImEngineError("perceive: no hand found in the edited image")

@@ -113,7 +113,7 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
     perception) leaves ``summary["methods"]`` empty, with the scene's ``failed_stage``/``reason``.
     """
     from imengine_core.atomic import atomic_save_npy, atomic_write_json
-    from imengine_core.backends import make_grasp_editor
+    from imengine_core.backends import make_grasp_editor, make_hand_estimator
     from imengine_core.edit.prompts import grasp_prompt
     from imengine_core.evaluation.functional import functional_check
     from imengine_core.manifest.scene_manifest import load_manifest
@@ -127,7 +127,6 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
     from imengine_core.sim.scene import build_spec, compile_scene
     from imengine_core.sim.view import ViewSettings, objects_aabb, select_view
     from imengine_core.simulated.depth import SimulatedDepth
-    from imengine_core.simulated.hand import SimulatedHandEstimator
 
     t_start = time.perf_counter()
     out = Path(out)
@@ -170,7 +169,7 @@ def grasp_trial(manifest: Path, scene_id: str, out: Path, width: int = 1200, hei
         tick(stage)
 
         stage = "perceive"
-        gp = perceive_grasp(edited.image, edited.sidecar, s0, obj.asset, obj.T_wo, SimulatedHandEstimator(record_dir),
+        gp = perceive_grasp(edited.image, edited.sidecar, s0, obj.asset, obj.T_wo, make_hand_estimator(record_dir),
                             SimulatedDepth(), rng=rng)
         png("hand_mask.png", (gp.hand_mask * 255).astype(np.uint8))
         atomic_save_npy(out / "hand_joints.npy", gp.joints_w.astype(np.float64))  # the grounded hand [m]
