@@ -34,13 +34,13 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import cast
 
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
 from ..assets.asset import Asset
+from ..assets.primitives import concatenate
 from ..geometry.se3 import make_T
 from ..robots.retarget import TIP_IDX, HandKeypoints, RetargetResult, retarget
 from ..robots.shadow_hand import ShadowHand
@@ -151,7 +151,7 @@ def predicted_contacts(asset: Asset, T_wo: np.ndarray, tips_w: np.ndarray, categ
     Returns:
         ``(contacts_w (5, 3) [m], normals_w (5, 3))``.
     """
-    mesh = cast(trimesh.Trimesh, trimesh.util.concatenate([p.mesh for p in asset.visual]))  # Trimeshes join into one
+    mesh = concatenate([p.mesh for p in asset.visual])
     pts, face = trimesh.sample.sample_surface(mesh, N_SURFACE, seed=0)
     nrm = mesh.face_normals[face]
     tips_o = (np.asarray(tips_w, float) - T_wo[:3, 3]) @ T_wo[:3, :3]

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import cast
 
 import mujoco
 import numpy as np
@@ -55,6 +54,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from ..assets.asset import Asset
+from ..assets.primitives import concatenate
 from ..geometry.se3 import inv_T, make_T, rotation_angle
 from ..robots.retarget import TIP_IDX
 from ..robots.shadow_hand import ShadowHand, set_wrist
@@ -143,7 +143,7 @@ class GraspSimulator:
 
     def _visual_mesh(self) -> trimesh.Trimesh:
         if self._mesh is None:
-            self._mesh = cast(trimesh.Trimesh, trimesh.util.concatenate([p.mesh for p in self.asset.visual]))
+            self._mesh = concatenate([p.mesh for p in self.asset.visual])
         return self._mesh
 
     def teleport(self, d: mujoco.MjData, T_w_root: np.ndarray) -> None:
